@@ -1,0 +1,70 @@
+"""The step-command baseline: the paper's unoptimised drive.
+
+Full current +i_max to open, reversed to -i_max to close (ramped at the amplifier's slew rate),
+with the two switching times tuned by root finding so that the exact simulation lifts off at the
+window start (t = 0) and seats at its end (t = T).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from scipy.optimize import brentq
+
+from .current import CurrentTable, step_command
+from .errors import InfeasibleError
+from .parameters import Problem
+from .simulate import SimResult, Simulator
+from .timing import window_time
+
+
+@dataclass
+class StepBaseline:
+    """Switching times [s] of the tuned step command, its table and its exact simulation."""
+
+    t_on: float
+    t_off: float
+    table: CurrentTable
+    sim: SimResult
+
+
+def step_baseline(prob: Problem, sim: Simulator | None = None, xtol: float = 1e-7) -> StepBaseline:
+    """Tune t_on (lift-off at 0) and t_off (seating at T) of the step command; simulate it."""
+    sim = sim or Simulator(prob)
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    t0, t1 = -sc.t_pre, T + sc.t_post
+
+    def table(t_on, t_off):
+        return step_command(d["i_max"], sc.i_hold, d["di_dt_max"], t_on, t_off, t0, t1)
+
+    def liftoff(t_on):
+        r = sim.run(table(t_on, T + sc.t_post), stop_after_liftoff=True, n_out=10)
+        lo = r.figures["liftoff_s"]
+        return (t1 if lo is None else lo)
+
+    lo_lo, lo_hi = -sc.t_pre + 1e-6, 0.0
+    if liftoff(lo_lo) > 0:
+        raise InfeasibleError(
+            f"even full current from the start of the pre-lift phase ({sc.t_pre*1e3:g} ms before "
+            f"the window) lifts the valve off only at {liftoff(lo_lo)*1e3:.2f} ms",
+            prob.path, "raise t_pre or the supply pressure")
+    t_on = brentq(liftoff, lo_lo, lo_hi, xtol=xtol)
+
+    def seating(t_off):
+        r = sim.run(table(t_on, t_off), n_out=10)
+        st = r.figures["seating_s"]
+        return (t1 if st is None else st) - T
+
+    hi = T
+    if seating(hi) < 0:
+        hi = T + sc.t_post / 2
+    lo = max(t_on, 0.0)
+    if seating(lo) > 0:
+        raise InfeasibleError(
+            f"the valve cannot open and close within the {T*1e3:.2f} ms window at "
+            f"{sc.p_0/1e6:g} MPa: reversing the current at lift-off still seats it "
+            f"{seating(lo)*1e3:.2f} ms late", prob.path, "raise the supply pressure or widen the window")
+    t_off = brentq(seating, lo, hi, xtol=xtol)
+    tab = table(t_on, t_off)
+    return StepBaseline(t_on, t_off, tab, sim.run(tab))

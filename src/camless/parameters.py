@@ -1,0 +1,409 @@
+"""Problem files: load, parse units at the boundary, check, and return SI values.
+
+A problem file (TOML) has three tables:
+
+* ``[drive]``: the physical parameters, named after the paper's symbols (see ``DRIVE``).
+  Each entry is either a quantity string (``k_i = "1.6 N*m/A"``) or an inline table
+  ``{ value = "1.6 N*m/A", meaning = "...", source = "..." }``.
+* ``[scenario]``: engine speed, crank window, supply pressure, landing limits, gas-pressure trace.
+* ``[ocp]``: optional transcription and solver settings (mesh, smoothing, tolerances).
+
+Everything returned is in SI units (Pa absolute, m, s, A, kg, N). The two engine quantities keep
+their engine units and say so in their names: speeds in rpm, crank angles in degrees.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tokenize
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+_UREG = None
+
+
+def ureg():
+    """The shared pint unit registry (created on first use)."""
+    global _UREG
+    if _UREG is None:
+        import pint
+
+        _UREG = pint.UnitRegistry()
+        _UREG.define("rpm_engine = revolution / minute")
+    return _UREG
+
+
+# name: (SI unit for pint, meaning, lower bound kind)  kind: "pos" > 0, "nonneg" >= 0, None
+DRIVE: dict[str, tuple[str, str, str | None]] = {
+    "J_z": ("kg*m^2", "armature inertia", "pos"),
+    "k_i": ("N*m/A", "torque-motor current gain", "pos"),
+    "l_s": ("m", "feedback-spring lever arm", "pos"),
+    "l_h": ("m", "nozzle lever arm", "pos"),
+    "k_s": ("N/m", "feedback-spring stiffness", "pos"),
+    "chi": ("", "flapper hydrodynamic coefficient", "nonneg"),
+    "d_d": ("m", "nozzle diameter", "pos"),
+    "k_phi": ("Pa", "pilot pressure differential per armature angle (Pa/rad)", "pos"),
+    "c_phi": ("N*m*s", "armature viscous friction (N m s/rad)", "nonneg"),
+    "m_s": ("kg", "spool mass", "pos"),
+    "d_s": ("m", "spool diameter", "pos"),
+    "xi": ("", "hydrodynamic resistance coefficient of the metering edge (flow force)", "pos"),
+    "F_ts": ("N", "spool stiction (Coulomb) force", "nonneg"),
+    "c_s": ("N*s/m", "spool viscous (effective) damping", "nonneg"),
+    "x_max": ("m", "spool stroke to full port opening", "pos"),
+    "c_q": ("", "orifice flow coefficient", "pos"),
+    "rho": ("kg/m^3", "oil density", "pos"),
+    "p_z": ("Pa", "return pressure (absolute)", "pos"),
+    "p_min": ("Pa", "lowest admissible chamber pressure, cavitation / air release (absolute)", "pos"),
+    "p_max": ("Pa", "highest admissible chamber pressure (absolute)", "pos"),
+    "A": ("m^2", "piston working area (annulus of the double-rod piston)", "pos"),
+    "k_v": ("m^3/(s*Pa)", "piston leakage coefficient A<->B", "nonneg"),
+    "E_c": ("Pa", "effective bulk modulus of the oil", "pos"),
+    "V_A0": ("m^3", "chamber A volume at y = 0 (dead volume and line)", "pos"),
+    "V_B0": ("m^3", "chamber B volume at y = y_max (dead volume and line)", "pos"),
+    "m": ("kg", "moving mass: piston, rods, valve", "pos"),
+    "F_t": ("N", "piston and stem stiction (Coulomb) force", "nonneg"),
+    "C": ("N*s/m", "piston viscous friction", "nonneg"),
+    "A_z": ("m^2", "valve-head area loaded by the cylinder gas pressure", "nonneg"),
+    "d_v": ("m", "valve (seat) diameter for the curtain area", "pos"),
+    "A_port": ("m^2", "port (throat) area capping the curtain area; 0 = no cap", "nonneg"),
+    "y_max": ("m", "valve lift at the buffer", "pos"),
+    "i_max": ("A", "largest coil current (rated current)", "pos"),
+    "di_dt_max": ("A/s", "largest current slew rate of the amplifier", "pos"),
+}
+DRIVE_OPTIONAL = {"A_port": 0.0}
+DRIVE_CHOICES = {"flow_force": ("metering", "pilot")}
+
+SCENARIO: dict[str, tuple[str, str, str | None]] = {
+    "rpm": ("rpm_engine", "engine speed (rpm)", "pos"),
+    "window_deg": ("deg", "opening window, lift-off to seating, in crank degrees", "pos"),
+    "p_0": ("Pa", "supply pressure (absolute)", "pos"),
+    "i_hold": ("A", "holding current before lift-off and after seating (negative: B to supply)", None),
+    "v_seat_max": ("m/s", "largest seating (impact) velocity", "pos"),
+    "v_buffer_max": ("m/s", "largest buffer impact velocity", "pos"),
+    "t_pre": ("s", "pre-lift time: current may move before lift-off by this much", "pos"),
+    "t_post": ("s", "time simulated after the window ends", "pos"),
+}
+SCENARIO_OPTIONAL = {"t_post": 2e-3}
+
+OCP: dict[str, tuple[str, str, str | None]] = {
+    "intervals": ("", "collocation intervals over the opening window", "pos"),
+    "pre_intervals": ("", "collocation intervals over the pre-lift phase", "pos"),
+    "degree": ("", "collocation polynomial degree", "pos"),
+    "eps_v": ("m/s", "smoothing width of sign(v), valve", "pos"),
+    "eps_xd": ("m/s", "smoothing width of sign(x_dot), spool", "pos"),
+    "eps_p": ("Pa", "smoothing width of the signed square root", "pos"),
+    "eps_x": ("m", "smoothing width of the flow switch at x = 0", "pos"),
+    "homotopy_steps": ("", "smoothing reductions after the first solve", "nonneg"),
+    "homotopy_factor": ("", "factor applied to every width per reduction", "pos"),
+    "reg_weight": ("", "weight of the current-rate regularisation, relative to TA", "nonneg"),
+    "ta_tol": ("", "allowed relative TA difference NLP vs. simulation", "pos"),
+    "window_tol": ("", "allowed lift-off / seating offset, as a fraction of the window", "pos"),
+    "max_iter": ("", "Ipopt iteration limit per solve", "pos"),
+    "landing_margin": ("", "fraction of each impact limit the NLP may use (robustness margin)", "pos"),
+}
+OCP_DEFAULTS: dict[str, float] = {
+    "intervals": 60,
+    "pre_intervals": 12,
+    "degree": 3,
+    "eps_v": 0.02,
+    "eps_xd": 2e-3,
+    "eps_p": 2e4,
+    "eps_x": 2e-6,
+    "homotopy_steps": 1,
+    "homotopy_factor": 0.1,
+    "reg_weight": 1e-4,
+    "ta_tol": 0.01,
+    "window_tol": 0.01,
+    "max_iter": 1000,
+    "landing_margin": 0.8,
+}
+_INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter"}
+
+
+@dataclass(frozen=True)
+class GasTrace:
+    """Cylinder gas pressure (gauge, Pa) over crank angle relative to lift-off (deg)."""
+
+    crank_deg: tuple[float, ...] = (0.0, 360.0)
+    p_cyl: tuple[float, ...] = (0.0, 0.0)
+
+    def __call__(self, crank_deg):
+        """Gauge pressure [Pa] at crank angle(s) [deg]; held constant outside the table."""
+        return np.interp(crank_deg, self.crank_deg, self.p_cyl)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Operating point in SI (speed in rpm and window in crank degrees, as named)."""
+
+    rpm: float
+    window_deg: float
+    p_0: float
+    i_hold: float
+    v_seat_max: float
+    v_buffer_max: float
+    t_pre: float
+    t_post: float
+    gas: GasTrace = field(default_factory=GasTrace)
+    rpm_list: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A drive, an operating point and solver settings, all checked and in SI."""
+
+    name: str
+    path: str
+    drive: dict[str, float]
+    flow_force: str
+    scenario: Scenario
+    ocp: dict[str, float]
+    notes: dict[str, dict[str, str]]
+
+    def with_operating_point(self, rpm: float | None = None, p_0: float | None = None,
+                             v_seat_max: float | None = None,
+                             v_buffer_max: float | None = None) -> "Problem":
+        """A copy at another speed / supply pressure / landing limit, checked again."""
+        sc = self.scenario
+        sc = replace(sc, rpm=sc.rpm if rpm is None else float(rpm),
+                     p_0=sc.p_0 if p_0 is None else float(p_0),
+                     v_seat_max=sc.v_seat_max if v_seat_max is None else float(v_seat_max),
+                     v_buffer_max=sc.v_buffer_max if v_buffer_max is None else float(v_buffer_max))
+        prob = replace(self, scenario=sc)
+        check_consistency(prob, where="command line")
+        return prob
+
+    def resolved(self) -> dict[str, Any]:
+        """All parameters in SI under the design's names, for summaries."""
+        sc = self.scenario
+        out: dict[str, Any] = dict(self.drive)
+        out["flow_force"] = self.flow_force
+        out.update(rpm=sc.rpm, window_deg=sc.window_deg, p_0=sc.p_0, i_hold=sc.i_hold,
+                   v_seat_max=sc.v_seat_max, v_buffer_max=sc.v_buffer_max,
+                   t_pre=sc.t_pre, t_post=sc.t_post,
+                   gas_crank_deg=list(sc.gas.crank_deg), gas_p_cyl_Pa=list(sc.gas.p_cyl))
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+def parse_quantity(text: Any, unit: str, where: str) -> float:
+    """A value with units (string "6 MPa", or a number for dimensionless keys) in `unit`."""
+    import pint
+
+    if isinstance(text, bool):
+        raise InputError(f"expected a quantity, got {text!r}", where)
+    if isinstance(text, (int, float)):
+        if unit in ("", "rpm_engine") or float(text) == 0.0:
+            value = float(text)
+            if not math.isfinite(value):
+                raise InputError(f"value {text!r} is not finite", where)
+            return value
+        raise InputError(f"value {text!r} has no unit; expected a quantity in {unit_label(unit)}",
+                         where, f'write it with its unit, e.g. "{text} {unit_label(unit)}"')
+    if not isinstance(text, str):
+        raise InputError(f"expected a quantity string such as \"6 MPa\", got {text!r}", where)
+    u = ureg()
+    try:
+        q = u.Quantity(text.strip().replace("rpm", "rpm_engine") if unit == "rpm_engine"
+                       else text.strip())
+    except (pint.errors.PintError, ValueError, AttributeError, TypeError, SyntaxError,
+            tokenize.TokenError) as exc:
+        raise InputError(f"cannot read {text!r} as a quantity ({exc})", where,
+                         f'a number and a unit, e.g. "6 MPa", "3000 rpm", "0.05 m/s"') from None
+    try:
+        if unit == "":
+            value = float(q.to("dimensionless").magnitude)
+        else:
+            value = float(q.to(unit).magnitude)
+    except pint.errors.DimensionalityError:
+        raise InputError(f"{text!r} has dimension {q.dimensionality}, expected {unit_label(unit)}",
+                         where) from None
+    if not math.isfinite(value):
+        raise InputError(f"value {text!r} is not finite", where)
+    return value
+
+
+def unit_label(unit: str) -> str:
+    return {"": "a plain number", "rpm_engine": "rpm", "deg": "deg"}.get(unit, unit)
+
+
+def _check_bound(value: float, kind: str | None, where: str, raw: Any) -> None:
+    if kind == "pos" and not value > 0:
+        raise InputError(f"must be positive, got {raw!r}", where)
+    if kind == "nonneg" and value < 0:
+        raise InputError(f"must not be negative, got {raw!r}", where)
+
+
+def _unknown(key: str, known, where: str) -> InputError:
+    near = difflib.get_close_matches(key, list(known), n=1)
+    hint = f"did you mean '{near[0]}'?" if near else f"valid keys: {', '.join(sorted(known))}"
+    return InputError(f"unknown key '{key}'", where, hint)
+
+
+def _entry_value(raw: Any, where: str) -> tuple[Any, dict[str, str]]:
+    if isinstance(raw, dict):
+        extra = set(raw) - {"value", "meaning", "source"}
+        if extra:
+            raise _unknown(sorted(extra)[0], ("value", "meaning", "source"), where)
+        if "value" not in raw:
+            raise InputError("entry has no 'value'", where)
+        return raw["value"], {k: str(raw[k]) for k in ("meaning", "source") if k in raw}
+    return raw, {}
+
+
+def _read_table(table: Any, schema, optional: dict[str, float], where: str, path: str,
+                notes: dict, skip=()) -> dict[str, float]:
+    if not isinstance(table, dict):
+        raise InputError(f"[{where}] must be a table", path)
+    out: dict[str, float] = {}
+    for key, raw in table.items():
+        if key in skip:
+            continue
+        w = f"{path}: [{where}] {key}"
+        if key not in schema:
+            raise _unknown(key, list(schema) + list(skip), f"{path}: [{where}]")
+        unit, _meaning, kind = schema[key]
+        value, note = _entry_value(raw, w)
+        out[key] = parse_quantity(value, unit, w)
+        _check_bound(out[key], kind, w, value)
+        if note:
+            notes[key] = note
+    missing = [k for k in schema if k not in out and k not in optional]
+    if missing:
+        raise InputError(f"missing key(s): {', '.join(missing)}", f"{path}: [{where}]",
+                         "add them with value and unit, see problems/intake_4ws2em10.toml")
+    for k, v in optional.items():
+        out.setdefault(k, v)
+    return out
+
+
+def _read_gas(raw: Any, path: str) -> GasTrace:
+    where = f"{path}: [scenario.gas]"
+    if not isinstance(raw, dict):
+        raise InputError("must be a table with 'crank_deg' and 'p_cyl'", where)
+    extra = set(raw) - {"crank_deg", "p_cyl", "unit", "source", "meaning"}
+    if extra:
+        raise _unknown(sorted(extra)[0], ("crank_deg", "p_cyl", "unit", "source", "meaning"), where)
+    for key in ("crank_deg", "p_cyl", "unit"):
+        if key not in raw:
+            raise InputError(f"missing key '{key}'", where,
+                             'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"')
+    cr, pc = raw["crank_deg"], raw["p_cyl"]
+    if not (isinstance(cr, list) and isinstance(pc, list)) or len(cr) != len(pc) or len(cr) < 1:
+        raise InputError("'crank_deg' and 'p_cyl' must be lists of the same length", where)
+    try:
+        crank = np.array(cr, dtype=float)
+        pres = np.array(pc, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("'crank_deg' and 'p_cyl' must hold plain numbers", where) from None
+    if not (np.all(np.isfinite(crank)) and np.all(np.isfinite(pres))):
+        raise InputError("gas trace holds a non-finite number", where)
+    if np.any(np.diff(crank) <= 0):
+        raise InputError("'crank_deg' must increase strictly", where)
+    scale = parse_quantity(f"1 {raw['unit']}", "Pa", f"{where} unit")
+    return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and check a problem file; raise InputError with file, key and value on any fault."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"problem file not found: {p}", None,
+                         "give the path of a .toml problem file, e.g. problems/intake_4ws2em10.toml")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError("file is not UTF-8 text", str(p)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"malformed TOML: {exc}", str(p),
+                         "fix the syntax at that line and column") from None
+    return problem_from_dict(data, str(p))
+
+
+def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
+    """Build a checked Problem from parsed TOML data."""
+    known = {"name", "description", "drive", "scenario", "ocp"}
+    for key in data:
+        if key not in known:
+            raise _unknown(key, known, path)
+    for key in ("drive", "scenario"):
+        if key not in data:
+            raise InputError(f"missing table [{key}]", path)
+    notes: dict[str, dict[str, str]] = {}
+    drive_tab = data["drive"]
+    drive = _read_table(drive_tab, DRIVE, DRIVE_OPTIONAL, "drive", path, notes, skip=("flow_force",))
+    flow_force = drive_tab.get("flow_force", "metering") if isinstance(drive_tab, dict) else "metering"
+    flow_force, _ = _entry_value(flow_force, f"{path}: [drive] flow_force")
+    if flow_force not in DRIVE_CHOICES["flow_force"]:
+        raise InputError(f"flow_force must be one of {DRIVE_CHOICES['flow_force']}, got {flow_force!r}",
+                         f"{path}: [drive] flow_force")
+
+    sc_tab = data["scenario"]
+    if not isinstance(sc_tab, dict):
+        raise InputError("[scenario] must be a table", path)
+    sc_plain = {k: v for k, v in sc_tab.items() if k not in ("gas", "rpm")}
+    rpm_raw = sc_tab.get("rpm")
+    if rpm_raw is None:
+        raise InputError("missing key(s): rpm", f"{path}: [scenario]")
+    rpm_list: tuple[float, ...] = ()
+    if isinstance(rpm_raw, list):
+        if not rpm_raw:
+            raise InputError("rpm list is empty", f"{path}: [scenario] rpm")
+        rpm_list = tuple(parse_quantity(r, "rpm_engine", f"{path}: [scenario] rpm") for r in rpm_raw)
+        sc_plain["rpm"] = rpm_raw[0]
+    else:
+        sc_plain["rpm"] = rpm_raw
+    sc = _read_table(sc_plain, SCENARIO, SCENARIO_OPTIONAL, "scenario", path, notes)
+    gas = _read_gas(sc_tab["gas"], path) if "gas" in sc_tab else GasTrace()
+    scenario = Scenario(gas=gas, rpm_list=rpm_list, **sc)
+
+    ocp_tab = data.get("ocp", {})
+    ocp = dict(OCP_DEFAULTS)
+    ocp.update(_read_table(ocp_tab, OCP, OCP_DEFAULTS, "ocp", path, notes))
+    for k in _INTEGER_OCP:
+        if ocp[k] != int(ocp[k]):
+            raise InputError(f"must be a whole number, got {ocp[k]!r}", f"{path}: [ocp] {k}")
+        ocp[k] = int(ocp[k])
+    if not 1 <= ocp["degree"] <= 9:
+        raise InputError(f"degree must be 1..9, got {ocp['degree']}", f"{path}: [ocp] degree")
+
+    name = data.get("name", Path(path).stem)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError("'name' must be a non-empty string", path)
+    prob = Problem(name=name, path=path, drive=drive, flow_force=flow_force, scenario=scenario,
+                   ocp=ocp, notes=notes)
+    check_consistency(prob, where=path)
+    return prob
+
+
+def check_consistency(prob: Problem, where: str) -> None:
+    """Cross-parameter checks: ranges that involve more than one key."""
+    d, s = prob.drive, prob.scenario
+    if not s.p_0 > d["p_z"]:
+        raise InputError(f"supply pressure p_0 = {s.p_0/1e6:g} MPa must exceed the return pressure "
+                         f"p_z = {d['p_z']/1e6:g} MPa (both absolute)", where)
+    if not d["p_min"] < d["p_z"]:
+        raise InputError(f"p_min = {d['p_min']:g} Pa must lie below the return pressure p_z", where)
+    if not d["p_max"] > s.p_0:
+        raise InputError(f"p_max = {d['p_max']/1e6:g} MPa must exceed the supply pressure p_0 = "
+                         f"{s.p_0/1e6:g} MPa", where, "raise p_max or lower the supply pressure")
+    if not s.window_deg < 720.0:
+        raise InputError(f"window_deg = {s.window_deg:g} deg must be shorter than one engine cycle "
+                         "(720 deg)", where)
+    if not abs(s.i_hold) <= d["i_max"]:
+        raise InputError(f"|i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = {d['i_max']*1e3:g} mA",
+                         where)
+    if not 0 < s.rpm <= 30000:
+        raise InputError(f"engine speed {s.rpm:g} rpm is outside 0 < n <= 30000 rpm", where)
+    for r in s.rpm_list:
+        if not 0 < r <= 30000:
+            raise InputError(f"engine speed {r:g} rpm is outside 0 < n <= 30000 rpm", where)
+    if s.p_0 > 1e9:
+        raise InputError(f"supply pressure {s.p_0/1e6:g} MPa is not a hydraulic pressure", where)

@@ -1,0 +1,114 @@
+"""Figures (matplotlib, Agg: no display needed).
+
+:func:`plot_run` draws one PNG of stacked panels over crank angle after lift-off (time in ms on the
+top axis): lift against the harmonic cam of the same window, coil current, spool position, chamber
+pressures and valve velocity with the impacts marked. A *run* is anything with ``.t`` [s],
+``.states`` (n x 8, columns of :data:`camless.model.STATE_NAMES`, SI) and ``.current`` [A];
+``.events`` (the simulator's list of dicts) is optional. An NLP trajectory fits as well.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .model import IX
+from .parameters import Problem
+from .timing import cam_lift, ceiling_lift, max_piston_speed, window_time
+
+_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], title: str,
+             extra_lifts: Sequence[tuple[str, Any, Any]] = (), dpi: int = 110) -> Path:
+    """Write a PNG of ``runs`` [(label, run), ...] to ``path``.
+
+    ``extra_lifts``: further labelled lift curves [(label, t [s], y [m]), ...] drawn in the lift
+    panel only (e.g. a step command's lift next to an optimum).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    d, sc = prob.drive, prob.scenario
+    rpm = sc.rpm
+    T = window_time(sc.window_deg, rpm)
+    deg = lambda t: 6.0 * rpm * np.asarray(t, dtype=float)  # noqa: E731
+
+    fig = Figure(figsize=(10, 13.5), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    axs = fig.subplots(5, 1, sharex=True, height_ratios=(1.5, 1, 1, 1.2, 1))
+    ax_y, ax_i, ax_x, ax_p, ax_v = axs
+    fig.suptitle(title, fontsize=13)
+
+    t_lo = min(float(np.min(r.t)) for _, r in runs) if runs else 0.0
+    t_hi = max(float(np.max(r.t)) for _, r in runs) if runs else T
+    # reference lifts over the window
+    tc = np.linspace(0.0, T, 801)
+    ax_y.plot(deg(tc), 1e3 * cam_lift(tc, T, d["y_max"]), color="0.35", ls="--", lw=1.5,
+              label=f"harmonic cam, same window and lift ({sc.window_deg:g} deg)")
+    v_max = max_piston_speed(d, sc.p_0)
+    ax_y.plot(deg(tc), 1e3 * ceiling_lift(tc, T, d["y_max"], v_max), color="0.6", ls=":", lw=1.2,
+              label=f"flow-limited ceiling (piston speed {v_max:.2f} m/s)")
+    for k, (label, t, y) in enumerate(extra_lifts):
+        ax_y.plot(deg(t), 1e3 * np.asarray(y), color=_COLOURS[(len(runs) + k) % len(_COLOURS)],
+                  lw=1.3, ls="-.", label=label)
+
+    for k, (label, run) in enumerate(runs):
+        c = _COLOURS[k % len(_COLOURS)]
+        th = deg(run.t)
+        st = np.asarray(run.states, dtype=float)
+        ax_y.plot(th, 1e3 * st[:, IX["y"]], color=c, lw=2, label=label)
+        ax_i.plot(th, 1e3 * np.asarray(run.current, dtype=float), color=c, lw=1.6, label=label)
+        ax_x.plot(th, 1e3 * st[:, IX["x"]], color=c, lw=1.6, label=label)
+        ax_p.plot(th, 1e-6 * st[:, IX["p_A"]], color=c, lw=1.6, label=f"p_A ({label})")
+        ax_p.plot(th, 1e-6 * st[:, IX["p_B"]], color=c, lw=1.6, ls="--", label=f"p_B ({label})")
+        ax_v.plot(th, st[:, IX["v"]], color=c, lw=1.6, label=label)
+        for ev in getattr(run, "events", None) or []:
+            if ev.get("kind") in ("seat_impact", "buffer_impact"):
+                name = "seat" if ev["kind"] == "seat_impact" else "buffer"
+                who = f" ({label})" if len(runs) > 1 else ""
+                ax_v.plot(deg(ev["t"]), ev["v"], marker="v" if name == "seat" else "^", ms=9,
+                          color=c, mec="k", ls="none",
+                          label=f"{name} impact {abs(ev['v']):.2f} m/s{who}")
+
+    # limits
+    ax_y.plot([], [], color="0.7", lw=0.8, label="window: lift-off to seating")
+    ax_y.axhline(1e3 * d["y_max"], color="k", lw=0.8, ls=":")
+    ax_i.axhline(1e3 * d["i_max"], color="k", lw=0.8, ls=":", label="±i_max")
+    ax_i.axhline(-1e3 * d["i_max"], color="k", lw=0.8, ls=":")
+    ax_x.axhline(1e3 * d["x_max"], color="k", lw=0.8, ls=":", label="±x_max (full opening)")
+    ax_x.axhline(-1e3 * d["x_max"], color="k", lw=0.8, ls=":")
+    ax_p.axhline(1e-6 * d["p_min"], color="tab:red", lw=0.9, ls=":", label="p_min (cavitation)")
+    ax_p.axhline(1e-6 * sc.p_0, color="k", lw=0.9, ls=":", label="p_0 (supply)")
+    for lim in (sc.v_buffer_max, -sc.v_seat_max):
+        ax_v.axhline(lim, color="0.5", lw=0.8, ls=":")
+    ax_v.plot([], [], color="0.5", lw=0.8, ls=":", label="landing limits")
+    ax_v.axhline(0.0, color="k", lw=0.5)
+    ax_v.margins(y=0.12)
+    for ax in axs:
+        ax.axvline(0.0, color="0.7", lw=0.8)
+        ax.axvline(sc.window_deg, color="0.7", lw=0.8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8, framealpha=0.85)
+
+    ax_y.set_ylabel("valve lift y [mm]")
+    ax_i.set_ylabel("coil current i [mA]")
+    ax_i.set_title("Coil current", fontsize=10)
+    ax_x.set_ylabel("spool position x [mm]")
+    ax_x.set_title("Main-spool position", fontsize=10)
+    ax_p.set_ylabel("pressure [MPa abs]")
+    ax_p.set_title("Chamber pressures", fontsize=10)
+    ax_v.set_ylabel("valve velocity v [m/s]")
+    ax_v.set_title("Valve velocity (markers: impacts)", fontsize=10)
+    ax_v.set_xlabel(f"crank angle after lift-off [deg] at {rpm:g} rpm")
+    ax_v.set_xlim(deg(t_lo), deg(t_hi))
+    sec = ax_y.secondary_xaxis("top", functions=(lambda a: a / (6e-3 * rpm),
+                                                 lambda ms: ms * 6e-3 * rpm))
+    sec.set_xlabel("time after lift-off [ms]")
+
+    out = Path(path)
+    fig.savefig(out, format="png")
+    return out

@@ -1,0 +1,270 @@
+"""Command line: ``camless simulate`` and ``camless calibrate`` (typer, rich tables).
+
+Every command runs inside :func:`_guarded`, the one place that turns a
+:class:`camless.errors.CamlessError` into its message on stderr and its exit code (see
+``camless/errors.py``), and Ctrl-C into exit 130. The option parsers (:func:`parse_pressure`,
+:func:`parse_rpm`, :func:`operating_point`, :func:`default_out_dir`) are shared by all commands.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from .errors import CamlessError, InputError
+from .parameters import Problem, load_problem, parse_quantity
+
+app = typer.Typer(
+    name="camless",
+    help="Coil-current design for an electrohydraulic camless valve drive. "
+         "Pressures are absolute; give every value with its unit (\"6 MPa\", \"60 bar\").",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts hold units in [brackets]; print them verbatim
+)
+out_console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# shared helpers
+def _number(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def parse_pressure(text: str, where: str = "--supply-pressure") -> float:
+    """Absolute pressure [Pa] from "6MPa", "6 MPa", "60 bar" (a bare number is rejected)."""
+    if _number(text.strip()) is not None:
+        raise InputError(f"{text.strip()!r} has no unit; expected an absolute pressure", where,
+                         f'"{text.strip()} MPa" or "{text.strip()} bar"')
+    return parse_quantity(text, "Pa", where)
+
+
+def parse_rpm(text: str, where: str = "--rpm") -> float:
+    """Engine speed [rpm] from "3000" or "3000 rpm"."""
+    num = _number(text.strip())
+    return parse_quantity(text if num is None else num, "rpm_engine", where)
+
+
+def operating_point(prob: Problem, rpm: str | None, supply_pressure: str | None) -> Problem:
+    """The problem at the speed / supply pressure given on the command line (None: the file's)."""
+    return prob.with_operating_point(
+        rpm=None if rpm is None else parse_rpm(rpm),
+        p_0=None if supply_pressure is None else parse_pressure(supply_pressure))
+
+
+def default_out_dir(prob: Problem, root: str | Path = "results", suffix: str | None = None) -> Path:
+    """``results/<problem name>/<rpm>rpm_<p0>MPa[/<suffix>]``."""
+    sc = prob.scenario
+    d = Path(root) / prob.name / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa"
+    return d / suffix if suffix else d
+
+
+def _guarded(fn):
+    """Run a command: CamlessError -> message on stderr and its exit code; Ctrl-C -> 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except CamlessError as err:
+            typer.echo(f"camless: error: {err}", err=True)
+            raise typer.Exit(err.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("camless: interrupted", err=True)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+def command(**kwargs):
+    """``@app.command`` with the shared error handling."""
+
+    def deco(fn):
+        return app.command(**kwargs)(_guarded(fn))
+
+    return deco
+
+
+def _fmt(value: Any, scale: float = 1.0, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value * scale:.{digits}f}"
+
+
+def _table(title: str, rows: list[tuple[str, str, str]]) -> Table:
+    tab = Table(title=title, title_justify="left")
+    tab.add_column("figure")
+    tab.add_column("value", justify="right")
+    tab.add_column("unit / note")
+    for r in rows:
+        tab.add_row(*r)
+    return tab
+
+
+# ---------------------------------------------------------------------------------------------
+ProblemArg = Annotated[Path, typer.Argument(help="problem file (TOML), e.g. "
+                                            "problems/intake_4ws2em10.toml", show_default=False)]
+RpmOpt = Annotated[Optional[str], typer.Option(
+    "--rpm", help="engine speed [rpm], e.g. 3000 or \"3000 rpm\" (default: the problem file's)",
+    show_default=False)]
+PressureOpt = Annotated[Optional[str], typer.Option(
+    "--supply-pressure", help="supply pressure p_0, absolute, with unit: \"6MPa\", \"6 MPa\", "
+    "\"60 bar\" (default: the problem file's)", show_default=False)]
+
+
+@command()
+def simulate(
+    problem: ProblemArg,
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    command_: Annotated[str, typer.Option(
+        "--command", help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
+        "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
+        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]")] = "step",
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
+        "atomically", show_default=False)] = None,
+) -> None:
+    """Simulate the exact drive for a current command (step or CSV table).
+
+    Writes trajectory.csv, current.csv, summary.json and lift.png into the result folder.
+    """
+    from . import export
+    from .baseline import step_baseline
+    from .current import read_current_csv
+    from .plots import plot_run
+    from .simulate import Simulator
+    from .timing import ceiling_time_area, max_piston_speed
+
+    prob = operating_point(load_problem(problem), rpm, supply_pressure)
+    d, sc = prob.drive, prob.scenario
+    out_dir = default_out_dir(prob) if out is None else out
+    wall = time.perf_counter()
+    extra: dict[str, Any] = {}
+    if command_ == "step":
+        with err_console.status("tuning the step command's switching times ..."):
+            base = step_baseline(prob)
+        table, res = base.table, base.sim
+        extra.update(command="step", t_on_s=base.t_on, t_off_s=base.t_off)
+        label = "step command"
+    else:
+        table = read_current_csv(command_, d["i_max"])
+        with err_console.status("simulating ..."):
+            res = Simulator(prob).run(table)
+        extra.update(command=str(command_))
+        label = Path(command_).name
+    wall = time.perf_counter() - wall
+
+    fig = dict(res.figures)
+    v_cap = max_piston_speed(d, sc.p_0)
+    ta_ceil = ceiling_time_area(fig["window_s"], d["y_max"], d["d_v"], v_cap, d["A_port"])
+    fig.update(ta_ceiling_m2s=ta_ceil, ta_ceiling_ratio=fig["ta_m2s"] / ta_ceil,
+               max_piston_speed_mps=v_cap)
+    extra.update(wall_s=wall, sim_wall_s=res.wall_s)
+
+    title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
+             f"TA/TA_cam = {fig['ta_ratio']:.3f}")
+    files = {
+        "trajectory.csv": export.trajectory_csv(res, sc.rpm),
+        "current.csv": export.current_csv(table, sc.rpm),
+        "summary.json": export.summary_json(prob, fig, res.events, **extra),
+        "lift.png": lambda p: plot_run(p, prob, [(label, res)], title),
+    }
+    with err_console.status("writing results ..."):
+        export.write_result_dir(out_dir, files)
+
+    ms = 1e3
+    cav = "CAVITATION" if fig["cavitation"] else "no cavitation"
+    rows = [
+        ("window T", _fmt(fig["window_s"], ms), f"ms ({sc.window_deg:g} deg at {sc.rpm:g} rpm)"),
+        ("lift-off", _fmt(fig["liftoff_s"], ms), "ms after window start"),
+        ("seating", _fmt(fig["seating_s"], ms), "ms after window start"),
+        ("seat impact velocity", _fmt(fig["seat_velocity_mps"]),
+         f"m/s (limit {sc.v_seat_max:g})"),
+        ("buffer impact velocity", _fmt(fig["buffer_velocity_mps"]),
+         f"m/s (limit {sc.v_buffer_max:g}, {fig['buffer_hits']} hit(s))"),
+        ("time-area TA", _fmt(fig["ta_m2s"], 1e6), "mm^2 s"),
+        ("TA / TA_cam", _fmt(fig["ta_ratio"]), "harmonic cam, same window and lift"),
+        ("TA / TA_ceiling", _fmt(fig["ta_ceiling_ratio"]),
+         f"flow-limited ceiling, piston speed {v_cap:.2f} m/s"),
+        ("lowest chamber pressure", _fmt(fig["min_pressure_Pa"], 1e-6),
+         f"MPa abs, {cav} (p_min {d['p_min'] / 1e6:g} MPa)"),
+        ("highest chamber pressure", _fmt(fig["max_pressure_Pa"], 1e-6), "MPa abs"),
+        ("peak current", _fmt(fig["peak_current_A"], ms, 2), f"mA (i_max {d['i_max'] * ms:g})"),
+        ("max spool position", _fmt(fig["max_spool_m"], ms, 4),
+         f"mm ({fig['max_spool_m'] / d['x_max']:.2f} x_max)"),
+        ("wall time", _fmt(wall, 1, 1), "s"),
+    ]
+    if command_ == "step":
+        rows.insert(3, ("step switching on / off", f"{base.t_on * ms:.3f} / {base.t_off * ms:.3f}",
+                        "ms (+i_max from / -i_max from)"))
+    out_console.print(_table(title, rows))
+    out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
+                      markup=False)
+
+
+@command()
+def calibrate(
+    problem: ProblemArg,
+    rated_flow: Annotated[Optional[str], typer.Option(
+        "--rated-flow", help="datasheet rated flow at rated current and 70 bar valve drop, with "
+        "unit, e.g. \"10 l/min\" (compared with the model)", show_default=False)] = None,
+    json_file: Annotated[Optional[Path], typer.Option(
+        "--json", help="also write the figures (SI units) to this JSON file",
+        show_default=False)] = None,
+) -> None:
+    """Servovalve calibration figures: rated flow, spool step response, armature frequency.
+
+    The bench of the datasheet: 70 bar valve drop (35 bar per metering edge), no load.
+    """
+    from . import calibration, export
+
+    prob = load_problem(problem)
+    q_sheet = None if rated_flow is None else parse_quantity(rated_flow, "m^3/s", "--rated-flow")
+    rep = calibration.report(prob)
+    r, s = rep["rated"], rep["step"]
+    lpm = 6e4
+    if q_sheet is not None:
+        rep["datasheet_rated_flow_m3s"] = q_sheet
+        rep["rated_flow_error"] = r["Q_m3s"] / q_sheet - 1
+        sheet = f"l/min (datasheet {q_sheet * lpm:g}, {100 * rep['rated_flow_error']:+.2f} %)"
+    else:
+        sheet = "l/min (datasheet: give --rated-flow)"
+    rows = [
+        ("rated current", _fmt(r["i_A"], 1e3, 2), "mA"),
+        ("rated flow", _fmt(r["Q_m3s"], lpm, 3), sheet),
+        ("spool at rated current x / x_max", _fmt(r["x_over_x_max"], 1, 4),
+         f"(x = {r['x_m'] * 1e3:.4f} mm)"),
+        ("pilot differential at rated current", _fmt(r["dp_s_Pa"], 1e-6), "MPa"),
+        ("step response t10", _fmt(s["t10_s"], 1e3), "ms"),
+        ("step response t63", _fmt(s["t63_s"], 1e3), "ms"),
+        ("step response t90", _fmt(s["t90_s"], 1e3), "ms"),
+        ("overshoot", _fmt(s["overshoot"], 100, 2), "% of the final stroke"),
+        ("peak pilot differential", _fmt(s["peak_dp_s_Pa"], 1e-6), "MPa"),
+        ("armature natural frequency", _fmt(s["armature_hz"], 1, 0), "Hz"),
+        ("spool reverses during the step", "yes" if s["spool_reverses"] else "no", ""),
+    ]
+    out_console.print(_table(f"{prob.name}: servovalve on the rated-flow bench "
+                             "(70 bar valve drop, no load)", rows))
+    if json_file is not None:
+        import json
+
+        data = export.json_safe(dict(problem=prob.name, problem_file=prob.path, **rep))
+        export.write_file_atomic(json_file, json.dumps(data, indent=2, allow_nan=False) + "\n")
+        out_console.print(f"written: {json_file}", markup=False)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

@@ -12,8 +12,12 @@ between them (found by root finding on the integrator's dense output, not by sam
 * sliding            -> stuck   when the velocity passes zero and |force| <= stiction, else the
                                 friction direction flips (same for the spool with F_ts).
 
-Integrator: scipy ``Radau`` (implicit, order 5) with the analytic Jacobian from CasADi; measured
-against BDF in docs/model.md.
+Within a mode the right-hand side is smooth (the friction direction is a mode input, never
+``sign(v)``), so a stiff integrator can take large steps; the pressure modes are stiff (a seated
+valve gives eigenvalues near -2e6 1/s). Integrator: scipy ``LSODA`` (Adams/BDF with automatic
+stiffness switching) with the analytic Jacobian from CasADi; ``Radau`` and ``BDF`` are options
+(``Simulator(prob, method=...)``), compared in docs/simulator.md. The CasADi functions are
+evaluated through FunctionBuffers on numpy arrays, without DM conversion.
 """
 
 from __future__ import annotations
@@ -37,24 +41,88 @@ from .timing import cam_time_area, curtain_area, window_time
 STUCK = 0
 
 
+# packed input of the numeric functions: z = [s (NX + 1), i, p_cyl, par, w]
+_NP = len(PARAM_NAMES)
+_NW = 4  # s_spool, s_valve, spool free (0/1), valve free (0/1)
+_NS = NX + 1  # drive states and the time-area
+_I, _PC = _NS, _NS + 1
+_PAR = slice(_NS + 2, _NS + 2 + _NP)
+_W = slice(_NS + 2 + _NP, _NS + 2 + _NP + _NW)
+_NZ = _NS + 2 + _NP + _NW
+_IF, _ISP = model.AUX_NAMES.index("F_net"), model.AUX_NAMES.index("F_spool")
+_CHUNK = 256  # output-grid points per evaluation of the mapped aux function
+
+
 @lru_cache(maxsize=None)
 def _functions(flow_force: str):
-    """rhs, Jacobian and aux of the exact model with mode masks; state = drive states + TA."""
+    """rhs, dense Jacobian, event forces and aux of the exact model with mode masks.
+
+    State = drive states + TA. Every function takes the one packed vector ``z`` (layout above), so
+    that it can be evaluated through a CasADi FunctionBuffer on a numpy array (no DM conversion).
+    """
     mf = model.build("exact", flow_force)
-    s = ca.SX.sym("s", NX + 1)
-    i = ca.SX.sym("i")
-    pc = ca.SX.sym("p_cyl")
-    par = ca.SX.sym("par", len(PARAM_NAMES))
-    w = ca.SX.sym("w", 4)  # s_spool, s_valve, spool free (0/1), valve free (0/1)
+    z = ca.SX.sym("z", _NZ)
+    s, i, pc, par, w = z[:_NS], z[_I], z[_PC], z[_PAR], z[_W]
     rhs, aux = mf.f(s[:NX], i, pc, par, w[:2])
     mask = ca.vertcat(1, 1, w[2], w[2], 1, 1, w[3], w[3])
     P = {n: par[k] for k, n in enumerate(PARAM_NAMES)}
     ta_rate = curtain_area(s[IX["y"]], P["d_v"], P["A_port"])
     full = ca.vertcat(rhs * mask, ta_rate)
-    F = ca.Function("F", [s, i, pc, par, w], [full])
-    J = ca.Function("J", [s, i, pc, par, w], [ca.jacobian(full, s)])
-    A = ca.Function("A", [s, i, pc, par, w], [aux])
-    return F, J, A
+    F = ca.Function("F", [z], [full])
+    J = ca.Function("J", [z], [ca.densify(ca.jacobian(full, s))])
+    E = ca.Function("E", [z], [ca.vertcat(aux[_IF], aux[_ISP])])  # forces the events test
+    A = ca.Function("A", [z], [aux]).map(_CHUNK)  # aux on the output grid, _CHUNK points a call
+    return F, J, E, A
+
+
+class _Numeric:
+    """The functions of :func:`_functions` bound to one input array ``z`` and output arrays.
+
+    ``set_mode(w)`` fills the mode inputs; ``rhs(t, s)``, ``jac(t, s)`` and ``forces(t, s)`` fill
+    state, current and gas pressure and evaluate (about a microsecond each inside CasADi, against
+    ~50 us for a call with DM conversion). One instance per run: not shared between threads.
+    """
+
+    def __init__(self, funcs, par, table, gas_deg, gas_p, crank_rate):
+        self.z = np.zeros(_NZ)
+        self.z[_PAR] = par
+        self._bufs = []
+        outs = []
+        for f in funcs[:3]:
+            buf, trig = f.buffer()
+            res = np.zeros(f.nnz_out(0))
+            buf.set_arg(0, memoryview(self.z))
+            buf.set_res(0, memoryview(res))
+            self._bufs.append((buf, trig))
+            outs.append((trig, res))
+        (self._tf, self._rf), (self._tj, self._rj), (self._te, self._re) = outs
+        self._tt, self._ti = table.t, table.i
+        self._gd, self._gp, self._cr = gas_deg, gas_p, crank_rate
+
+    def set_mode(self, w):
+        self.z[_W] = w
+
+    def set(self, t, s):
+        z = self.z
+        z[:_NS] = s
+        z[_I] = np.interp(t, self._tt, self._ti)
+        z[_PC] = np.interp(self._cr * t, self._gd, self._gp)
+
+    def rhs(self, t, s):
+        self.set(t, s)
+        self._tf()
+        return self._rf.copy()
+
+    def jac(self, t, s):
+        self.set(t, s)
+        self._tj()
+        return self._rj.reshape(_NS, _NS, order="F").copy()  # CasADi stores column-major
+
+    def forces(self, t, s):
+        """(F_net, F_spool) [N] at (t, s): the opening force and the spool force sans friction."""
+        self.set(t, s)
+        self._te()
+        return self._re
 
 
 @dataclass
@@ -94,18 +162,44 @@ class Simulator:
     prob: Problem
     rtol: float = 1e-7
     atol_scale: float = 1e-6
-    max_step: float = 2e-5
-    method: str = "Radau"
+    max_step: float = 1e-4
+    min_feature: float = 5e-6
+    method: str = "LSODA"
     _par: np.ndarray = field(init=False)
+    _hold: dict = field(init=False, default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         self._par = model.param_vector(self.prob)
-        self._F, self._J, self._A = _functions(self.prob.flow_force)
+        self._funcs = _functions(self.prob.flow_force)
         d = self.prob.drive
         p0 = self.prob.scenario.p_0
         self._atol = self.atol_scale * np.array(
             [1e-3, 10.0, d["x_max"], 1.0, p0, p0, d["y_max"], 1.0, np.pi * d["d_v"] * d["y_max"] * 1e-2])
         self._rpm = self.prob.scenario.rpm
+        gas = self.prob.scenario.gas
+        self._gas = (np.asarray(gas.crank_deg, dtype=float), np.asarray(gas.p_cyl, dtype=float))
+
+    def _hold_state(self, i: float) -> np.ndarray:
+        """model.hold_state at current i [A], remembered (a Newton solve each time otherwise)."""
+        if i not in self._hold:
+            self._hold[i] = model.hold_state(self.prob, i)
+        return self._hold[i].copy()
+
+    def step_bound(self, table: CurrentTable, t0: float, t1: float) -> float:
+        """Largest integrator step [s] for a run over [t0, t1].
+
+        ``max_step`` bounds it for the events: they are found from sign changes between steps, so
+        two zero crossings inside one step would be missed; velocity zeros of the fastest drive
+        oscillation (~1.25 kHz hydraulic mode in flight, period 0.8 ms) lie half a period apart,
+        at least four default steps. The shortest knot interval of the current table and the gas
+        trace inside [t0, t1] bounds it for the inputs: then no step holds two knots, so no
+        piece of the piecewise-linear input can fall between the integrator's samples; intervals
+        below ``min_feature`` (far faster than the ~0.5-1.3 kHz drive modes) do not count.
+        """
+        knots = np.concatenate([table.t, self._gas[0] / (6.0 * self._rpm)])
+        gaps = np.diff(np.unique(knots[(knots > t0) & (knots < t1)]))
+        gaps = gaps[gaps >= self.min_feature]
+        return float(min(self.max_step, gaps.min())) if gaps.size else float(self.max_step)
 
     def p_cyl(self, t):
         """Gas pressure [Pa gauge] at time t [s] (the scenario's trace over crank angle)."""
@@ -123,27 +217,22 @@ class Simulator:
         d = self.prob.drive
         t0 = table.t_start if t0 is None else t0
         t1 = table.t_end if t1 is None else t1
-        s = np.zeros(NX + 1)
-        s[:NX] = model.hold_state(self.prob, float(table(t0))) if s0 is None else s0
+        s = np.zeros(_NS)
+        s[:NX] = self._hold_state(float(table(t0))) if s0 is None else s0
         mode = _Mode()
-        par = self._par
-        F, J, A = self._F, self._J, self._A
+        num = _Numeric(self._funcs, self._par, table, *self._gas, 6.0 * self._rpm)
         events: list[dict] = []
-        ts, ys = [], []
+        segs = []  # (t, y, dense output) per integration segment
         t = t0
         y_max = d["y_max"]
-
-        def aux_at(tt, ss, w):
-            return np.array(A(ss, float(table(tt)), float(self.p_cyl(tt)), par, w)).ravel()
+        h_max = self.step_bound(table, t0, t1)
 
         while t < t1 - 1e-12:
-            w = mode.w()
-            fun = lambda tt, ss: np.array(F(ss, float(table(tt)), float(self.p_cyl(tt)), par, w)).ravel()
-            jac = lambda tt, ss: np.array(J(ss, float(table(tt)), float(self.p_cyl(tt)), par, w))
-            evs, kinds = self._events(mode, aux_at, w)
+            num.set_mode(mode.w())
+            evs, kinds = self._events(mode, num)
             try:
-                sol = solve_ivp(fun, (t, t1), s, method=self.method, jac=jac, events=evs,
-                                rtol=self.rtol, atol=self._atol, max_step=self.max_step,
+                sol = solve_ivp(num.rhs, (t, t1), s, method=self.method, jac=num.jac, events=evs,
+                                rtol=self.rtol, atol=self._atol, max_step=h_max,
                                 dense_output=True)
             except (ValueError, ArithmeticError) as exc:
                 raise SolverError(f"exact simulation failed at t = {t*1e3:.3f} ms ({exc})",
@@ -152,8 +241,7 @@ class Simulator:
                 raise SolverError(f"exact simulation failed at t = {sol.t[-1]*1e3:.3f} ms "
                                   f"({sol.message})", self.prob.path,
                                   "check the current table and the parameters")
-            ts.append(sol.t)
-            ys.append(sol.y.T)
+            segs.append((sol.t, sol.y.T, sol.sol))
             t = float(sol.t[-1])
             s = sol.y[:, -1].copy()
             if sol.status == 0:
@@ -161,28 +249,23 @@ class Simulator:
             # which event ended the segment
             hit = [k for k, te in enumerate(sol.t_events) if len(te)]
             kind = kinds[hit[0]]
-            stop = self._switch(mode, kind, t, s, aux_at, events, y_max)
+            stop = self._switch(mode, kind, t, s, num, events, y_max)
             if stop and stop_after_liftoff:
                 break
-        t_all = np.concatenate(ts)
-        s_all = np.concatenate(ys)
-        t_all, idx = np.unique(t_all, return_index=True)
-        s_all = s_all[idx]
-        # uniform output grid plus the integrator's own points
-        grid = np.union1d(np.linspace(t_all[0], t_all[-1], n_out), t_all)
-        states = np.column_stack([np.interp(grid, t_all, s_all[:, k]) for k in range(NX + 1)])
+        grid, states = _output_grid(segs, n_out)
         cur = table(grid)
         pc = self.p_cyl(grid)
-        aux = np.array([np.array(A(states[k], cur[k], pc[k], par, [0, 0, 1, 1])).ravel()
-                        for k in range(len(grid))])
+        aux = _aux_on_grid(self._funcs[3], states, cur, pc, self._par)
         figs = self._figures(grid, states, cur, events, float(s[NX]))
         return SimResult(grid, states[:, :NX], cur, aux, pc, events, figs,
                          time.perf_counter() - wall)
 
     # -- hybrid logic ---------------------------------------------------------------------------
-    def _events(self, mode: _Mode, aux_at, w):
+    def _events(self, mode: _Mode, num: _Numeric):
         d = self.prob.drive
-        iF, iS = model.AUX_NAMES.index("F_net"), model.AUX_NAMES.index("F_spool")
+        F_ts, F_t, y_max = d["F_ts"], d["F_t"], d["y_max"]
+        ixd, iv, iy = IX["x_dot"], IX["v"], IX["y"]
+        forces = num.forces
         evs, kinds = [], []
 
         def ev(fn, direction, kind):
@@ -192,30 +275,29 @@ class Simulator:
             kinds.append(kind)
 
         if mode.spool == STUCK:
-            ev(lambda tt, ss: abs(aux_at(tt, ss, w)[iS]) - d["F_ts"], 1, "spool_slip")
+            ev(lambda tt, ss: abs(forces(tt, ss)[1]) - F_ts, 1, "spool_slip")
         else:
-            ev(lambda tt, ss: ss[IX["x_dot"]], -mode.spool, "spool_zero")
+            ev(lambda tt, ss: ss[ixd], -mode.spool, "spool_zero")
         if mode.valve == "seat":
-            ev(lambda tt, ss: aux_at(tt, ss, w)[iF] - d["F_t"], 1, "liftoff")
+            ev(lambda tt, ss: forces(tt, ss)[0] - F_t, 1, "liftoff")
         elif mode.valve == "buffer":
-            ev(lambda tt, ss: aux_at(tt, ss, w)[iF] + d["F_t"], -1, "leave_buffer")
+            ev(lambda tt, ss: forces(tt, ss)[0] + F_t, -1, "leave_buffer")
         elif mode.valve == "stuck":
-            ev(lambda tt, ss: abs(aux_at(tt, ss, w)[iF]) - d["F_t"], 1, "valve_slip")
+            ev(lambda tt, ss: abs(forces(tt, ss)[0]) - F_t, 1, "valve_slip")
         else:
             sgn = 1 if mode.valve == "up" else -1
-            ev(lambda tt, ss: ss[IX["v"]], -sgn, "valve_zero")
+            ev(lambda tt, ss: ss[iv], -sgn, "valve_zero")
             if sgn < 0:
-                ev(lambda tt, ss: ss[IX["y"]], -1, "seat_impact")
+                ev(lambda tt, ss: ss[iy], -1, "seat_impact")
             else:
-                ev(lambda tt, ss: ss[IX["y"]] - d["y_max"], 1, "buffer_impact")
+                ev(lambda tt, ss: ss[iy] - y_max, 1, "buffer_impact")
         return evs, kinds
 
-    def _switch(self, mode: _Mode, kind: str, t: float, s: np.ndarray, aux_at, events, y_max):
+    def _switch(self, mode: _Mode, kind: str, t: float, s: np.ndarray, num: _Numeric, events,
+                y_max):
         """Apply an event to mode and state; True if it was the lift-off."""
         d = self.prob.drive
-        a = aux_at(t, s, [0, 0, 1, 1])
-        F_net = a[model.AUX_NAMES.index("F_net")]
-        F_sp = a[model.AUX_NAMES.index("F_spool")]
+        F_net, F_sp = (float(f) for f in num.forces(t, s))
         if kind == "spool_slip":
             mode.spool = 1 if F_sp > 0 else -1
         elif kind == "spool_zero":
@@ -279,6 +361,52 @@ class Simulator:
             peak_current_A=float(np.max(np.abs(cur))),
             max_spool_m=float(np.max(np.abs(states[:, IX["x"]]))),
         )
+
+
+def _output_grid(segs, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform grid of n_out points plus the integrator's own points, and the states on it.
+
+    States at the integrator's points are its values; between them the segment's dense output
+    (the integrator's own interpolant) fills in. At an event time the pre-event state is kept.
+    """
+    t_all = np.concatenate([g[0] for g in segs])
+    s_all = np.concatenate([g[1] for g in segs])
+    t_all, idx = np.unique(t_all, return_index=True)
+    s_all = s_all[idx]
+    grid = np.union1d(np.linspace(t_all[0], t_all[-1], n_out), t_all)
+    states = np.empty((len(grid), _NS))
+    todo = np.ones(len(grid), dtype=bool)
+    for ts, _, dense in segs:
+        if dense is None or len(ts) < 2:
+            continue
+        k = np.flatnonzero(todo & (grid >= ts[0]) & (grid <= ts[-1]))
+        if k.size:
+            states[k] = dense(grid[k]).T
+            todo[k] = False
+    states[np.searchsorted(grid, t_all)] = s_all
+    return grid, states
+
+
+def _aux_on_grid(A_map, states, cur, pc, par) -> np.ndarray:
+    """AUX_NAMES at every output point: the mapped aux function, _CHUNK points per buffer call."""
+    n = len(states)
+    z = np.zeros((_CHUNK, _NZ))  # row k = input of point k (CasADi's column-major NZ x _CHUNK)
+    z[:, _PAR] = par
+    z[:, _W] = [0.0, 0.0, 1.0, 1.0]
+    res = np.zeros((_CHUNK, len(model.AUX_NAMES)))
+    buf, trig = A_map.buffer()
+    buf.set_arg(0, memoryview(z))
+    buf.set_res(0, memoryview(res))
+    out = np.empty((n, len(model.AUX_NAMES)))
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(k0 + _CHUNK, n)
+        m = k1 - k0
+        z[:m, :_NS] = states[k0:k1]
+        z[:m, _I] = cur[k0:k1]
+        z[:m, _PC] = pc[k0:k1]
+        trig()
+        out[k0:k1] = res[:m]
+    return out
 
 
 def window_offsets(fig: dict) -> tuple[float, float]:

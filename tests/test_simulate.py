@@ -1,0 +1,228 @@
+"""Checks of the exact hybrid simulator: its numeric plumbing, the physics it integrates (chamber
+mass balance, free flight against the analytic impact), and the paper's step-command figures."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from camless import model, simulate
+from camless.baseline import step_baseline
+from camless.current import CurrentTable
+from camless.model import AUX_NAMES, IX, NX
+from camless.parameters import GasTrace
+from camless.simulate import Simulator
+from camless.timing import window_time
+
+
+@pytest.fixture(scope="module")
+def step(problem):
+    """The tuned step command at the file's operating point (3000 rpm, 6 MPa); several runs."""
+    return step_baseline(problem, Simulator(problem))
+
+
+def _trap(y, t):
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+# -- numeric plumbing ----------------------------------------------------------------------------
+def test_buffered_functions_match_casadi_calls(problem, step):
+    """The FunctionBuffer path (rhs, column-major Jacobian, event forces) equals ordinary CasADi
+    calls of the model, and the Jacobian equals central differences of the rhs."""
+    sim = Simulator(problem)
+    funcs = simulate._functions(problem.flow_force)
+    num = simulate._Numeric(funcs, sim._par, step.table, *sim._gas, 6.0 * problem.scenario.rpm)
+    r = step.sim
+    k = int(np.argmin(np.abs(r.t - 2e-3)))  # in flight, spool moving
+    t, s = float(r.t[k]), np.append(r.states[k], 1e-6)
+    w = [1.0, 1.0, 1.0, 1.0]
+    num.set_mode(w)
+    i, pc = float(step.table(t)), float(sim.p_cyl(t))
+    rhs, aux = model.build("exact", problem.flow_force).f(s[:NX], i, pc, sim._par, w[:2])
+    rhs, aux = np.array(rhs).ravel(), np.array(aux).ravel()
+    f = num.rhs(t, s)
+    np.testing.assert_allclose(f[:NX], rhs, rtol=1e-14, atol=0)
+    assert f[NX] == pytest.approx(math.pi * problem.drive["d_v"] * s[IX["y"]], rel=1e-14)
+    F_net, F_sp = num.forces(t, s)
+    assert F_net == pytest.approx(aux[AUX_NAMES.index("F_net")], rel=1e-14)
+    assert F_sp == pytest.approx(aux[AUX_NAMES.index("F_spool")], rel=1e-14)
+    J = num.jac(t, s)
+    z = np.concatenate([s, [i, pc], sim._par, w])
+    np.testing.assert_allclose(J, np.array(funcs[1](z)), rtol=1e-14, atol=0)
+    assert not np.allclose(J, J.T)  # so a row/column mix-up would show
+    # central differences, column by column, each with its own step
+    scale = np.maximum(np.abs(s), sim._atol * 1e3)
+    for c in range(len(s)):
+        h = 1e-6 * scale[c]
+        sp, sm = s.copy(), s.copy()
+        sp[c] += h
+        sm[c] -= h
+        fd = (num.rhs(t, sp) - num.rhs(t, sm)) / (2 * h)
+        np.testing.assert_allclose(J[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(J).max(),
+                                   err_msg=f"column {c}")
+
+
+def test_aux_on_output_grid_matches_pointwise_model(problem, step):
+    """The mapped, chunked aux evaluation equals the model at every output point (n > chunk)."""
+    r = Simulator(problem).run(step.table, n_out=3 * simulate._CHUNK + 7)
+    assert len(r.t) > simulate._CHUNK
+    f = model.build("exact", problem.flow_force).f
+    par = model.param_vector(problem)
+    for k in np.linspace(0, len(r.t) - 1, 40).astype(int):
+        _, aux = f(r.states[k], r.current[k], r.p_cyl[k], par, [0.0, 0.0])
+        np.testing.assert_allclose(r.aux[k], np.array(aux).ravel(), rtol=1e-13, atol=1e-20)
+
+
+def test_output_grid_respects_the_plastic_impacts(problem, step):
+    """Between the buffer impact and leaving the buffer the output shows the valve at rest at
+    y_max, and after seating at rest at 0 (no interpolation across the velocity resets)."""
+    r = step.sim
+    ev = {e["kind"]: e["t"] for e in r.events}
+    on_buffer = (r.t > ev["buffer_impact"]) & (r.t < ev["leave_buffer"])
+    seated = r.t > ev["seat_impact"]
+    assert on_buffer.sum() > 100 and seated.sum() > 100
+    assert np.all(r.column("v")[on_buffer] == 0.0)
+    assert np.all(r.column("y")[on_buffer] == problem.drive["y_max"])
+    assert np.all(r.column("v")[seated] == 0.0)
+    assert np.all(r.column("y")[seated] == 0.0)
+    # in flight no jumps between neighbouring output points: |dv/dt| below the largest force
+    d = problem.drive
+    a_max = (d["A"] * problem.scenario.p_0 + d["F_t"] + d["C"] * 5.0) / d["m"]
+    fly = np.flatnonzero((r.t > ev["liftoff"]) & (r.t < ev["buffer_impact"]))
+    dvdt = np.diff(r.column("v")[fly]) / np.diff(r.t[fly])
+    assert fly.size > 100 and np.max(np.abs(dvdt)) < a_max
+
+
+# -- physics ---------------------------------------------------------------------------------------
+def test_zero_current_centred_spool_equal_pressures_stays_at_rest(problem):
+    """(a) Zero current, armature and spool centred, equal chamber pressures: nothing flows and
+    nothing moves over 5 ms; the valve stays seated."""
+    s0 = np.zeros(NX)
+    s0[IX["p_A"]] = s0[IX["p_B"]] = 2e6
+    table = CurrentTable(np.array([0.0, 5e-3]), np.array([0.0, 0.0]))
+    r = Simulator(problem).run(table, s0=s0, n_out=200)
+    assert r.events == []
+    assert r.figures["liftoff_s"] is None
+    np.testing.assert_array_equal(r.states, np.tile(s0, (len(r.t), 1)))
+    for name in ("Q_A", "Q_B", "Q_p"):
+        assert np.all(r.column(name) == 0.0), name
+
+
+@pytest.mark.parametrize("window", ["to_buffer", "whole_run"])
+def test_chamber_mass_balance(problem, step, window):
+    """(b) Continuity of each chamber (model.py, eq. 6) integrated over the step-command run:
+    int Q_A = A (y_end - y_0) + int Q_p + int V_A/E_c dp_A and
+    int Q_B = -A (y_end - y_0) - int Q_p + int V_B/E_c dp_B, to 1e-3 of the largest term.
+    Up to the buffer impact the piston displacement dominates; over the whole run (y back at 0)
+    leakage and compressibility are the terms that must balance."""
+    d = problem.drive
+    r = Simulator(problem).run(step.table, n_out=20000)
+    t, y = r.t, r.column("y")
+    if window == "to_buffer":
+        t_b = next(e["t"] for e in r.events if e["kind"] == "buffer_impact")
+        k = int(np.searchsorted(t, t_b)) + 1
+    else:
+        k = len(t)
+    t, y = t[:k], y[:k]
+    pA, pB = r.column("p_A")[:k], r.column("p_B")[:k]
+    V_A = d["V_A0"] + d["A"] * y
+    V_B = d["V_B0"] + d["A"] * (d["y_max"] - y)
+    disp = d["A"] * (y[-1] - y[0])
+    leak = _trap(r.column("Q_p")[:k], t)
+    comp_A = float(np.sum(0.5 * (V_A[1:] + V_A[:-1]) / d["E_c"] * np.diff(pA)))
+    comp_B = float(np.sum(0.5 * (V_B[1:] + V_B[:-1]) / d["E_c"] * np.diff(pB)))
+    in_A = _trap(r.column("Q_A")[:k], t)
+    in_B = _trap(r.column("Q_B")[:k], t)
+    for inflow, rhs_terms in ((in_A, (disp, leak, comp_A)), (in_B, (-disp, -leak, comp_B))):
+        largest = max(abs(inflow), *map(abs, rhs_terms))
+        assert abs(inflow - sum(rhs_terms)) <= 1e-3 * largest, (inflow, rhs_terms)
+    if window == "to_buffer":
+        # the displacement term dominates
+        assert abs(disp) > 0.9 * max(abs(leak), abs(comp_A), abs(in_A))
+    else:
+        assert abs(disp) < 1e-15 and abs(leak) > 0 and abs(comp_A) > 0
+
+
+def _free_flight_problem(problem, p_A, p_B, p_hold):
+    """No friction (F_t = C = 0), huge chambers (pressures fixed), spool centred at zero current.
+
+    The valve-head area A_z stays only to hold the valve shut until t = 0: the gas pressure drops
+    from p_hold to 0 within 1e-4 crank degrees (6 ns at 3000 rpm), so the opening force
+    A (p_A - p_B) - A_z p_cyl rises through zero there (the simulator lifts off on that crossing)
+    and is the constant F = A (p_A - p_B) afterwards.
+    """
+    drive = dict(problem.drive, F_t=0.0, C=0.0, V_A0=100.0, V_B0=100.0)
+    gas = GasTrace((0.0, 1e-4), (p_hold, 0.0))
+    return replace(problem, drive=drive, scenario=replace(problem.scenario, gas=gas))
+
+
+@pytest.mark.parametrize("dp", [0.5e6, 2e6])
+def test_free_flight_hits_the_buffer_with_the_analytic_velocity(problem, dp):
+    """(c) Constant force F = A dp on the mass m from rest: the buffer impact comes at
+    t = sqrt(2 m y_max / F) after lift-off with v = sqrt(2 F y_max / m)."""
+    p_B = 1e6
+    p_A = p_B + dp
+    F = problem.drive["A"] * dp
+    pr = _free_flight_problem(problem, p_A, p_B, p_hold=2 * F / problem.drive["A_z"])
+    d = pr.drive
+    s0 = np.zeros(NX)
+    s0[IX["p_A"]], s0[IX["p_B"]] = p_A, p_B
+    table = CurrentTable(np.array([-1e-3, 20e-3]), np.array([0.0, 0.0]))
+    r = Simulator(pr).run(table, s0=s0, n_out=500)
+    kinds = [e["kind"] for e in r.events]
+    assert kinds[:2] == ["liftoff", "buffer_impact"], kinds
+    lo, buf = r.events[0], r.events[1]
+    assert abs(lo["t"]) < 1e-8
+    v_exact = math.sqrt(2 * F * d["y_max"] / d["m"])
+    t_exact = math.sqrt(2 * d["m"] * d["y_max"] / F)
+    assert buf["v"] == pytest.approx(v_exact, rel=1e-3)
+    assert buf["t"] - lo["t"] == pytest.approx(t_exact, rel=1e-3)
+    # the premise: the chambers did not change and the spool never moved
+    assert np.ptp(r.column("p_A")) < 1e-4 * dp and np.ptp(r.column("p_B")) < 1e-4 * dp
+    assert np.all(r.column("x") == 0.0)
+    # and the buffer holds the valve afterwards (the force keeps pushing it open)
+    assert r.figures["buffer_hits"] == 1 and r.states[-1, IX["y"]] == d["y_max"]
+
+
+def test_step_command_reproduces_the_paper(problem, step):
+    """(d) Step command at 3000 rpm and 6 MPa: lift-off at the window start and seating at its
+    end (within 1 us), about +25 % time-area over the cam, hard landings, no cavitation."""
+    sc = problem.scenario
+    assert (sc.rpm, sc.p_0) == (3000.0, 6e6)
+    f = step.sim.figures
+    T = window_time(sc.window_deg, sc.rpm)
+    assert abs(f["liftoff_s"]) < 1e-6
+    assert abs(f["seating_s"] - T) < 1e-6
+    assert 1.15 < f["ta_ratio"] < 1.35
+    assert f["buffer_velocity_mps"] > 1.0
+    assert f["seat_velocity_mps"] > 1.0
+    assert not f["cavitation"]
+    assert f["min_pressure_Pa"] > problem.drive["p_min"]
+    assert [e["kind"] for e in step.sim.events] == ["liftoff", "buffer_impact", "leave_buffer",
+                                                    "seat_impact"]
+
+
+def test_integrators_agree_on_the_step_command(problem, step):
+    """LSODA (default), Radau and BDF give the same figures to 1e-5 (times: of the window)."""
+    T = step.sim.figures["window_s"]
+    ref = step.sim.figures
+    for method in ("Radau", "BDF"):
+        f = Simulator(problem, method=method).run(step.table, n_out=100).figures
+        for key in ("ta_m2s", "buffer_velocity_mps", "seat_velocity_mps"):
+            assert f[key] == pytest.approx(ref[key], rel=1e-5), (method, key)
+        for key in ("liftoff_s", "seating_s"):
+            assert abs(f[key] - ref[key]) < 1e-5 * T, (method, key)
+
+
+def test_step_bound(problem, step):
+    """The step bound: max_step, or the shortest table / gas-trace interval if shorter (intervals
+    under min_feature do not count)."""
+    sim = Simulator(problem)
+    t0, t1 = step.table.t_start, step.table.t_end
+    assert sim.step_bound(step.table, t0, t1) == sim.max_step  # step command: ramps of 165, 300 us
+    tab = CurrentTable(np.array([t0, 0.0, 30e-6, 31e-6, t1]), np.array([0.0, 0.0, 0.01, 0.0, 0.0]))
+    assert sim.step_bound(tab, t0, t1) == pytest.approx(30e-6)
+    assert Simulator(problem, min_feature=0.0).step_bound(tab, t0, t1) == pytest.approx(1e-6)

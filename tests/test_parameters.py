@@ -37,7 +37,7 @@ def test_shipped_problem_is_read_in_si(problem):
     assert sc.rpm == pytest.approx(3000.0)
     assert sc.window_deg == pytest.approx(248.0)  # degrees stay degrees
     assert sc.i_hold == pytest.approx(-0.003)
-    assert sc.t_pre == pytest.approx(4e-3)
+    assert sc.t_pre == pytest.approx(2e-3)
     assert sc.gas.p_cyl[0] == pytest.approx(0.02e6)  # gas trace unit "MPa"
     assert problem.ocp["intervals"] == 60  # default filled in, whole number
 

@@ -266,5 +266,180 @@ def calibrate(
         out_console.print(f"written: {json_file}", markup=False)
 
 
+SeatOpt = Annotated[Optional[str], typer.Option(
+    "--seat-velocity", help="largest seating velocity [m/s], e.g. 0.05 or \"0.05 m/s\" "
+    "(default: the problem file's v_seat_max)", show_default=False)]
+BufferOpt = Annotated[Optional[str], typer.Option(
+    "--buffer-velocity", help="largest buffer impact velocity [m/s] (default: the problem file's "
+    "v_buffer_max)", show_default=False)]
+IntervalsOpt = Annotated[Optional[int], typer.Option(
+    "--intervals", min=5, max=2000, help="collocation intervals over the window (default: the "
+    "problem file's [ocp] intervals)", show_default=False)]
+SampleOpt = Annotated[str, typer.Option(
+    "--sample", help="sample time of current.csv, the controller's grid [s / ms / us], e.g. "
+    "\"10 us\"; the exact validation runs on this sampled table")]
+
+
+def parse_velocity(text: str | None, where: str) -> float | None:
+    """Velocity [m/s] from "0.05" or "0.05 m/s" (None stays None)."""
+    if text is None:
+        return None
+    num = _number(text.strip())
+    value = parse_quantity(text if num is None else f"{num} m/s", "m/s", where)
+    if not value > 0:
+        raise InputError(f"must be positive, got {text!r}", where)
+    return value
+
+
+def limits_point(prob: Problem, rpm, supply_pressure, seat_velocity=None, buffer_velocity=None):
+    """The problem at the command line's operating point and landing limits."""
+    return prob.with_operating_point(
+        rpm=None if rpm is None else parse_rpm(rpm),
+        p_0=None if supply_pressure is None else parse_pressure(supply_pressure),
+        v_seat_max=parse_velocity(seat_velocity, "--seat-velocity"),
+        v_buffer_max=parse_velocity(buffer_velocity, "--buffer-velocity"))
+
+
+def parse_sample(text: str) -> float:
+    """Sample time [s] of the exported current table (1 us .. 1 ms)."""
+    num = _number(text.strip())
+    dt = parse_quantity(text if num is None else f"{num} s", "s", "--sample")
+    if not 1e-6 <= dt <= 1e-3:
+        raise InputError(f"sample time {dt:g} s is outside 1 us .. 1 ms", "--sample")
+    return dt
+
+
+def optimum_files(prob: Problem, opt, table, title: str) -> dict:
+    """The result files of a solved operating point (current, trajectories, summary, plot)."""
+    from . import export
+    from .plots import plot_run
+
+    sc = prob.scenario
+    res, val = opt.result, opt.validation
+    sim = val.sim
+    step = opt.step
+    fig = opt_figures(opt)
+    extra_lifts = [] if step is None else [("step command (exact)", step.sim.t,
+                                            step.sim.states[:, 6])]
+    runs = [("optimum, exact simulation", sim), ("optimum, NLP", res)]
+    return {
+        "current.csv": export.current_csv(table, sc.rpm),
+        "trajectory.csv": export.trajectory_csv(sim, sc.rpm),
+        "nlp_trajectory.csv": export.trajectory_csv(res, sc.rpm),
+        "summary.json": export.summary_json(
+            prob, fig, sim.events, valid=val.valid, validation=val.checks,
+            nlp=res.figures, simulation=sim.figures,
+            step_command=None if step is None else dict(step.sim.figures, t_on_s=step.t_on,
+                                                        t_off_s=step.t_off),
+            solver=dict(res.stats, solves=opt.solves), smoothing=res.smoothing,
+            sample_s=float(table.t[1] - table.t[0])),
+        "lift.png": lambda p: plot_run(p, prob, runs, title, extra_lifts=extra_lifts),
+    }
+
+
+def opt_figures(opt) -> dict:
+    """Headline figures of an optimum: the exact simulation's, with the NLP's beside them."""
+    res, sim = opt.result, opt.validation.sim
+    f = dict(sim.figures)
+    n = res.figures
+    f.update(ta_ceiling_m2s=n["ta_ceiling_m2s"], ta_ceiling_ratio=f["ta_m2s"] / n["ta_ceiling_m2s"],
+             v_ceiling_mps=n["v_ceiling_mps"], valid=opt.valid,
+             ta_ratio_nlp=n["ta_ratio"], seat_velocity_nlp_mps=n["seat_velocity_mps"],
+             buffer_velocity_nlp_mps=n["buffer_velocity_mps"],
+             min_pressure_nlp_Pa=n["min_pressure_Pa"])
+    if opt.step is not None:
+        f["ta_ratio_step"] = opt.step.sim.figures["ta_ratio"]
+        f["soft_landing_cost"] = 1 - f["ta_m2s"] / opt.step.sim.figures["ta_m2s"]
+    return f
+
+
+def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
+    """The printed table of an optimum: NLP and exact simulation side by side."""
+    d, sc = prob.drive, prob.scenario
+    res, val = opt.result, opt.validation
+    n, s = res.figures, val.sim.figures
+    st = res.stats
+    ms = 1e3
+    both = lambda a, b, k=1.0, dg=3: f"{_fmt(a, k, dg)} / {_fmt(b, k, dg)}"  # noqa: E731
+    rows = [
+        ("window T", _fmt(s["window_s"], ms), f"ms ({sc.window_deg:g} deg at {sc.rpm:g} rpm)"),
+        ("TA / TA_cam  (NLP / exact)", both(n["ta_ratio"], s["ta_ratio"]), "harmonic cam, same "
+         "window and lift"),
+        ("TA / TA_ceiling", both(n["ta_ceiling_ratio"], s["ta_m2s"] / n["ta_ceiling_m2s"]),
+         f"flow-limited ceiling, piston speed {n['v_ceiling_mps']:.2f} m/s"),
+        ("seat impact velocity", both(n["seat_velocity_mps"], s["seat_velocity_mps"]),
+         f"m/s (limit {sc.v_seat_max:g})"),
+        ("buffer impact velocity", both(n["buffer_velocity_mps"], s["buffer_velocity_mps"]),
+         f"m/s (limit {sc.v_buffer_max:g})"),
+        ("lift-off / seating (exact)", f"{_fmt(s['liftoff_s'], ms)} / {_fmt(s['seating_s'], ms)}",
+         "ms after window start"),
+        ("peak lift", both(n["max_lift_m"], s["max_lift_m"], ms), f"mm (y_max {d['y_max']*ms:g})"),
+        ("peak current", both(n["peak_current_A"], s["peak_current_A"], ms, 2), "mA"),
+        ("lowest pressure", both(n["min_pressure_Pa"], s["min_pressure_Pa"], 1e-6),
+         f"MPa abs (p_min {d['p_min']/1e6:g})"),
+    ]
+    if opt.step is not None:
+        f = opt.step.sim.figures
+        rows.append(("step command TA / TA_cam", _fmt(f["ta_ratio"]),
+                     f"hard hits: seat {_fmt(f['seat_velocity_mps'], 1, 2)}, buffer "
+                     f"{_fmt(f['buffer_velocity_mps'], 1, 2)} m/s"))
+        rows.append(("soft landing costs", _fmt(100 * (1 - s["ta_m2s"] / f["ta_m2s"]), 1, 1),
+                     "% of the step command's TA"))
+    rows += [
+        ("solve time", _fmt(sum(x["wall_s"] for x in opt.solves), 1, 2),
+         f"s, {sum(x['iterations'] for x in opt.solves)} Ipopt iterations, "
+         f"{len(opt.solves)} solves, {st['n_variables']} variables"),
+        ("validation", "VALID" if val.valid else "FAILED",
+         "all checks passed" if val.valid else "; ".join(c["name"] for c in val.failed())),
+    ]
+    return rows
+
+
+@command()
+def optimise(
+    problem: ProblemArg,
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    seat_velocity: SeatOpt = None,
+    buffer_velocity: BufferOpt = None,
+    intervals: IntervalsOpt = None,
+    sample: SampleOpt = "10 us",
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
+        "atomically, and only by a validated optimum", show_default=False)] = None,
+) -> None:
+    """Optimise the coil current (max time-area, soft landing) and validate it by exact simulation.
+
+    Writes current.csv (t_s, crank_deg, current_A on the --sample grid), trajectory.csv (exact
+    simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
+    optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
+    """
+    from . import export
+    from .errors import ValidationFailed
+    from .optimise import optimise as run_optimise
+
+    prob = limits_point(load_problem(problem), rpm, supply_pressure, seat_velocity, buffer_velocity)
+    dt = parse_sample(sample)
+    sc = prob.scenario
+    out_dir = default_out_dir(prob) if out is None else out
+    with err_console.status("optimising ...") as status:
+        opt = run_optimise(prob, intervals=intervals, sample=dt,
+                           progress=lambda text: status.update(text + " ..."))
+    val = opt.validation
+    title = (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
+             f"TA/TA_cam = {val.sim.figures['ta_ratio']:.3f} ({'valid' if val.valid else 'INVALID'})")
+    target = out_dir if val.valid else out_dir.with_name(out_dir.name + ".failed")
+    with err_console.status("writing results ..."):
+        export.write_result_dir(target, optimum_files(prob, opt, opt.table, title))
+    out_console.print(_table(title, optimum_rows(prob, opt)))
+    out_console.print(f"results: {target}/", markup=False)
+    if not val.valid:
+        raise ValidationFailed(
+            "the optimum failed validation: " + "; ".join(
+                f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()),
+            prob.path, "raise [ocp] intervals or homotopy_steps, or relax the limits; the "
+            f"failed result is in {target}/")
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -89,8 +89,9 @@ SCENARIO: dict[str, tuple[str, str, str | None]] = {
     "v_buffer_max": ("m/s", "largest buffer impact velocity", "pos"),
     "t_pre": ("s", "pre-lift time: current may move before lift-off by this much", "pos"),
     "t_post": ("s", "time simulated after the window ends", "pos"),
+    "min_lift": ("m", "smallest peak lift worth an opening (default y_max / 2)", "pos"),
 }
-SCENARIO_OPTIONAL = {"t_post": 2e-3}
+SCENARIO_OPTIONAL = {"t_post": 2e-3, "min_lift": -1.0}  # -1: y_max / 2
 
 OCP: dict[str, tuple[str, str, str | None]] = {
     "intervals": ("", "collocation intervals over the opening window", "pos"),
@@ -107,6 +108,9 @@ OCP: dict[str, tuple[str, str, str | None]] = {
     "window_tol": ("", "allowed lift-off / seating offset, as a fraction of the window", "pos"),
     "max_iter": ("", "Ipopt iteration limit per solve", "pos"),
     "landing_margin": ("", "fraction of each impact limit the NLP may use (robustness margin)", "pos"),
+    "landing_decel": ("m/s^2", "deceleration of the landing envelopes towards seat and buffer", "pos"),
+    "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t",
+                          "nonneg"),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -118,11 +122,13 @@ OCP_DEFAULTS: dict[str, float] = {
     "eps_x": 2e-6,
     "homotopy_steps": 1,
     "homotopy_factor": 0.1,
-    "reg_weight": 1e-4,
+    "reg_weight": 1e-2,
     "ta_tol": 0.01,
     "window_tol": 0.01,
     "max_iter": 1000,
     "landing_margin": 0.8,
+    "landing_decel": 6000.0,
+    "seat_force_margin": 1.0,
 }
 _INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter"}
 
@@ -151,6 +157,7 @@ class Scenario:
     v_buffer_max: float
     t_pre: float
     t_post: float
+    min_lift: float
     gas: GasTrace = field(default_factory=GasTrace)
     rpm_list: tuple[float, ...] = ()
 
@@ -187,7 +194,7 @@ class Problem:
         out["flow_force"] = self.flow_force
         out.update(rpm=sc.rpm, window_deg=sc.window_deg, p_0=sc.p_0, i_hold=sc.i_hold,
                    v_seat_max=sc.v_seat_max, v_buffer_max=sc.v_buffer_max,
-                   t_pre=sc.t_pre, t_post=sc.t_post,
+                   t_pre=sc.t_pre, t_post=sc.t_post, min_lift=sc.min_lift,
                    gas_crank_deg=list(sc.gas.crank_deg), gas_p_cyl_Pa=list(sc.gas.p_cyl))
         return out
 
@@ -361,6 +368,8 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     else:
         sc_plain["rpm"] = rpm_raw
     sc = _read_table(sc_plain, SCENARIO, SCENARIO_OPTIONAL, "scenario", path, notes)
+    if sc["min_lift"] < 0:
+        sc["min_lift"] = 0.5 * drive["y_max"]
     gas = _read_gas(sc_tab["gas"], path) if "gas" in sc_tab else GasTrace()
     scenario = Scenario(gas=gas, rpm_list=rpm_list, **sc)
 
@@ -400,6 +409,12 @@ def check_consistency(prob: Problem, where: str) -> None:
     if not abs(s.i_hold) <= d["i_max"]:
         raise InputError(f"|i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = {d['i_max']*1e3:g} mA",
                          where)
+    if not s.min_lift <= d["y_max"]:
+        raise InputError(f"min_lift = {s.min_lift*1e3:g} mm exceeds y_max = {d['y_max']*1e3:g} mm",
+                         where)
+    if not s.i_hold < 0:
+        raise InputError(f"i_hold = {s.i_hold*1e3:g} mA must be negative: the valve is held shut "
+                         "with chamber B on supply", where)
     if not 0 < s.rpm <= 30000:
         raise InputError(f"engine speed {s.rpm:g} rpm is outside 0 < n <= 30000 rpm", where)
     for r in s.rpm_list:

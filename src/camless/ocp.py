@@ -1,0 +1,518 @@
+"""Optimal coil current by direct collocation of the smooth drive model (CasADi + Ipopt/MUMPS).
+
+Horizon, with lift-off at t = 0 and seating at t = T (the window):
+
+    pre-lift  [-t_pre, 0]   valve held on the seat, opening force <= stiction F_t
+    flight    [0, T]        0 <= y <= y_max, lift-off force >= F_t at t = 0, y(T) = 0,
+                            -v_seat_max <= v(T) <= 0, soft approach to the buffer
+    post-seat [T, T+t_post] valve held on the seat again, opening force <= F_t
+
+Decision: the coil current i (a state, linear in time on each interval) and its rate
+u = di/dt (piecewise constant, |u| <= di_dt_max), |i| <= i_max. States on a Radau collocation grid,
+every variable scaled to order one (mrad, x_max, MPa, y_max, m/s, i_max; time in s with O(1)
+residuals). Objective: maximise TA / TA_rect minus a small current-rate regularisation.
+
+One transcription (the NLP function and Ipopt instance) is built per mesh and model variant and
+cached: operating point, parameters and smoothing widths are NLP parameters, so speed sweeps,
+pressure searches and the smoothing homotopy reuse it and warm-start from each other.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from . import model
+from .current import CurrentTable
+from .errors import InfeasibleError, SolverError
+from .model import IX, NX, PARAM_NAMES
+from .parameters import Problem
+from .timing import (cam_time_area, ceiling_time_area, curtain_area, max_piston_speed,
+                     window_time)
+
+NZ = NX + 1  # drive states + current
+IZ_I = NX
+HELD_ROWS = [k for k in range(NZ) if k not in (IX["y"], IX["v"])]
+PRE_GRADING = 0.7
+RELAX_PATH = (20.0, 4.0, 1.0)
+WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
+             "warm_start_mult_bound_push": 1e-6}
+SEAT_APPROACH = 0.3  # the NLP seats with v(T) in [-margin, -SEAT_APPROACH * margin] * v_seat_max
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
+             "Invalid_Number_Detected", "Maximum_CpuTime_Exceeded", "Search_Direction_Becomes_Too_Small",
+             "Not_Enough_Degrees_Of_Freedom")
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Interval counts of the three phases and the collocation degree."""
+
+    n_pre: int
+    n_flight: int
+    n_post: int
+    degree: int
+
+    @property
+    def K(self) -> int:
+        return self.n_pre + self.n_flight + self.n_post
+
+    def fractions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interval lengths as fractions of each phase. Pre-lift is graded geometrically
+        (ratio PRE_GRADING) so that the intervals before lift-off are short: the lift-off time
+        is only as sharp as the last pre-lift interval. Post-seat is graded the other way."""
+        g = PRE_GRADING ** np.arange(self.n_pre)
+        q = PRE_GRADING ** np.arange(self.n_post)[::-1]
+        return (g / g.sum(), np.full(self.n_flight, 1.0 / self.n_flight), q / q.sum())
+
+    @staticmethod
+    def of(prob: Problem, intervals: int | None = None) -> "Mesh":
+        o = prob.ocp
+        n = int(intervals or o["intervals"])
+        n_pre = int(o["pre_intervals"])
+        return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]))
+
+
+def variable_scale(prob: Problem) -> np.ndarray:
+    """Scale of each of the NZ variables: SI value = scale * NLP variable."""
+    d = prob.drive
+    return np.array([1e-3, 10.0, d["x_max"], 0.1, 1e6, 1e6, d["y_max"], 1.0, d["i_max"]])
+
+
+class Transcription:
+    """The collocation NLP of one mesh: variables, constraints, Ipopt solver, (un)packing."""
+
+    def __init__(self, mesh: Mesh, flow_force: str, has_cap: bool):
+        self.mesh = mesh
+        d, K = mesh.degree, mesh.K
+        tau = [0.0] + list(ca.collocation_points(d, "radau"))
+        self.tau = np.array(tau)
+        C = np.zeros((d + 1, d + 1))
+        B = np.zeros(d + 1)
+        for j in range(d + 1):
+            poly = np.poly1d([1.0])
+            for r in range(d + 1):
+                if r != j:
+                    poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+            dp = np.polyder(poly)
+            for r in range(d + 1):
+                C[j, r] = dp(tau[r])
+            B[j] = np.polyint(poly)(1.0)
+        self.C, self.B = C, B
+
+        npar = len(PARAM_NAMES)
+        mf = model.build("smooth", flow_force)
+        # --- one interval: residuals and path quantities --------------------------------------
+        Zk = ca.MX.sym("Zk", NZ, d + 1)  # scaled
+        uk = ca.MX.sym("uk")  # scaled by i_max [1/s]
+        hk = ca.MX.sym("hk")  # [s]
+        pc = ca.MX.sym("pc", 1, d)  # gas pressure at the collocation points [Pa]
+        par = ca.MX.sym("par", npar)
+        eps = ca.MX.sym("eps", 4)
+        S = ca.MX.sym("S", NZ)
+        Xsi = Zk[:, 1:] * ca.repmat(S, 1, d)
+        f_map = mf.f.map(d)
+        rhs, aux = f_map(Xsi[:NX, :], Xsi[IZ_I, :], pc, ca.repmat(par, 1, d), ca.repmat(eps, 1, d))
+        dz = ca.mtimes(Zk, ca.DM(C[:, 1:]))  # derivative w.r.t. tau at points 1..d
+        res_x = dz[:NX, :] - hk * rhs / ca.repmat(S[:NX], 1, d)
+        res_i = dz[IZ_I, :] - hk * uk
+        res = ca.vertcat(res_x, res_i)
+        P = {n: par[k] for k, n in enumerate(PARAM_NAMES)}
+        y_pts = Xsi[IX["y"], :]
+        if has_cap:
+            area = curtain_area(y_pts, P["d_v"], P["A_port"], smooth_eps=1e-2 * P["A_port"])
+        else:
+            area = curtain_area(y_pts, P["d_v"])
+        ta_k = hk * ca.mtimes(area, ca.DM(B[1:]))
+        F_net = aux[model.AUX_NAMES.index("F_net"), :]
+        interval = ca.Function("interval", [Zk, uk, hk, pc, par, eps, S],
+                               [res, ta_k, F_net])
+        imap = interval.map(K)
+
+        # --- whole NLP ------------------------------------------------------------------------
+        nw_z = NZ * (d + 1) * K
+        w = ca.MX.sym("w", nw_z + K)
+        Zall = ca.reshape(w[:nw_z], NZ, (d + 1) * K)
+        U = w[nw_z:].T
+        n_pc = K * d
+        p_ocp = ca.MX.sym("p", npar + 3 + 4 + 2 + 4 + n_pc)
+        parv = p_ocp[:npar]
+        T, t_pre, t_post = p_ocp[npar], p_ocp[npar + 1], p_ocp[npar + 2]
+        epsv = p_ocp[npar + 3:npar + 7]
+        reg, F_t_scale = p_ocp[npar + 7], p_ocp[npar + 8]
+        v_seat, v_buf, a_env, f_margin = (p_ocp[npar + 9 + k] for k in range(4))
+        pcv = ca.reshape(p_ocp[npar + 13:], 1, n_pc)
+        Sv = ca.vertcat(1e-3, 10.0, parv[PARAM_NAMES.index("x_max")], 0.1, 1e6, 1e6,
+                        parv[PARAM_NAMES.index("y_max")], 1.0, parv[PARAM_NAMES.index("i_max")])
+        fr_pre, fr_fl, fr_post = mesh.fractions()
+        h = ca.horzcat(t_pre * ca.DM(fr_pre).T, T * ca.DM(fr_fl).T, t_post * ca.DM(fr_post).T)
+        Zk_all = ca.horzsplit(Zall, (d + 1))
+        Zcat = ca.horzcat(*Zk_all)  # same as Zall; per-interval blocks for map
+        res_all, ta_all, Fn_all = imap(Zcat, U, h, pcv, ca.repmat(parv, 1, K),
+                                       ca.repmat(epsv, 1, K), ca.repmat(Sv, 1, K))
+        flight = range(mesh.n_pre, mesh.n_pre + mesh.n_flight)
+        # held on the seat: every pre-lift interval but the last (where the force rises through
+        # F_t to lift off) and every post-seat interval
+        held = [k for k in range(K) if k not in flight and k != mesh.n_pre - 1]
+        g, lbg, ubg, kinds = [], [], [], []
+
+        def add(expr, lo, hi, kind):
+            g.append(ca.vec(expr))
+            n = expr.numel()
+            lbg.append(np.full(n, lo))
+            ubg.append(np.full(n, hi))
+            kinds.append((kind, n))
+
+        for k in range(K):
+            blk = res_all[:, k * d:(k + 1) * d]
+            add(blk if k in flight else blk[HELD_ROWS, :], 0.0, 0.0, "collocation")
+            if k + 1 < K:
+                end = Zall[:, k * (d + 1) + d]
+                nxt = Zall[:, (k + 1) * (d + 1)]
+                rows = list(range(NZ)) if (k in flight and k + 1 in flight) else HELD_ROWS
+                add(end[rows] - nxt[rows], 0.0, 0.0, "continuity")
+        # opening force while held on the seat (pre-lift, post-seat): <= F_t
+        F_t = parv[PARAM_NAMES.index("F_t")]
+        Fn_pre = ca.horzcat(*[Fn_all[:, k * d:(k + 1) * d] for k in held if k < mesh.n_pre])
+        Fn_post = ca.horzcat(*[Fn_all[:, k * d:(k + 1) * d] for k in held if k >= mesh.n_pre])
+        add((Fn_pre - F_t) / F_t_scale, -np.inf, 0.0, "seat_hold_pre")
+        # after seating, the opening force stays below (1 - margin) F_t: the exact run seats a
+        # little later than the NLP and must not lift off again
+        add((Fn_post - F_t * (1 - f_margin)) / F_t_scale, -np.inf, 0.0, "seat_hold_post")
+        # lift-off at t = 0: opening force at the first flight point >= F_t
+        k0 = mesh.n_pre
+        z0 = Zall[:, k0 * (d + 1)]
+        _, aux0 = mf.f(z0[:NX] * Sv[:NX], z0[IZ_I] * Sv[IZ_I], pcv[0, k0 * d], parv, epsv)
+        add((aux0[model.AUX_NAMES.index("F_net")] - F_t) / F_t_scale, 0.0, np.inf, "liftoff")
+        # landing envelopes at every flight point: |v| <= sqrt(v_lim^2 + 2 a_env * distance)
+        # towards the seat and the buffer, so that the exact run lands softly even when its
+        # timing differs slightly from the NLP's
+        Zf = ca.horzcat(*[Zall[:, k * (d + 1) + 1:(k + 1) * (d + 1)] for k in flight])
+        yf = Zf[IX["y"], :] * Sv[IX["y"]]
+        vf = Zf[IX["v"], :] * Sv[IX["v"]]
+        y_max = parv[PARAM_NAMES.index("y_max")]
+        add(vf + ca.sqrt(v_seat**2 + 2 * a_env * yf), 0.0, np.inf, "seat_envelope")
+        add(ca.sqrt(v_buf**2 + 2 * a_env * (y_max - yf)) - vf, 0.0, np.inf, "buffer_envelope")
+
+        P_ = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
+        ta = ca.sum2(ta_all[:, list(flight)])
+        ta_rect = np.pi * P_["d_v"] * P_["y_max"] * T
+        Tsum = t_pre + T + t_post
+        reg_term = reg * ca.sum2(U**2 * h) / Tsum / (P_["di_dt_max"] / P_["i_max"]) ** 2
+        obj = -ta / ta_rect + reg_term
+        self.lbg = np.concatenate(lbg)
+        self.ubg = np.concatenate(ubg)
+        self.kinds = kinds
+        self.n_w, self.nw_z, self.n_p = w.numel(), nw_z, p_ocp.numel()
+        gg = ca.vertcat(*g)
+        self.n_g = gg.numel()
+        self._ta_fun = ca.Function("ta", [w, p_ocp], [ta])
+        self.nlp = {"x": w, "p": p_ocp, "f": obj, "g": gg}
+        self._solver = None
+        self._opts_key = None
+
+    # -------------------------------------------------------------------------------------------
+    def solver(self, max_iter: int, extra: dict | None = None):
+        key = (max_iter, tuple(sorted((extra or {}).items())))
+        if self._solver is None or key != self._opts_key:
+            ipopt = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "max_iter": max_iter,
+                     "tol": 1e-7, "acceptable_tol": 1e-4, "acceptable_iter": 10,
+                     "mu_strategy": "adaptive", "nlp_scaling_method": "gradient-based"}
+            ipopt.update(extra or {})
+            self._solver = ca.nlpsol("camless", "ipopt", self.nlp,
+                                     {"expand": True, "print_time": False, "ipopt": ipopt})
+            self._opts_key = key
+        return self._solver
+
+    def times(self, T: float, t_pre: float, t_post: float) -> np.ndarray:
+        """Time [s] of every variable column (K*(d+1)), interval starts included."""
+        m = self.mesh
+        starts, hs = [], []
+        for fr, dur, t0 in zip(m.fractions(), (t_pre, T, t_post), (-t_pre, 0.0, T)):
+            edges = t0 + dur * np.concatenate([[0.0], np.cumsum(fr)])
+            starts.extend(edges[:-1])
+            hs.extend(np.diff(edges))
+        return np.concatenate([s + h * self.tau for s, h in zip(starts, hs)])
+
+    def unpack(self, w: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Z in SI as (K*(d+1), NZ), U in A/s as (K,))."""
+        Z = np.asarray(w[:self.nw_z]).reshape(((self.mesh.degree + 1) * self.mesh.K, NZ))
+        return Z * S, np.asarray(w[self.nw_z:]) * S[IZ_I]
+
+
+@lru_cache(maxsize=8)
+def transcription(mesh: Mesh, flow_force: str, has_cap: bool) -> Transcription:
+    """The cached transcription of a mesh (built once per process)."""
+    return Transcription(mesh, flow_force, has_cap)
+
+
+@dataclass
+class OcpResult:
+    """An NLP solution: trajectory (SI), current table, NLP figures, solver statistics."""
+
+    prob: Problem
+    mesh: Mesh
+    t: np.ndarray
+    states: np.ndarray  # (n, 8) SI
+    current: np.ndarray  # (n,) A
+    table: CurrentTable
+    figures: dict
+    stats: dict
+    smoothing: dict
+    warm: dict = field(repr=False, default_factory=dict)
+
+
+def smoothing_widths(prob: Problem, level: int) -> np.ndarray:
+    """Widths [eps_v, eps_xd, eps_p, eps_x] after `level` homotopy reductions."""
+    o = prob.ocp
+    return np.array([o["eps_v"], o["eps_xd"], o["eps_p"], o["eps_x"]]) * o["homotopy_factor"] ** level
+
+
+def _param(tr: Transcription, prob: Problem, eps: np.ndarray, relax: float = 1.0) -> np.ndarray:
+    """NLP parameter vector; ``relax`` > 1 widens the landing limits and the seat-force
+    margins (cold-start homotopy); relax = 1 is the problem as posed."""
+    sc, d = prob.scenario, prob.drive
+    T = window_time(sc.window_deg, sc.rpm)
+    tc = tr.times(T, sc.t_pre, sc.t_post).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
+    pc = sc.gas(6.0 * sc.rpm * np.clip(tc, 0.0, None))
+    par = model.param_vector(prob)
+    F_scale = d["A"] * sc.p_0
+    o = prob.ocp
+    m = o["landing_margin"]
+    return np.concatenate([par, [T, sc.t_pre, sc.t_post], eps,
+                           [o["reg_weight"], F_scale, relax * m * sc.v_seat_max,
+                            relax * m * sc.v_buffer_max, relax * o["landing_decel"],
+                            o["seat_force_margin"] / relax], pc])
+
+
+def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray, relax: float = 1.0):
+    d, sc = prob.drive, prob.scenario
+    m, dg = tr.mesh, tr.mesh.degree
+    S = variable_scale(prob)
+    big = 1e3
+    lo = np.full((m.K * (dg + 1), NZ), -big)
+    hi = np.full((m.K * (dg + 1), NZ), big)
+    lo[:, IX["x"]], hi[:, IX["x"]] = -1.0, 1.0
+    for k in (IX["p_A"], IX["p_B"]):
+        lo[:, k], hi[:, k] = d["p_min"] / 1e6, d["p_max"] / 1e6
+    lo[:, IZ_I], hi[:, IZ_I] = -1.0, 1.0
+    rows_flight = slice(m.n_pre * (dg + 1), (m.n_pre + m.n_flight) * (dg + 1))
+    lo[:, IX["y"]] = hi[:, IX["y"]] = 0.0
+    lo[:, IX["v"]] = hi[:, IX["v"]] = 0.0
+    lo[rows_flight, IX["y"]], hi[rows_flight, IX["y"]] = 0.0, 1.0
+    lo[rows_flight, IX["v"]], hi[rows_flight, IX["v"]] = -big, big
+    # flight start: on the seat at rest; flight end: on the seat, soft landing
+    f0 = m.n_pre * (dg + 1)
+    lo[f0, IX["y"]] = hi[f0, IX["y"]] = lo[f0, IX["v"]] = hi[f0, IX["v"]] = 0.0
+    f1 = (m.n_pre + m.n_flight) * (dg + 1) - 1
+    lo[f1, IX["y"]] = hi[f1, IX["y"]] = 0.0
+    v_land = relax * prob.ocp["landing_margin"] * sc.v_seat_max
+    lo[f1, IX["v"]], hi[f1, IX["v"]] = -v_land, -SEAT_APPROACH * v_land
+    # initial state: the holding steady state
+    lo[0, :NX] = hi[0, :NX] = s_hold / S[:NX]
+    lo[0, IZ_I] = hi[0, IZ_I] = sc.i_hold / d["i_max"]
+    # after seating the current pulls shut (i <= 0) and the table ends in the holding state
+    # (current i_hold, spool on the B-to-supply side), so a controller that keeps the last value
+    # holds the valve shut
+    post = slice((m.n_pre + m.n_flight) * (dg + 1), None)
+    hi[post, IZ_I] = 0.0
+    lo[-1, IZ_I] = hi[-1, IZ_I] = sc.i_hold / d["i_max"]
+    hi[-1, IX["x"]] = 0.0
+    ub_u = d["di_dt_max"] / d["i_max"]
+    lbx = np.concatenate([lo.ravel(), np.full(m.K, -ub_u)])
+    ubx = np.concatenate([hi.ravel(), np.full(m.K, ub_u)])
+    return lbx, ubx
+
+
+def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=None) -> np.ndarray:
+    """Cold start. With ``guess`` (a run with .t, .states, .current, e.g. the exact simulation of
+    the step command) its trajectory is sampled on the NLP grid; without, a cam-shaped lift with
+    the spool following the velocity and pressures from the hold state."""
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    t = tr.times(T, sc.t_pre, sc.t_post)
+    S = variable_scale(prob)
+    inside = (t >= 0) & (t <= T)
+    if guess is not None:
+        Z = np.column_stack([np.interp(t, guess.t, guess.states[:, k]) for k in range(NX)]
+                            + [np.interp(t, guess.t, guess.current)])
+        Z[:, IX["y"]] = np.where(inside, np.clip(Z[:, IX["y"]], 0.0, d["y_max"]), 0.0)
+        Z[~inside, IX["v"]] = 0.0
+    else:
+        Z = np.column_stack([np.tile(s_hold, (t.size, 1)), np.full(t.size, sc.i_hold)])
+        y = np.where(inside, 0.5 * d["y_max"] * (1 - np.cos(2 * np.pi * t / T)), 0.0)
+        v = np.where(inside, 0.5 * d["y_max"] * 2 * np.pi / T * np.sin(2 * np.pi * t / T), 0.0)
+        vmax = np.max(np.abs(v)) + 1e-12
+        Z[:, IX["y"]], Z[:, IX["v"]] = y, v
+        Z[inside, IX["x"]] = 0.8 * d["x_max"] * v[inside] / vmax
+        Z[inside, IZ_I] = 0.8 * d["i_max"] * v[inside] / vmax
+        mid = 0.5 * (sc.p_0 + d["p_z"])
+        Z[inside, IX["p_A"]] = mid + 0.3 * (sc.p_0 - d["p_z"]) * v[inside] / vmax
+        Z[inside, IX["p_B"]] = mid - 0.3 * (sc.p_0 - d["p_z"]) * v[inside] / vmax
+    Z[:, IX["x"]] = np.clip(Z[:, IX["x"]], -d["x_max"], d["x_max"])
+    return np.concatenate([(Z / S).ravel(), np.zeros(tr.mesh.K)])
+
+
+def feasibility_precheck(prob: Problem) -> None:
+    """Raise InfeasibleError when no lift to min_lift can fit the window (flow-limited bound)."""
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    v_max = max_piston_speed(d, sc.p_0)
+    t_min = 2 * sc.min_lift / v_max
+    if t_min > T:
+        raise InfeasibleError(
+            f"at {sc.rpm:g} rpm the {sc.window_deg:g} deg window lasts {T*1e3:.2f} ms, but opening "
+            f"to min_lift = {sc.min_lift*1e3:g} mm and closing again needs at least {t_min*1e3:.2f} ms at "
+            f"{sc.p_0/1e6:g} MPa (servovalve flow limit: piston speed <= {v_max:.2f} m/s)",
+            prob.path,
+            f"raise the supply pressure above about {_pressure_for_window(prob, T)/1e6:.1f} MPa "
+            f"or lower the speed")
+    F_open = d["A"] * (sc.p_0 - d["p_min"]) - d["A_z"] * float(sc.gas(0.0))
+    if F_open <= d["F_t"]:
+        raise InfeasibleError(
+            f"the largest opening force A*(p_0 - p_min) - A_z*p_cyl(0) = {F_open:.1f} N does not "
+            f"exceed the stiction F_t = {d['F_t']:.1f} N: the valve cannot lift off",
+            prob.path, "raise the supply pressure")
+
+
+def _pressure_for_window(prob: Problem, T: float) -> float:
+    d = prob.drive
+    K_Q = d["c_q"] * math.sqrt(2 / d["rho"]) * math.pi * d["d_s"]
+    v_need = 2 * prob.scenario.min_lift / T
+    return d["p_min"] + (v_need * d["A"] / (K_Q * d["x_max"])) ** 2
+
+
+def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
+          level: int = 0, guess=None) -> OcpResult:
+    """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
+    cold from ``guess`` (a simulated run, see _initial_guess) through the relaxation path.
+
+    Retry strategy on an Ipopt failure: (1) continue from the last iterate with more iterations,
+    (2) restart from the cold guess with the smoothing one level coarser, then this level again.
+    Raises InfeasibleError (with the figure behind it) or SolverError.
+    """
+    feasibility_precheck(prob)
+    mesh = Mesh.of(prob, intervals)
+    tr = transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
+    s_hold = model.hold_state(prob)
+    lbx, ubx = _bounds(tr, prob, s_hold)
+    S = variable_scale(prob)
+    eps = smoothing_widths(prob, level)
+    p = _param(tr, prob, eps)
+    max_iter = int(prob.ocp["max_iter"])
+    attempts = []
+    wall0 = time.perf_counter()
+
+    def run(x0, lam_x=None, lam_g=None, it=max_iter, pvec=p, extra=None):
+        solver = tr.solver(it, extra)
+        args = dict(x0=x0, p=pvec, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
+        if lam_x is not None:
+            args.update(lam_x0=lam_x, lam_g0=lam_g)
+        t0 = time.perf_counter()
+        sol = solver(**args)
+        st = solver.stats()
+        attempts.append(dict(status=st["return_status"], iterations=st["iter_count"],
+                             wall_s=time.perf_counter() - t0))
+        return sol, st
+
+    same = warm is not None and warm.mesh == mesh and warm.warm
+    if same:
+        x0 = np.clip(warm.warm["x"], lbx, ubx)
+        sol, st = run(x0, warm.warm["lam_x"], warm.warm["lam_g"], extra=WARM_OPTS)
+    else:
+        # cold start: first with landing limits relaxed RELAX_COLD times (an easy problem close
+        # to a hard-landing optimum), then tighten them in RELAX_STEPS warm-started solves
+        lbx_real, ubx_real = lbx, ubx
+        x0 = _initial_guess(tr, prob, s_hold, guess)
+        for relax in RELAX_PATH:
+            lbx, ubx = _bounds(tr, prob, s_hold, relax)
+            pr = _param(tr, prob, eps, relax)
+            if relax == RELAX_PATH[0]:
+                sol, st = run(x0, pvec=pr)
+            else:
+                sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
+                              np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
+                              pvec=pr, extra=WARM_OPTS)
+            if st["return_status"] not in SUCCESS:
+                break
+        lbx, ubx = lbx_real, ubx_real
+    status = st["return_status"]
+    if status not in SUCCESS and status in RETRYABLE:
+        sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx), it=3 * max_iter)
+        status = st["return_status"]
+    if status not in SUCCESS and status != "Infeasible_Problem_Detected":
+        # coarser smoothing from the cold guess, then back to this level
+        p_coarse = _param(tr, prob, smoothing_widths(prob, level - 1))
+        sol, st = run(_initial_guess(tr, prob, s_hold, guess), pvec=p_coarse)
+        if st["return_status"] in SUCCESS:
+            sol, st = run(np.array(sol["x"]).ravel(), np.array(sol["lam_x"]).ravel(),
+                          np.array(sol["lam_g"]).ravel(),
+                          extra={"warm_start_init_point": "yes", "mu_init": 1e-4})
+        status = st["return_status"]
+    if status == "Infeasible_Problem_Detected":
+        raise InfeasibleError(_diagnose(prob), prob.path,
+                              "raise the supply pressure, lower the speed or relax the landing limits")
+    if status not in SUCCESS:
+        raise SolverError(f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
+                          f"({sum(a['iterations'] for a in attempts)} iterations)", prob.path,
+                          "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
+    w = np.array(sol["x"]).ravel()
+    Z, U = tr.unpack(w, S)
+    t = tr.times(window_time(prob.scenario.window_deg, prob.scenario.rpm),
+                 prob.scenario.t_pre, prob.scenario.t_post)
+    # interval starts and ends coincide (continuity); keep unique times for the table
+    f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1
+    v_land = float(Z[f1, IX["v"]])
+    tt, idx = np.unique(t, return_index=True)
+    Z = Z[idx]
+    table = CurrentTable(tt, Z[:, IZ_I])
+    figs = _figures(prob, tr, w, p, tt, Z, v_land)
+    stats = dict(status=status, iterations=sum(a["iterations"] for a in attempts),
+                 attempts=attempts, wall_s=time.perf_counter() - wall0,
+                 n_variables=tr.n_w, n_constraints=tr.n_g, warm_started=bool(same),
+                 mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
+                           degree=mesh.degree, scheme="radau"))
+    smoothing = dict(level=level, eps_v_mps=eps[0], eps_xd_mps=eps[1], eps_p_Pa=eps[2],
+                     eps_x_m=eps[3], reg_weight=prob.ocp["reg_weight"])
+    warm_data = dict(x=w, lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel())
+    return OcpResult(prob, mesh, tt, Z[:, :NX], Z[:, IZ_I], table, figs, stats, smoothing, warm_data)
+
+
+def _figures(prob: Problem, tr: Transcription, w, p, t, Z, v_land: float) -> dict:
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    ta = float(tr._ta_fun(w, p))
+    ta_cam = cam_time_area(T, d["y_max"], d["d_v"], d["A_port"])
+    v_max = max_piston_speed(d, sc.p_0)
+    ta_ceiling = ceiling_time_area(T, d["y_max"], d["d_v"], v_max, d["A_port"])
+    y, v = Z[:, IX["y"]], Z[:, IX["v"]]
+    near = y >= d["y_max"] * (1 - 1e-6)
+    inside = (t >= 0) & (t <= T)
+    pA, pB = Z[inside | (t < 0), IX["p_A"]], Z[inside | (t < 0), IX["p_B"]]
+    return dict(
+        window_s=T, rpm=sc.rpm, p_0_Pa=sc.p_0,
+        ta_m2s=ta, ta_cam_m2s=ta_cam, ta_ratio=ta / ta_cam,
+        ta_ceiling_m2s=ta_ceiling, ta_ceiling_ratio=ta / ta_ceiling, v_ceiling_mps=v_max,
+        seat_velocity_mps=abs(v_land),
+        buffer_velocity_mps=float(np.max(np.abs(v[near]))) if near.any() else 0.0,
+        max_lift_m=float(y.max()),
+        min_pressure_Pa=float(min(pA.min(), pB.min())),
+        max_pressure_Pa=float(max(pA.max(), pB.max())),
+        peak_current_A=float(np.max(np.abs(Z[:, IZ_I]))),
+        max_spool_m=float(np.max(np.abs(Z[:, IX["x"]]))),
+    )
+
+
+def _diagnose(prob: Problem) -> str:
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    v_max = max_piston_speed(d, sc.p_0)
+    return (f"no current profile meets the limits at {sc.rpm:g} rpm and {sc.p_0/1e6:g} MPa: window "
+            f"{T*1e3:.2f} ms, flow-limited piston speed {v_max:.2f} m/s (full stroke and back needs "
+            f"{2*d['y_max']/v_max*1e3:.2f} ms at that speed), landing limits seat "
+            f"{sc.v_seat_max:g} m/s, buffer {sc.v_buffer_max:g} m/s")

@@ -1,0 +1,93 @@
+"""The optimisation pipeline of one operating point: solve, shrink the smoothing, validate.
+
+1. Solve the NLP at smoothing level 0 (cold, or warm from a neighbouring solution).
+2. Shrink every smoothing width by ``homotopy_factor`` ``homotopy_steps`` times, each solve
+   warm-started from the previous one.
+3. Validate by exact simulation; if the validation fails, shrink once more (at most
+   ``EXTRA_LEVELS`` times) and validate again.
+4. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
+   infeasible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from . import ocp
+from .baseline import StepBaseline, step_baseline
+from .current import CurrentTable
+from .errors import InfeasibleError
+from .ocp import OcpResult
+from .parameters import Problem
+from .simulate import Simulator
+from .validate import Validation, validate
+
+EXTRA_LEVELS = 1
+DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
+
+
+@dataclass
+class Optimum:
+    """A solved operating point: the NLP result, its validation, the solves it took."""
+
+    result: OcpResult
+    validation: Validation
+    solves: list[dict]
+    step: StepBaseline | None
+    table: CurrentTable  # the current on the controller's sample grid (what was validated)
+
+    @property
+    def valid(self) -> bool:
+        return self.validation.valid
+
+
+def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None = None,
+             intervals: int | None = None, progress=None, step=None,
+             sample: float = DEFAULT_SAMPLE) -> Optimum:
+    """Optimise the current at the problem's operating point and validate the optimum.
+
+    A cold solve starts from the exact simulation of the step command (``step``: a
+    baseline.StepBaseline, computed here if not given). ``progress(text)`` is called before each
+    stage. The validation runs on the current resampled at ``sample`` [s], the table that is
+    exported. Raises InfeasibleError / SolverError.
+    """
+    sim = sim or Simulator(prob)
+    ocp.feasibility_precheck(prob)
+    if warm is None and step is None:
+        if progress:
+            progress("step command (initial guess)")
+        step = step_baseline(prob, sim)
+    steps = int(prob.ocp["homotopy_steps"])
+    solves = []
+    res = warm
+    # a warm start from a converged neighbour begins at its (fine) smoothing level
+    start = warm.smoothing["level"] if warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals) else 0
+    level = start
+    for level in range(start, steps + 1):
+        if progress:
+            progress(f"solving, smoothing level {level}")
+        res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
+                        guess=None if step is None else step.sim)
+        solves.append(dict(level=level, **{k: res.stats[k] for k in ("status", "iterations", "wall_s")}))
+    if progress:
+        progress("validating by exact simulation")
+    val = validate(res, sim, res.table.resampled(sample))
+    for extra in range(EXTRA_LEVELS):
+        if val.valid:
+            break
+        level += 1
+        if progress:
+            progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
+        res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
+        solves.append(dict(level=level, **{k: res.stats[k] for k in ("status", "iterations", "wall_s")}))
+        val = validate(res, sim, res.table.resampled(sample))
+    lift = res.figures["max_lift_m"]
+    min_lift = prob.scenario.min_lift
+    if lift < min_lift * (1 - 1e-3):
+        f = res.figures
+        raise InfeasibleError(
+            f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0/1e6:g} MPa peaks at "
+            f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
+            f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
+            prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
+    return Optimum(res, val, solves, step, res.table.resampled(sample))

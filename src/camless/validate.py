@@ -31,12 +31,9 @@ class Validation:
         return dict(valid=self.valid, checks=self.checks)
 
 
-def validate(res: OcpResult, sim: Simulator | None = None, table=None) -> Validation:
-    """Re-run the optimum's current (``table``, default the NLP's own) exactly and check it."""
-    prob = res.prob
+def check_run(prob, run: SimResult) -> list[dict]:
+    """The limit checks of an exact run (window, single opening, impacts, stroke, pressures)."""
     d, sc, o = prob.drive, prob.scenario, prob.ocp
-    sim = sim or Simulator(prob)
-    run = sim.run(res.table if table is None else table)
     f = run.figures
     T = f["window_s"]
     tol = o["window_tol"] * T
@@ -62,6 +59,18 @@ def validate(res: OcpResult, sim: Simulator | None = None, table=None) -> Valida
           f["min_pressure_Pa"], d["p_min"], "Pa")
     check("pressure below p_max", f["max_pressure_Pa"] <= d["p_max"], f["max_pressure_Pa"],
           d["p_max"], "Pa")
+    return checks
+
+
+def validate(res: OcpResult, sim: Simulator | None = None, table=None) -> Validation:
+    """Re-run the optimum's current (``table``, default the NLP's own) exactly and check it:
+    the limit checks of :func:`check_run` and the NLP-vs-simulation time-area agreement."""
+    prob = res.prob
+    sim = sim or Simulator(prob)
+    run = sim.run(res.table if table is None else table)
+    f = run.figures
+    checks = check_run(prob, run)
     rel = f["ta_m2s"] / res.figures["ta_m2s"] - 1 if res.figures["ta_m2s"] > 0 else float("inf")
-    check("time-area agrees with the NLP", abs(rel) <= o["ta_tol"], rel, o["ta_tol"], "relative")
+    checks.append(dict(name="time-area agrees with the NLP", ok=bool(abs(rel) <= prob.ocp["ta_tol"]),
+                       value=rel, limit=prob.ocp["ta_tol"], unit="relative"))
     return Validation(all(c["ok"] for c in checks), checks, run)

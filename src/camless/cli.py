@@ -52,7 +52,8 @@ def parse_pressure(text: str, where: str = "--supply-pressure") -> float:
 
 
 def parse_rpm(text: str, where: str = "--rpm") -> float:
-    """Engine speed [rpm] from "3000" or "3000 rpm"."""
+    """Engine speed [rpm] from "3000", "3000 rpm", "50 rps" or "50 rev/s"; a frequency without an
+    angle ("50 Hz", "50 1/s") is refused as ambiguous (see camless.parameters.parse_quantity)."""
     num = _number(text.strip())
     return parse_quantity(text if num is None else num, "rpm_engine", where)
 
@@ -288,6 +289,9 @@ def parse_velocity(text: str | None, where: str) -> float | None:
     value = parse_quantity(text if num is None else f"{num} m/s", "m/s", where)
     if not value > 0:
         raise InputError(f"must be positive, got {text!r}", where)
+    if value > 100.0:
+        raise InputError(f"{value:g} m/s is not a landing velocity (the drive's piston speed is a "
+                         "few m/s; the step command lands at about 2 m/s)", where)
     return value
 
 

@@ -10,13 +10,21 @@ A problem file (TOML) has three tables:
 
 Everything returned is in SI units (Pa absolute, m, s, A, kg, N). The two engine quantities keep
 their engine units and say so in their names: speeds in rpm, crank angles in degrees.
+
+Values are read by :func:`parse_quantity`: a number and a unit expression (unit names with integer
+powers joined by ``*``, ``/`` and parentheses); arithmetic is refused. An engine speed is a plain
+number (rpm) or an angle per time: ``"3000 rpm"``, ``"50 rps"``, ``"50 rev/s"``, ``"314.16 rad/s"``.
+A frequency without an angle (``"50 Hz"``, ``"50 1/s"``, ``"3000/min"``) is an error: pint would
+read it as rad/s (50 Hz -> 477 rpm), and "per second" might as well count engine cycles (two
+revolutions each). Speeds must lie in ``RPM_RANGE`` (100 .. 30000 rpm), and the pre-lift time, the
+window and the post time together must fit in one engine cycle (720 deg) at every speed.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
-import tokenize
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -37,6 +45,7 @@ def ureg():
 
         _UREG = pint.UnitRegistry()
         _UREG.define("rpm_engine = revolution / minute")
+        _UREG.define("rev = revolution")
     return _UREG
 
 
@@ -200,41 +209,119 @@ class Problem:
 
 
 # ---------------------------------------------------------------------------------------------
+# A quantity is a number and a unit expression of unit names with small integer powers, joined by
+# "*", "/", spaces and parentheses ("6 MPa", "2.0e-13 m^3/(s*Pa)", "50 1/s"). Anything else is
+# refused before pint sees it: pint evaluates arithmetic ("10**10**10 Pa" never returns) and fails
+# on some inputs with exceptions of its own.
+_NUMBER = re.compile(r"\s*([+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:e[+-]?\d+)?"
+                     r"|(?:nan|inf(?:inity)?)(?!\w)))\s*(.*?)\s*", re.IGNORECASE | re.DOTALL)
+_UNIT_CHARS = re.compile(r"[\w\s*/^().+-]*")
+_FACTOR = re.compile(r"1|[^\W\d]\w*(?:\^[+-]?\d{1,2})?")
+_MAX_TEXT = 200
+# engine speed: an angle per time. A bare frequency ("50 Hz", "50 1/s", "3000/min") is refused:
+# pint reads it as rad/s (50 Hz -> 477 rpm), and "per second" may as well mean engine cycles.
+_SPEED_ANGLES = {"radian", "degree", "turn", "rev", "rpm_engine", "revolutions_per_minute",
+                 "revolutions_per_second"}
+_DIMENSION_NAMES = {"Pa": "a pressure", "m": "a length", "s": "a time", "A": "a current",
+                    "kg": "a mass", "N": "a force", "m/s": "a velocity", "m^2": "an area",
+                    "m^3": "a volume", "deg": "an angle", "rpm_engine": "an engine speed",
+                    "A/s": "a current rate", "m^3/s": "a flow", "N/m": "a stiffness",
+                    "": "a plain number"}
+_HINT = 'a number and a unit, e.g. "6 MPa", "3000 rpm", "0.05 m/s"'
+
+
+def _unit_factors(text: str, where: str, raw: Any) -> list[str]:
+    """The unit names of a unit expression (checked against the grammar above)."""
+    if len(text) > _MAX_TEXT or not _UNIT_CHARS.fullmatch(text):
+        raise InputError(f"cannot read {raw!r} as a quantity: the unit holds characters that are "
+                         "not part of a unit", where, _HINT)
+    depth = 0
+    for ch in text:
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth < 0:
+            break
+    if depth != 0:
+        raise InputError(f"cannot read {raw!r} as a quantity: unbalanced parentheses", where, _HINT)
+    names = []
+    for tok in re.split(r"[\s*/()]+", text.replace("**", "^")):
+        if not tok:
+            continue
+        if not _FACTOR.fullmatch(tok):
+            raise InputError(f"cannot read {raw!r} as a quantity: {tok!r} is not a unit (unit "
+                             "names with integer powers, joined by '*' and '/')", where, _HINT)
+        if tok != "1":
+            names.append(tok.split("^")[0])
+    return names
+
+
 def parse_quantity(text: Any, unit: str, where: str) -> float:
-    """A value with units (string "6 MPa", or a number for dimensionless keys) in `unit`."""
+    """A value with units (string "6 MPa", or a number for dimensionless keys) in `unit`.
+
+    ``unit == "rpm_engine"`` (engine speed) accepts a plain number as rpm and any angle per time
+    ("3000 rpm", "50 rps", "50 rev/s", "314.16 rad/s", "18000 deg/s"); a frequency without an
+    angle ("50 Hz", "50 1/s") is refused, see ``_SPEED_ANGLES``.
+    """
     import pint
 
     if isinstance(text, bool):
-        raise InputError(f"expected a quantity, got {text!r}", where)
+        raise InputError(f"expected a quantity such as \"6 MPa\", got the boolean "
+                         f"{str(text).lower()}", where)
     if isinstance(text, (int, float)):
         if unit in ("", "rpm_engine") or float(text) == 0.0:
             value = float(text)
             if not math.isfinite(value):
                 raise InputError(f"value {text!r} is not finite", where)
             return value
-        raise InputError(f"value {text!r} has no unit; expected a quantity in {unit_label(unit)}",
-                         where, f'write it with its unit, e.g. "{text} {unit_label(unit)}"')
+        raise InputError(f"value {text!r} has no unit; expected {_dimension(unit)} in "
+                         f"{unit_label(unit)}", where,
+                         f'write it with its unit, e.g. "{text} {unit_label(unit)}"')
     if not isinstance(text, str):
         raise InputError(f"expected a quantity string such as \"6 MPa\", got {text!r}", where)
+    m = _NUMBER.fullmatch(text)
+    if m is None:
+        raise InputError(f"cannot read {text!r} as a quantity: it does not start with a number",
+                         where, _HINT)
+    number, unit_text = m.group(1), m.group(2)
+    if unit_text.startswith("/"):  # "3000/min"
+        unit_text = "1" + unit_text
+    names = _unit_factors(unit_text, where, text)
+    if unit == "rpm_engine" and not names:  # "3000": rpm, as on the command line
+        names, unit_text = ["rpm_engine"], "rpm_engine"
     u = ureg()
     try:
-        q = u.Quantity(text.strip().replace("rpm", "rpm_engine") if unit == "rpm_engine"
-                       else text.strip())
-    except (pint.errors.PintError, ValueError, AttributeError, TypeError, SyntaxError,
-            tokenize.TokenError) as exc:
-        raise InputError(f"cannot read {text!r} as a quantity ({exc})", where,
-                         f'a number and a unit, e.g. "6 MPa", "3000 rpm", "0.05 m/s"') from None
+        units = u.parse_units(unit_text) if names else u.dimensionless
+        q = u.Quantity(float(number), units)
+    except Exception as exc:  # pint raises its own, ValueError, AssertionError, ...
+        raise InputError(f"cannot read {text!r} as a quantity ({exc})", where, _HINT) from None
     try:
-        if unit == "":
-            value = float(q.to("dimensionless").magnitude)
-        else:
-            value = float(q.to(unit).magnitude)
+        value = float(q.to(unit or "dimensionless").magnitude)
     except pint.errors.DimensionalityError:
-        raise InputError(f"{text!r} has dimension {q.dimensionality}, expected {unit_label(unit)}",
+        expected = ("a plain number (dimensionless)" if unit == "" else
+                    f"{_dimension(unit)} in {unit_label(unit)} "
+                    f"({u.Quantity(1.0, unit).dimensionality})")
+        raise InputError(f"{text!r} has dimension {q.dimensionality}, expected {expected}",
                          where) from None
+    except Exception as exc:
+        raise InputError(f"cannot convert {text!r} to {unit_label(unit)} ({exc})", where) from None
     if not math.isfinite(value):
         raise InputError(f"value {text!r} is not finite", where)
+    if unit == "rpm_engine" and value != 0.0:
+        _check_speed_units(text, names, where)
     return value
+
+
+def _check_speed_units(text: str, names: list[str], where: str) -> None:
+    u = ureg()
+    canon = {c[1] for n in names for c in u.parse_unit_name(n)}
+    if any(n.lower().startswith("cycle") for n in names) or not canon & _SPEED_ANGLES:
+        raise InputError(
+            f"{text!r} is a frequency without an angle: as an engine speed it is ambiguous "
+            "(revolutions or engine cycles per second?) and would be read as rad/s", where,
+            'give revolutions: "3000 rpm", "50 rps" or "50 rev/s" (= 3000 rpm), or "314.16 rad/s"')
+
+
+def _dimension(unit: str) -> str:
+    return _DIMENSION_NAMES.get(unit, "a quantity")
 
 
 def unit_label(unit: str) -> str:
@@ -268,7 +355,7 @@ def _entry_value(raw: Any, where: str) -> tuple[Any, dict[str, str]]:
 def _read_table(table: Any, schema, optional: dict[str, float], where: str, path: str,
                 notes: dict, skip=()) -> dict[str, float]:
     if not isinstance(table, dict):
-        raise InputError(f"[{where}] must be a table", path)
+        raise InputError(f"[{where}] must be a table, got {table!r}", path)
     out: dict[str, float] = {}
     for key, raw in table.items():
         if key in skip:
@@ -304,7 +391,8 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
                              'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"')
     cr, pc = raw["crank_deg"], raw["p_cyl"]
     if not (isinstance(cr, list) and isinstance(pc, list)) or len(cr) != len(pc) or len(cr) < 1:
-        raise InputError("'crank_deg' and 'p_cyl' must be lists of the same length", where)
+        raise InputError(f"'crank_deg' and 'p_cyl' must be lists of the same length, got {cr!r} "
+                         f"and {pc!r}", where)
     try:
         crank = np.array(cr, dtype=float)
         pres = np.array(pc, dtype=float)
@@ -313,7 +401,7 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
     if not (np.all(np.isfinite(crank)) and np.all(np.isfinite(pres))):
         raise InputError("gas trace holds a non-finite number", where)
     if np.any(np.diff(crank) <= 0):
-        raise InputError("'crank_deg' must increase strictly", where)
+        raise InputError(f"'crank_deg' must increase strictly, got {cr!r}", where)
     scale = parse_quantity(f"1 {raw['unit']}", "Pa", f"{where} unit")
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
 
@@ -321,17 +409,70 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
 def load_problem(path: str | Path) -> Problem:
     """Read and check a problem file; raise InputError with file, key and value on any fault."""
     p = Path(path)
+    hint = "give the path of a .toml problem file, e.g. problems/intake_4ws2em10.toml"
+    if p.is_dir():
+        raise InputError(f"{p} is a folder, not a problem file", None, hint)
     if not p.is_file():
-        raise InputError(f"problem file not found: {p}", None,
-                         "give the path of a .toml problem file, e.g. problems/intake_4ws2em10.toml")
+        raise InputError(f"problem file not found: {p}", None, hint)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise InputError("file is not UTF-8 text", str(p)) from None
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read the file ({exc.strerror or exc})", str(p)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise InputError(f"file is not UTF-8 text (byte {exc.start} on line {line}: "
+                         f"{raw[exc.start:exc.start + 1]!r})", str(p),
+                         "save it as UTF-8; a problem file is TOML text") from None
+    if not text.strip():
+        raise InputError("the file is empty", str(p),
+                         "a problem file has [drive] and [scenario], see "
+                         "problems/intake_4ws2em10.toml")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"malformed TOML: {exc}", str(p),
-                         "fix the syntax at that line and column") from None
+        raise _toml_error(exc, text, str(p)) from None
     return problem_from_dict(data, str(p))
+
+
+_TOML_AT = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$|\s*\(at end of document\)\s*$")
+
+
+def _toml_error(exc: Exception, text: str, where: str) -> InputError:
+    """A TOMLDecodeError as one message: what, line and column, the line itself; duplicate keys
+    and tables by name (tomllib says only "Cannot overwrite a value")."""
+    msg = str(exc)
+    m = _TOML_AT.search(msg)
+    what = msg[:m.start()] if m else msg
+    lines = text.splitlines()
+    if m and m.group(1):
+        lineno, col = int(m.group(1)), int(m.group(2))
+    else:  # end of document
+        lineno = max(len(lines), 1)
+        col = len(lines[-1]) + 1 if lines else 1
+    line = lines[lineno - 1] if 0 < lineno <= len(lines) else ""
+    header = next((ln.strip() for ln in reversed(lines[:lineno - 1])
+                   if re.match(r"\s*\[", ln)), None)
+    table = f" in {header}" if header else " at the top level"
+    shown = f'\n  line {lineno}: {line.strip()[:120]}' if line.strip() else ""
+    hint = "fix the syntax at that line and column"
+    if what.startswith("Cannot overwrite a value"):
+        key = line.split("=", 1)[0].strip() if "=" in line else "?"
+        what = f"duplicate key '{key}'{table}: it is already defined above"
+        hint = "keep one definition of each key per table"
+    elif what.startswith("Cannot declare"):
+        t = re.search(r"\((.*)\)", what)
+        name = ".".join(x.strip(" '\"") for x in t.group(1).split(",") if x.strip()) if t else "?"
+        what = f"table [{name}] is declared twice"
+        hint = "merge the two tables into one"
+    elif what.startswith("Duplicate inline table key"):
+        what = f"d{what[1:]} (an inline table holds each key once)"
+        hint = "keep one definition of each key"
+    elif what.startswith("Illegal character") and line.count('"') % 2:
+        what += " (unterminated string: a closing quote is missing)"
+        hint = "close the string on the same line"
+    return InputError(f"malformed TOML at line {lineno}, column {col}: {what}{shown}", where, hint)
 
 
 def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
@@ -385,40 +526,72 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
 
     name = data.get("name", Path(path).stem)
     if not isinstance(name, str) or not name.strip():
-        raise InputError("'name' must be a non-empty string", path)
+        raise InputError(f"'name' must be a non-empty string, got {name!r}", path)
+    if re.search(r"[/\\\x00-\x1f]", name) or name.strip() in (".", ".."):
+        raise InputError(f"'name' = {name!r} names the result folder (results/<name>/): it may not "
+                         "hold a path separator or be '.' or '..'", path,
+                         'e.g. name = "intake_4ws2em10"')
+    if not isinstance(data.get("description", ""), str):
+        raise InputError(f"'description' must be a string, got {data['description']!r}", path)
     prob = Problem(name=name, path=path, drive=drive, flow_force=flow_force, scenario=scenario,
                    ocp=ocp, notes=notes)
     check_consistency(prob, where=path)
     return prob
 
 
+RPM_RANGE = (100.0, 30000.0)  # engine speeds accepted [rpm]: cranking to far beyond any engine
+
+
 def check_consistency(prob: Problem, where: str) -> None:
-    """Cross-parameter checks: ranges that involve more than one key."""
-    d, s = prob.drive, prob.scenario
+    """Cross-parameter checks: ranges that involve more than one key.
+
+    ``where`` is the problem file, or "command line" for an operating point given there (the
+    messages then name the file keys the value is checked against).
+    """
+    d, s, o = prob.drive, prob.scenario, prob.ocp
+    cli = where != prob.path
+    src = f" of {prob.path}" if cli else ""
+    mpa = lambda v: f"{v / 1e6:g} MPa"  # noqa: E731
     if not s.p_0 > d["p_z"]:
-        raise InputError(f"supply pressure p_0 = {s.p_0/1e6:g} MPa must exceed the return pressure "
-                         f"p_z = {d['p_z']/1e6:g} MPa (both absolute)", where)
+        raise InputError(f"supply pressure p_0 = {mpa(s.p_0)} must exceed the return pressure "
+                         f"[drive] p_z = {mpa(d['p_z'])}{src} (both absolute)", where,
+                         "pressures are absolute: 6 MPa gauge is 6.1 MPa absolute")
     if not d["p_min"] < d["p_z"]:
-        raise InputError(f"p_min = {d['p_min']:g} Pa must lie below the return pressure p_z", where)
+        raise InputError(f"[drive] p_min = {mpa(d['p_min'])} must lie below the return pressure "
+                         f"[drive] p_z = {mpa(d['p_z'])}", where)
     if not d["p_max"] > s.p_0:
-        raise InputError(f"p_max = {d['p_max']/1e6:g} MPa must exceed the supply pressure p_0 = "
-                         f"{s.p_0/1e6:g} MPa", where, "raise p_max or lower the supply pressure")
-    if not s.window_deg < 720.0:
-        raise InputError(f"window_deg = {s.window_deg:g} deg must be shorter than one engine cycle "
-                         "(720 deg)", where)
-    if not abs(s.i_hold) <= d["i_max"]:
-        raise InputError(f"|i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = {d['i_max']*1e3:g} mA",
-                         where)
-    if not s.min_lift <= d["y_max"]:
-        raise InputError(f"min_lift = {s.min_lift*1e3:g} mm exceeds y_max = {d['y_max']*1e3:g} mm",
-                         where)
-    if not s.i_hold < 0:
-        raise InputError(f"i_hold = {s.i_hold*1e3:g} mA must be negative: the valve is held shut "
-                         "with chamber B on supply", where)
-    if not 0 < s.rpm <= 30000:
-        raise InputError(f"engine speed {s.rpm:g} rpm is outside 0 < n <= 30000 rpm", where)
-    for r in s.rpm_list:
-        if not 0 < r <= 30000:
-            raise InputError(f"engine speed {r:g} rpm is outside 0 < n <= 30000 rpm", where)
+        raise InputError(f"supply pressure p_0 = {mpa(s.p_0)} must lie below the highest "
+                         f"admissible pressure [drive] p_max = {mpa(d['p_max'])}{src}", where,
+                         "raise p_max or lower the supply pressure")
     if s.p_0 > 1e9:
-        raise InputError(f"supply pressure {s.p_0/1e6:g} MPa is not a hydraulic pressure", where)
+        raise InputError(f"supply pressure {mpa(s.p_0)} is not a hydraulic pressure", where)
+    lo, hi = RPM_RANGE
+    for r in (s.rpm, *s.rpm_list):
+        if not lo <= r <= hi:
+            raise InputError(f"engine speed {r:g} rpm is outside {lo:g} .. {hi:g} rpm", where)
+    if not s.window_deg < 720.0:
+        raise InputError(f"[scenario] window_deg = {s.window_deg:g} deg must be shorter than one "
+                         "engine cycle (720 deg)", where)
+    for r in (s.rpm, *s.rpm_list):
+        cycle = 720.0 / (6.0 * r)
+        span = s.t_pre + s.window_deg / (6.0 * r) + s.t_post
+        if span > cycle:
+            raise InputError(
+                f"at {r:g} rpm, [scenario] t_pre + window + t_post = {s.t_pre * 1e3:g} + "
+                f"{s.window_deg / (6.0 * r) * 1e3:.3g} + {s.t_post * 1e3:g} ms = "
+                f"{span * 1e3:.3g} ms exceeds one engine cycle (720 deg = {cycle * 1e3:.3g} ms)", where,
+                "shorten t_pre / t_post or lower the speed")
+    if not abs(s.i_hold) <= d["i_max"]:
+        raise InputError(f"[scenario] |i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = "
+                         f"{d['i_max']*1e3:g} mA", where)
+    if not s.i_hold < 0:
+        raise InputError(f"[scenario] i_hold = {s.i_hold*1e3:g} mA must be negative: the valve is "
+                         "held shut with chamber B on supply", where)
+    if not s.min_lift <= d["y_max"]:
+        raise InputError(f"[scenario] min_lift = {s.min_lift*1e3:g} mm exceeds [drive] y_max = "
+                         f"{d['y_max']*1e3:g} mm", where)
+    for key, top, closed in (("landing_margin", 1.0, True), ("homotopy_factor", 1.0, False),
+                             ("ta_tol", 1.0, False), ("window_tol", 1.0, False)):
+        if not (o[key] <= top if closed else o[key] < top):
+            raise InputError(f"[ocp] {key} = {o[key]:g} must be {'<=' if closed else '<'} {top:g}"
+                             f" ({OCP[key][1]})", where)

@@ -1,14 +1,27 @@
-"""Coil-current inputs: tables of time and current, their checks, CSV input and output."""
+"""Coil-current inputs: tables of time and current, their checks, CSV input and output.
+
+A current table (CSV) has a time column ``t_s``, ``t_ms`` or ``t_us`` (t = 0 at the intended
+lift-off) and a current column ``current_A`` or ``current_mA``; other columns are ignored, '#'
+lines and blank lines skipped. It is refused (InputError, exit 2) for: no such column or a time /
+current column in another unit (``t_min``, ``current_kA``), two time or two current columns, fewer
+than 2 rows, a field that is not a number, NaN or infinity, time not strictly increasing, |i| above
+i_max. Its span: a run simulates the table from its first to its last row (starting in the holding
+state at the first current) and never extrapolates it, so :func:`read_command` also refuses a table
+that starts after t = 0, ends before the window end T, or spans more than one engine cycle.
+"""
 
 from __future__ import annotations
 
 import csv
+import io
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .timing import window_time
 
 
 @dataclass(frozen=True)
@@ -48,67 +61,152 @@ class CurrentTable:
         return CurrentTable(tt, self(tt))
 
 
-def check_table(table: CurrentTable, i_max: float, where: str) -> CurrentTable:
-    """Raise InputError for NaN, non-increasing time, too few rows or |i| > i_max."""
+def check_table(table: CurrentTable, i_max: float, where: str,
+                lines: list[int] | None = None) -> CurrentTable:
+    """Raise InputError for NaN, non-increasing time, too few rows or |i| > i_max.
+
+    ``lines`` are the file's line numbers of the rows (messages then name the line, else the row).
+    """
     t, i = table.t, table.i
+
+    def at(k: int) -> str:
+        return f"line {lines[k]}" if lines is not None else f"row {k + 1}"
+
     if t.ndim != 1 or i.shape != t.shape:
         raise InputError("time and current columns differ in length", where)
     if len(t) < 2:
-        raise InputError(f"a current table needs at least 2 rows, got {len(t)}", where)
+        raise InputError(f"a current table needs at least 2 rows, got {len(t)}", where,
+                         "give the current at two instants at least (linear in between)")
     bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(i)))
     if bad.size:
-        raise InputError(f"row {bad[0] + 1} holds a value that is not a finite number", where)
+        k = int(bad[0])
+        raise InputError(f"{at(k)}: t = {t[k]:g} s, current = {i[k]:g} A is not a finite number",
+                         where)
     steps = np.diff(t)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0])
-        raise InputError(f"time does not increase at row {k + 2} (t = {t[k + 1]:g} s after "
+        raise InputError(f"time does not increase at {at(k + 1)} (t = {t[k + 1]:g} s after "
                          f"{t[k]:g} s)", where, "sort the table by time, one row per instant")
     over = np.flatnonzero(np.abs(i) > i_max * (1 + 1e-9))
     if over.size:
         k = int(over[0])
-        raise InputError(f"current {i[k]*1e3:g} mA at row {k + 1} exceeds i_max = {i_max*1e3:g} mA",
+        raise InputError(f"current {i[k]*1e3:g} mA at {at(k)} exceeds i_max = {i_max*1e3:g} mA",
                          where, "scale the table or raise i_max in the problem file")
+    return table
+
+
+def check_span(table: CurrentTable, window_s: float, cycle_s: float, where: str) -> CurrentTable:
+    """Raise InputError unless the table covers the opening window [0, T] and spans at most one
+    engine cycle.
+
+    A run spans its table: it starts at the first row (in the holding state at that current) and
+    ends at the last; nothing is extrapolated. A table that starts after the intended lift-off
+    (t = 0) or ends before the window end T cannot show the opening it is meant to drive, and one
+    longer than an engine cycle is not a single valve event.
+    """
+    t0, t1 = table.t_start, table.t_end
+    ms = 1e3
+    if t0 > 0.0:
+        raise InputError(f"the table starts at t = {t0 * ms:g} ms, after the intended lift-off at "
+                         "t = 0", where, "start it at or before 0 (the pre-lift part is negative "
+                         "time), e.g. at -t_pre")
+    if t1 < window_s:
+        raise InputError(f"the table ends at t = {t1 * ms:g} ms, before the window end T = "
+                         f"{window_s * ms:.4g} ms", where,
+                         "extend it to T at least (to T + t_post to see the landing)")
+    if t1 - t0 > cycle_s:
+        raise InputError(f"the table spans {(t1 - t0) * ms:g} ms, longer than one engine cycle "
+                         f"({cycle_s * ms:.4g} ms)", where, "one valve event per table")
     return table
 
 
 _TIME_COLS = {"t_s": 1.0, "t_ms": 1e-3, "t_us": 1e-6}
 _CURR_COLS = {"current_A": 1.0, "current_mA": 1e-3}
+_TIME_LIKE = re.compile(r"(t|time)([_ \[(].*)?", re.IGNORECASE)
+_CURR_LIKE = re.compile(r"(i|current|coil_current)([_ \[(].*)?", re.IGNORECASE)
+
+
+def _columns(header: list[str], where: str) -> tuple[int, str, int, str]:
+    """Index and name of the time and the current column of a header."""
+    found = {}
+    for kind, cols, like in (("time", _TIME_COLS, _TIME_LIKE), ("current", _CURR_COLS, _CURR_LIKE)):
+        names = [h for h in header if h in cols]
+        valid = ", ".join(cols)
+        if len(names) > 1:
+            raise InputError(f"the header has {len(names)} {kind} columns ({', '.join(names)})",
+                             where, f"keep one {kind} column")
+        if not names:
+            sep = next((c for c in (";", "\t", "|") if len(header) == 1 and c in header[0]), None)
+            if sep:
+                raise InputError(f"the header {header[0]!r} is one field: the file separates its "
+                                 f"fields by {sep!r}, not by commas", where,
+                                 "save it as comma-separated CSV")
+            near = [h for h in header if like.fullmatch(h)]
+            if near:
+                raise InputError(f"column {near[0]!r} is a {kind} in a unit the table does not "
+                                 f"take; expected one of {valid}", where,
+                                 f"convert and rename it, e.g. to {next(iter(cols))}")
+            raise InputError(f"no {kind} column ({valid}) in the header {header}", where,
+                             "name the columns with their units, e.g. t_s,current_A")
+        found[kind] = names[0]
+    return (header.index(found["time"]), found["time"], header.index(found["current"]),
+            found["current"])
 
 
 def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
     """Read a current table: a time column (t_s, t_ms or t_us) and a current column
-    (current_A or current_mA); other columns (e.g. crank_deg) are ignored."""
+    (current_A or current_mA); other columns (e.g. crank_deg) are ignored. Lines starting with
+    '#' and blank lines are skipped; a UTF-8 byte-order mark is accepted."""
     p = Path(path)
     where = str(p)
+    if p.is_dir():
+        raise InputError("is a folder, not a current table", where, "give the path of a CSV file")
     if not p.is_file():
         raise InputError("current table not found", where, "give the path of a CSV file")
     try:
-        with p.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except (UnicodeDecodeError, csv.Error) as exc:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise InputError(f"the file is not UTF-8 text (byte {exc.start} on line {line}: "
+                         f"{raw[exc.start:exc.start + 1]!r})", where,
+                         "save it as UTF-8 CSV") from None
+    try:
+        reader = csv.reader(io.StringIO(text, newline=""))
+        rows = []
+        for r in reader:
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
+                rows.append((reader.line_num, r))
+    except csv.Error as exc:
         raise InputError(f"cannot read as CSV ({exc})", where) from None
-    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
     if not rows:
-        raise InputError("the file is empty", where)
-    header = [h.strip() for h in rows[0]]
-    tcol = next((c for c in header if c in _TIME_COLS), None)
-    icol = next((c for c in header if c in _CURR_COLS), None)
-    if tcol is None or icol is None:
-        raise InputError(f"header {header} lacks a time column ({', '.join(_TIME_COLS)}) or a "
-                         f"current column ({', '.join(_CURR_COLS)})", where,
-                         "name the columns with their units, e.g. t_s,current_A")
-    kt, ki = header.index(tcol), header.index(icol)
-    t, i = [], []
-    for n, r in enumerate(rows[1:], start=2):
+        raise InputError("the file is empty", where, "a header t_s,current_A and rows below it")
+    header = [h.strip() for h in rows[0][1]]
+    kt, tcol, ki, icol = _columns(header, where)
+    t, i, lines = [], [], []
+    for n, r in rows[1:]:
         if len(r) <= max(kt, ki):
             raise InputError(f"line {n} has {len(r)} fields, expected {len(header)}", where)
         try:
             t.append(float(r[kt]))
             i.append(float(r[ki]))
         except ValueError:
-            raise InputError(f"line {n}: {r[kt]!r} / {r[ki]!r} is not a number", where) from None
+            raise InputError(f"line {n}: {r[kt]!r} ({tcol}) / {r[ki]!r} ({icol}) is not a number",
+                             where) from None
+        lines.append(n)
     table = CurrentTable(np.array(t) * _TIME_COLS[tcol], np.array(i) * _CURR_COLS[icol])
-    return check_table(table, i_max, where)
+    return check_table(table, i_max, where, lines)
+
+
+def read_command(path: str | Path, prob) -> CurrentTable:
+    """A current table for a run of ``prob`` (a parameters.Problem): read_current_csv, then
+    check_span against the problem's window and engine cycle at its speed."""
+    sc = prob.scenario
+    table = read_current_csv(path, prob.drive["i_max"])
+    return check_span(table, window_time(sc.window_deg, sc.rpm), 720.0 / (6.0 * sc.rpm), str(path))
 
 
 def current_rows(table: CurrentTable, rpm: float) -> tuple[list[str], np.ndarray]:

@@ -1,0 +1,153 @@
+"""Optimal control in-process: optimise, validate by exact simulation, warm start.
+
+The two operating points of the paper (3000 rpm / 6 MPa, 6000 rpm / 10 MPa) are each solved once
+per module (module-scoped fixtures, about 6-10 s each on a 2-core machine); every test reads
+them. No test depends on timing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from camless import ocp
+from camless.baseline import step_baseline
+from camless.model import IX
+from camless.optimise import optimise
+from camless.simulate import Simulator
+
+POINTS = {"3000rpm_6MPa": (3000.0, 6e6), "6000rpm_10MPa": (6000.0, 10e6)}
+# the step command reaches the buffer at 3000 rpm / 6 MPa (8 mm), not at 6000 rpm / 10 MPa
+# (5.8 mm, docs/model.md "Step command, intake")
+STEP_HITS_BUFFER = {"3000rpm_6MPa": True, "6000rpm_10MPa": False}
+
+
+@pytest.fixture(scope="module")
+def optima(problem):
+    """Optimum (with its step command) at each of the two operating points, solved once."""
+    out = {}
+    for name, (rpm, p0) in POINTS.items():
+        prob = problem.with_operating_point(rpm=rpm, p_0=p0)
+        out[name] = (prob, optimise(prob))
+    return out
+
+
+@pytest.fixture(params=list(POINTS))
+def point(request, optima):
+    name = request.param
+    prob, opt = optima[name]
+    return name, prob, opt
+
+
+# --- (a) success and validation ------------------------------------------------------------------
+def test_optimum_is_validated_by_every_check(point):
+    name, prob, opt = point
+    names = {c["name"] for c in opt.validation.checks}
+    assert {"lift-off at the window start", "seating at the window end",
+            "stays seated after seating", "seat impact velocity", "buffer impact velocity",
+            "spool within its stroke", "no cavitation (p >= p_min)", "pressure below p_max",
+            "time-area agrees with the NLP"} <= names
+    failed = [(c["name"], c["value"], c["limit"]) for c in opt.validation.checks if not c["ok"]]
+    assert failed == [], f"{name}: {failed}"
+    assert opt.valid
+    assert all(s["status"] in ocp.SUCCESS for s in opt.solves)
+    # the homotopy ran from level 0 down to homotopy_steps (at least), each solve converged
+    assert [s["level"] for s in opt.solves][:2] == [0, 1]
+    assert opt.result.smoothing["level"] >= prob.ocp["homotopy_steps"]
+
+
+def test_exact_run_opens_once_in_the_window(point):
+    _, prob, opt = point
+    f = opt.validation.sim.figures
+    T = f["window_s"]
+    tol = prob.ocp["window_tol"] * T
+    assert abs(f["liftoff_s"]) <= tol and abs(f["seating_s"] - T) <= tol
+    kinds = [e["kind"] for e in opt.validation.sim.events]
+    assert kinds[0] == "liftoff" and kinds.count("liftoff") == 1
+    assert kinds[-1] == "seat_impact" and f["seat_hits"] == 1
+    assert f["max_lift_m"] >= prob.scenario.min_lift
+    assert not f["cavitation"] and f["min_pressure_Pa"] >= prob.drive["p_min"]
+    # the exported (sampled) table is what was simulated, and it ends in the holding state
+    assert opt.table.t[1] - opt.table.t[0] == pytest.approx(10e-6)
+    assert opt.table.i[-1] == pytest.approx(prob.scenario.i_hold, abs=1e-9)
+
+
+# --- (b) soft landings against the step command's hard hits --------------------------------------
+def test_landings_are_soft_and_far_below_the_step_command(point):
+    name, prob, opt = point
+    sc = prob.scenario
+    assert (sc.v_seat_max, sc.v_buffer_max) == (0.05, 0.1)
+    f = opt.validation.sim.figures
+    step = opt.step.sim.figures
+    # exact simulation of the optimum: every impact within its limit
+    assert 0 < f["seat_velocity_mps"] <= sc.v_seat_max
+    for e in opt.validation.sim.events:
+        if e["kind"] == "buffer_impact":
+            assert abs(e["v"]) <= sc.v_buffer_max
+    assert f["buffer_velocity_mps"] <= sc.v_buffer_max
+    # the step command hits hard, more than 20 times the optimum's seating velocity
+    assert step["seat_velocity_mps"] > 1.0
+    assert f["seat_velocity_mps"] < step["seat_velocity_mps"] / 20
+    if STEP_HITS_BUFFER[name]:
+        assert step["buffer_velocity_mps"] > 1.0
+        assert f["buffer_velocity_mps"] < step["buffer_velocity_mps"] / 10
+    else:
+        assert step["buffer_hits"] == 0 and step["max_lift_m"] < prob.drive["y_max"]
+
+
+# --- (c) time-area against the cam and the step command ------------------------------------------
+def test_soft_landing_costs_part_of_the_step_commands_time_area(point):
+    name, _, opt = point
+    f = opt.validation.sim.figures
+    step = opt.step.sim.figures
+    cost = 1 - f["ta_m2s"] / step["ta_m2s"]
+    assert 0 < cost < 0.15, f"{name}: soft landing costs {cost:.3f} of the step command's TA"
+    assert f["ta_ratio"] < step["ta_ratio"]
+
+
+def test_optimum_beats_the_cam_at_3000_rpm(optima):
+    _, opt = optima["3000rpm_6MPa"]
+    f = opt.validation.sim.figures
+    assert f["ta_ratio"] > 1.0  # the paper: about +16 % with soft landings (step: +25 %)
+    assert opt.step.sim.figures["ta_ratio"] == pytest.approx(1.25, abs=0.01)
+    assert f["max_lift_m"] == pytest.approx(8e-3, rel=1e-6)  # reaches the buffer, softly
+
+
+# --- the NLP optimum honours what the transcription promises -------------------------------------
+def test_nlp_solution_respects_its_constraints(point):
+    _, prob, opt = point
+    res = opt.result
+    d, sc = prob.drive, prob.scenario
+    T = res.figures["window_s"]
+    t, y, v, i = res.t, res.states[:, IX["y"]], res.states[:, IX["v"]], res.current
+    held = (t < 0) | (t > T * (1 + 1e-9))
+    assert np.all(y[held] == 0) and np.all(v[held] == 0)  # on the seat outside the window
+    assert np.all(y >= -1e-7 * d["y_max"]) and np.all(y <= d["y_max"] * (1 + 1e-6))
+    assert np.max(np.abs(i)) <= d["i_max"] * (1 + 1e-6)
+    assert np.all(i[t > T * (1 + 1e-9)] <= 1e-9)  # after seating the current pulls shut
+    assert i[0] == pytest.approx(sc.i_hold, abs=1e-9) and i[-1] == pytest.approx(sc.i_hold, abs=1e-9)
+    m = prob.ocp["landing_margin"]
+    assert ocp.SEAT_APPROACH * m * sc.v_seat_max * (1 - 1e-6) <= res.figures["seat_velocity_mps"] \
+        <= m * sc.v_seat_max * (1 + 1e-6)
+    du = np.diff(i) / np.diff(t)
+    assert np.max(np.abs(du)) <= d["di_dt_max"] * (1 + 1e-6)
+    # the lower pressure bound of the NLP holds in the exact run as well (no cavitation)
+    assert res.figures["min_pressure_Pa"] >= d["p_min"] * (1 - 1e-6)
+
+
+# --- (e) warm start ------------------------------------------------------------------------------
+def test_warm_start_from_a_neighbour_needs_fewer_iterations(problem, optima):
+    """3500 rpm from the 3000 rpm optimum against a cold start (step command, relaxation path),
+    both at smoothing level 0; both must reach the same optimum."""
+    _, o3000 = optima["3000rpm_6MPa"]
+    prob = problem.with_operating_point(rpm=3500.0, p_0=6e6)
+    step = step_baseline(prob, Simulator(prob))
+    cold = ocp.solve(prob, level=0, guess=step.sim)
+    warm = ocp.solve(prob, warm=o3000.result, level=0)
+    assert cold.smoothing["level"] == warm.smoothing["level"] == 0
+    assert not cold.stats["warm_started"] and warm.stats["warm_started"]
+    assert len(cold.stats["attempts"]) == len(ocp.RELAX_PATH)  # cold: the whole relaxation path
+    assert warm.stats["iterations"] < cold.stats["iterations"], (warm.stats, cold.stats)
+    assert warm.figures["ta_ratio"] == pytest.approx(cold.figures["ta_ratio"], rel=1e-3)
+    # the shorter window costs time-area against the cam, as with the step command
+    assert warm.figures["ta_ratio"] < o3000.result.figures["ta_ratio"]

@@ -134,12 +134,12 @@ def write_file_atomic(path: str | Path, content: bytes | str) -> Path:
 
 # ---------------------------------------------------------------------------------------------
 # CSV
-def _csv_text(header: list[str], rows: np.ndarray) -> str:
+def _csv_text(header: list[str], rows: np.ndarray, digits: int = 10) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for r in np.asarray(rows, dtype=float):
-        w.writerow(["" if not math.isfinite(v) else f"{v:.10g}" for v in r])
+        w.writerow(["" if not math.isfinite(v) else f"{v:.{digits}g}" for v in r])
     return buf.getvalue()
 
 
@@ -176,7 +176,7 @@ def current_csv(table, rpm: float) -> str:
     from .current import current_rows
 
     header, rows = current_rows(table, rpm)
-    return _csv_text(list(header), rows)
+    return _csv_text(list(header), rows, digits=17)  # round trip exact: the table is the product
 
 
 # ---------------------------------------------------------------------------------------------

@@ -61,7 +61,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     solves = []
     res = warm
     # a warm start from a converged neighbour begins at its (fine) smoothing level
-    start = warm.smoothing["level"] if warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals) else 0
+    same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
+    start = min(warm.smoothing["level"], steps) if same_mesh else 0
     level = start
     for level in range(start, steps + 1):
         if progress:

@@ -340,6 +340,20 @@ def test_csv_reader_accepts_a_byte_order_mark_and_comments(tmp_path, problem):
     np.testing.assert_array_equal(a.i, b.i)
 
 
+def test_current_at_i_max_within_a_ppm_is_accepted(tmp_path, problem):
+    """An optimum's current.csv sits on i_max up to Ipopt's bound relaxation (~1e-8 relative): it
+    reads back; 10 ppm over is refused."""
+    i_max = problem.drive["i_max"]
+    for over, ok in ((1e-8, True), (5e-7, True), (1e-5, False)):
+        f = tmp_path / "t.csv"
+        f.write_text(f"t_s,current_A\n-0.002,-0.003\n0.0,{i_max * (1 + over)!r}\n0.016,-0.03\n")
+        if ok:
+            assert read_command(f, problem).i.max() == pytest.approx(i_max, rel=1e-6)
+        else:
+            with pytest.raises(InputError, match="exceeds i_max = 30 mA"):
+                read_command(f, problem)
+
+
 # --- a real process: exit code and stderr as a shell sees them ------------------------------------
 @pytest.mark.parametrize("argv, expect", [
     (["simulate", str(BAD / "duplicate_key.toml")], "duplicate key 'm' in [drive]"),

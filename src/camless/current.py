@@ -5,7 +5,7 @@ lift-off) and a current column ``current_A`` or ``current_mA``; other columns ar
 lines and blank lines skipped. It is refused (InputError, exit 2) for: no such column or a time /
 current column in another unit (``t_min``, ``current_kA``), two time or two current columns, fewer
 than 2 rows, a field that is not a number, NaN or infinity, time not strictly increasing, |i| above
-i_max. Its span: a run simulates the table from its first to its last row (starting in the holding
+i_max (by more than I_MAX_TOL, 1 ppm). Its span: a run simulates the table from its first to its last row (starting in the holding
 state at the first current) and never extrapolates it, so :func:`read_command` also refuses a table
 that starts after t = 0, ends before the window end T, or spans more than one engine cycle.
 """
@@ -61,6 +61,11 @@ class CurrentTable:
         return CurrentTable(tt, self(tt))
 
 
+# |i| may exceed i_max by this fraction (30 nA at 30 mA): an optimum's current sits on its bound
+# up to Ipopt's bound relaxation (~1e-8 relative), and its current.csv must read back.
+I_MAX_TOL = 1e-6
+
+
 def check_table(table: CurrentTable, i_max: float, where: str,
                 lines: list[int] | None = None) -> CurrentTable:
     """Raise InputError for NaN, non-increasing time, too few rows or |i| > i_max.
@@ -87,7 +92,7 @@ def check_table(table: CurrentTable, i_max: float, where: str,
         k = int(np.flatnonzero(steps <= 0)[0])
         raise InputError(f"time does not increase at {at(k + 1)} (t = {t[k + 1]:g} s after "
                          f"{t[k]:g} s)", where, "sort the table by time, one row per instant")
-    over = np.flatnonzero(np.abs(i) > i_max * (1 + 1e-9))
+    over = np.flatnonzero(np.abs(i) > i_max * (1 + I_MAX_TOL))
     if over.size:
         k = int(over[0])
         raise InputError(f"current {i[k]*1e3:g} mA at {at(k)} exceeds i_max = {i_max*1e3:g} mA",

@@ -5,9 +5,10 @@ lift-off) and a current column ``current_A`` or ``current_mA``; other columns ar
 lines and blank lines skipped. It is refused (InputError, exit 2) for: no such column or a time /
 current column in another unit (``t_min``, ``current_kA``), two time or two current columns, fewer
 than 2 rows, a field that is not a number, NaN or infinity, time not strictly increasing, |i| above
-i_max (by more than I_MAX_TOL, 1 ppm). Its span: a run simulates the table from its first to its last row (starting in the holding
-state at the first current) and never extrapolates it, so :func:`read_command` also refuses a table
-that starts after t = 0, ends before the window end T, or spans more than one engine cycle.
+i_max by more than I_MAX_TOL (1 ppm). Its span: a run simulates the table from its first to its
+last row (starting in the holding state at the first current) and never extrapolates it, so
+:func:`read_command` also refuses a table that starts after t = 0, ends before the window end T,
+or spans more than one engine cycle.
 """
 
 from __future__ import annotations

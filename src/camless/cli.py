@@ -445,5 +445,284 @@ def optimise(
             f"failed result is in {target}/")
 
 
+# ---------------------------------------------------------------------------------------------
+# speed sweeps, ECU map, required supply pressure (camless.sweep, camless.ecu, camless.pressure)
+RpmListArg = Annotated[str, typer.Option(
+    "--rpm", help="engine speeds [rpm]: START:STOP:STEP (stop included), e.g. 1000:7000:500, "
+    "or a list 1000,3000,6000", show_default=False)]
+
+
+def _progress_bar():
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn)
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), console=err_console, transient=True)
+
+
+def sweep_table(res) -> Table:
+    """The printed sweep table: one row per speed."""
+    sc = res.prob.scenario
+    tab = Table(title=f"{res.prob.name}: sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
+                      f"(TA/TA_cam exact / NLP; velocities exact, m/s)", title_justify="left")
+    for name in ("rpm", "window ms", "TA/TA_cam", "NLP", "TA/ceil", "step TA/TA_cam",
+                 "seat v", "buffer v", "step seat/buffer v", "min p MPa", "iter", "solve s",
+                 "valid"):
+        tab.add_column(name, justify="left" if name == "valid" else "right")
+    for r in res.rpms:
+        rec = res.records.get(r) or {}
+        ok = rec.get("status", "not run")
+        if ok == "valid":
+            ok = "yes (re-used)" if rec.get("reused") else "yes"
+        tab.add_row(f"{r:g}", _fmt(sc.window_deg / (6.0 * r), 1e3, 2),
+                    _fmt(rec.get("ta_ratio")), _fmt(rec.get("ta_ratio_nlp")),
+                    _fmt(rec.get("ta_ceiling_ratio")), _fmt(rec.get("ta_ratio_step")),
+                    _fmt(rec.get("seat_velocity_mps")), _fmt(rec.get("buffer_velocity_mps")),
+                    f"{_fmt(rec.get('step_seat_velocity_mps'), 1, 2)} / "
+                    f"{_fmt(rec.get('step_buffer_velocity_mps'), 1, 2)}",
+                    _fmt(rec.get("min_pressure_Pa"), 1e-6), str(rec.get("iterations", "-")),
+                    _fmt(rec.get("solve_s"), 1, 1), ok)
+    return tab
+
+
+@command()
+def sweep(
+    problem: ProblemArg,
+    rpm: RpmListArg,
+    supply_pressure: PressureOpt = None,
+    seat_velocity: SeatOpt = None,
+    buffer_velocity: BufferOpt = None,
+    workers: Annotated[int, typer.Option(
+        "--workers", min=1, max=64, help="parallel processes; the speeds are split into this many "
+        "contiguous chunks, each a warm-start chain")] = 1,
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", help="address of a dask.distributed scheduler (e.g. tcp://127.0.0.1:8786): "
+        "run the --workers chunks there instead of local processes (needs camless[dask]; the "
+        "workers write into --out, which they must share)", show_default=False)] = None,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="re-use every speed already finished with a valid optimum in --out "
+        "(same problem and options)")] = False,
+    intervals: IntervalsOpt = None,
+    sample: SampleOpt = "10 us",
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
+        show_default=False)] = None,
+) -> None:
+    """Optimise and validate every speed, warm-started along the speed axis; ECU map.
+
+    Writes <out>/<rpm>rpm/ per speed (the files of 'optimise', plus record.json and warm.pkl;
+    <rpm>rpm.failed/ for a speed without a valid optimum), and sweep.csv, sweep.png,
+    ecu_map.csv, ecu_map.dcm (KENNFELD: X speed [rpm], Y crank angle after lift-off [deg],
+    current [A]) and manifest.json. A failed speed does not stop the others. Exit 0 if every
+    speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for a bug).
+    """
+    from .sweep import parse_rpm_list, run_sweep
+
+    prob = limits_point(load_problem(problem), None, supply_pressure, seat_velocity,
+                        buffer_velocity)
+    rpms = parse_rpm_list(rpm, parse_rpm)
+    dt = parse_sample(sample)
+    sc = prob.scenario
+    out_dir = (Path("results") / prob.name / f"sweep_{sc.p_0 / 1e6:g}MPa") if out is None else out
+    if scheduler is not None and workers == 1:
+        workers = 2
+    with _progress_bar() as bar:
+        task = bar.add_task(f"sweep {rpms[0]:g}..{rpms[-1]:g} rpm", total=len(rpms))
+
+        def on_progress(done, total, rpm_, text):
+            bar.update(task, completed=done, description=text)
+
+        res = run_sweep(prob, rpms, out_dir, workers=workers, scheduler=scheduler, resume=resume,
+                        intervals=intervals, sample=dt, on_progress=on_progress)
+    _print_wide(sweep_table(res))
+    for r in res.rpms:
+        rec = res.records[r]
+        if not rec.get("valid"):
+            msg = (rec.get("message") or "").splitlines()[0]
+            out_console.print(f"{r:g} rpm: {rec['status']} (exit {rec['exit_code']}): {msg}",
+                              markup=False)
+    out_console.print(f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
+                      f"manifest.json, <rpm>rpm/)", markup=False)
+    code = res.exit_code
+    if code:
+        raise typer.Exit(code)
+
+
+def _print_wide(tab: Table) -> None:
+    """Print a wide table; into a file or pipe at 160 columns rather than rich's default 80."""
+    con = out_console if out_console.is_terminal else Console(highlight=False, width=160)
+    con.print(tab)
+
+
+def _pressure_or_none(text: str | None, where: str) -> float | None:
+    return None if text is None else parse_pressure(text, where)
+
+
+@command(name="min-pressure")
+def min_pressure(
+    problem: ProblemArg,
+    rpm: RpmListArg,
+    target_ratio: Annotated[float, typer.Option(
+        "--target-ratio", help="required TA/TA_cam of the validated optimum, e.g. 1.0 or 1.25",
+        show_default=False)],
+    tol: Annotated[str, typer.Option(
+        "--tol", help="width of the final pressure bracket, with unit, e.g. \"0.1 MPa\"")] = "0.1 MPa",
+    start: Annotated[Optional[str], typer.Option(
+        "--start", help="first pressure tried (default: the problem file's p_0; along a curve "
+        "each speed starts from the previous speed's answer times the speed ratio)",
+        show_default=False)] = None,
+    seat_velocity: SeatOpt = None,
+    buffer_velocity: BufferOpt = None,
+    intervals: IntervalsOpt = None,
+    sample: SampleOpt = "10 us",
+    no_step: Annotated[bool, typer.Option(
+        "--no-step", help="skip the step command's required pressure")] = False,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="folder for min_pressure.csv / .json / .png (default: "
+        "results/<problem>/min_pressure_R<R>/)", show_default=False)] = None,
+) -> None:
+    """Lowest supply pressure whose validated optimum reaches TA/TA_cam >= R (and the step
+    command's), at one speed or over a range of speeds.
+
+    Search: bracket (the pressure divided or multiplied by 1.25 from the start), then bisection
+    down to --tol; every solve warm-started from the nearest pressure solved. Writes
+    min_pressure.csv, min_pressure.json (every solve of the search) and min_pressure.png. Exit 0
+    if every speed reaches R below p_max, 3 if some cannot (reported), 2 for bad input.
+    """
+    from . import export
+    from .pressure import curve_csv, plot_curve, pressure_curve
+    from .sweep import parse_rpm_list
+
+    prob = limits_point(load_problem(problem), None, None, seat_velocity, buffer_velocity)
+    rpms = parse_rpm_list(rpm, parse_rpm)
+    dt = parse_sample(sample)
+    p_tol = parse_pressure(tol, "--tol")
+    if not p_tol > 0:
+        raise InputError(f"must be positive, got {tol!r}", "--tol")
+    if not 0 < target_ratio < 2:
+        raise InputError(f"{target_ratio:g} is outside 0 < R < 2 (TA/TA_cam of any lift is < 2)",
+                         "--target-ratio")
+    p_start = _pressure_or_none(start, "--start")
+    if p_start is not None:
+        limits_point(prob, None, start)  # checks p_z < start < p_max
+    out_dir = (Path("results") / prob.name / f"min_pressure_R{target_ratio:g}") if out is None \
+        else out
+    with err_console.status("searching ...") as status:
+        results = pressure_curve(prob, rpms, target_ratio, p_tol, p_start, intervals, dt,
+                                 progress=lambda text: status.update(text + " ..."),
+                                 with_step=not no_step)
+    rows = [r["row"] for r in results]
+    log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
+    import json
+
+    data = export.json_safe(dict(problem=prob.name, problem_file=prob.path,
+                                 target_ratio=target_ratio, tol_Pa=p_tol, rows=rows, searches=log))
+    export.write_file_atomic(out_dir / "min_pressure.csv", curve_csv(rows))
+    export.write_file_atomic(out_dir / "min_pressure.json",
+                             json.dumps(data, indent=2, allow_nan=False) + "\n")
+    tmp = out_dir / ".min_pressure.tmp.png"
+    plot_curve(tmp, prob, rows)
+    tmp.replace(out_dir / "min_pressure.png")
+
+    tab = Table(title=f"{prob.name}: lowest p_0 for TA/TA_cam >= {target_ratio:g} "
+                      f"(bracket: fails at / meets at, MPa abs)", title_justify="left")
+    for name in ("rpm", "optimum p_0", "TA/TA_cam there", "fails at", "TA/TA_cam there",
+                 "why", "solves", "step p_0", "step fails at"):
+        tab.add_column(name, justify="right")
+    mpa = lambda v: _fmt(v, 1e-6, 3)  # noqa: E731
+    for r in rows:
+        p_opt = mpa(r["p_required_Pa"]) if r["reachable"] else \
+            f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)"
+        p_st = "-" if no_step else (mpa(r.get("step_p_required_Pa")) if r.get("step_reachable")
+                                    else f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)")
+        tab.add_row(f"{r['rpm']:g}", p_opt + (" (floor)" if r["at_floor"] else ""),
+                    _fmt(r["ratio_at_p_required"]), mpa(r["p_below_Pa"]),
+                    _fmt(r["ratio_at_p_below"]), (r["status_at_p_below"] or "-")[:40],
+                    str(r["solves"]),
+                    p_st, "-" if no_step else mpa(r.get("step_p_below_Pa")))
+    _print_wide(tab)
+    out_console.print(f"results: {out_dir}/ (min_pressure.csv, min_pressure.json, "
+                      f"min_pressure.png)", markup=False)
+    if not all(r["reachable"] for r in rows):
+        raise typer.Exit(3)
+
+
+@command(name="lift-figure")
+def lift_figure(
+    problem: ProblemArg,
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/)",
+        show_default=False)] = None,
+) -> None:
+    """Optimise one operating point and draw lift over crank angle: cam, step command, optimum.
+
+    Writes the files of 'optimise' into the folder, plus lift_vs_crank.png (one panel: the
+    harmonic cam of the same window and lift, the tuned step command and the validated optimum,
+    both by exact simulation).
+    """
+    from . import export
+    from .optimise import optimise as run_optimise
+
+    prob = limits_point(load_problem(problem), rpm, supply_pressure)
+    sc = prob.scenario
+    out_dir = default_out_dir(prob) if out is None else out
+    with err_console.status("optimising ...") as status:
+        opt = run_optimise(prob, progress=lambda text: status.update(text + " ..."))
+    val = opt.validation
+    title = (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
+             f"TA/TA_cam = {val.sim.figures['ta_ratio']:.3f} ({'valid' if val.valid else 'INVALID'})")
+    files = optimum_files(prob, opt, opt.table, title)
+    files["lift_vs_crank.png"] = lambda p: _plot_lift_compare(p, prob, opt)
+    target = out_dir if val.valid else out_dir.with_name(out_dir.name + ".failed")
+    export.write_result_dir(target, files)
+    out_console.print(_table(title, optimum_rows(prob, opt)))
+    out_console.print(f"results: {target}/ (lift_vs_crank.png)", markup=False)
+    if not val.valid:
+        from .errors import ValidationFailed
+
+        raise ValidationFailed("the optimum failed validation", prob.path,
+                               f"the failed result is in {target}/")
+
+
+def _plot_lift_compare(path, prob: Problem, opt) -> None:
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .model import IX
+    from .timing import cam_lift, window_time
+
+    sc, d = prob.scenario, prob.drive
+    T = window_time(sc.window_deg, sc.rpm)
+    deg = 6.0 * sc.rpm
+    fig = Figure(figsize=(8, 4.8), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    tc = np.linspace(0, T, 600)
+    fc = opt_figures(opt)
+    ax.plot(deg * tc, 1e3 * cam_lift(tc, T, d["y_max"]), "k--", lw=1.5,
+            label="harmonic cam, same window and lift (TA/TA_cam = 1)")
+    if opt.step is not None:
+        s = opt.step.sim
+        f = s.figures
+        ax.plot(deg * s.t, 1e3 * s.states[:, IX["y"]], color="tab:orange", lw=1.8,
+                label=f"step command: TA/TA_cam = {f['ta_ratio']:.3f}, lands at "
+                      f"{f['seat_velocity_mps']:.2f} m/s (seat), {f['buffer_velocity_mps']:.2f} "
+                      "m/s (buffer)")
+    s = opt.validation.sim
+    ax.plot(deg * s.t, 1e3 * s.states[:, IX["y"]], color="tab:blue", lw=2.2,
+            label=f"optimum (exact simulation): TA/TA_cam = {fc['ta_ratio']:.3f}, lands at "
+                  f"{fc['seat_velocity_mps']:.3f} / {fc['buffer_velocity_mps']:.3f} m/s")
+    ax.set_xlim(-10, sc.window_deg + 15)
+    ax.set_xlabel(f"crank angle after lift-off [deg] at {sc.rpm:g} rpm")
+    ax.set_ylabel("valve lift [mm]")
+    ax.set_title(f"{prob.name}: {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.savefig(path, format="png")
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

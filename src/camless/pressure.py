@@ -1,0 +1,329 @@
+"""Required supply pressure: the lowest p_0 at which a drive reaches TA/TA_cam >= R.
+
+Search (:func:`search`), the same for the optimum and for the step command:
+
+1. Evaluate at the start pressure (the problem's p_0, or the previous speed's answer along a
+   curve). If it meets the target, divide the pressure by ``factor`` until it does not (or the
+   floor ``p_floor`` is reached: then the answer is "at or below the floor"); if it does not,
+   multiply by ``factor`` until it does, or until ``p_ceil`` (just below the drive's p_max, the
+   servovalve's port rating) fails too: then the target is unreachable.
+2. Bisect the bracket [highest pressure that fails, lowest that meets] until it is narrower than
+   ``tol``. The answer is the upper end: a pressure *known* to meet the target, with the lower
+   end known to fail, both reported.
+
+"Meets" for the optimum means a *validated* optimum (exact simulation) with exact TA/TA_cam >= R.
+An infeasible request, a solver failure or an optimum that fails validation counts as not
+meeting it. The search assumes that the best validated ratio grows with the pressure (the flow
+limit ~ sqrt(p_0)); a solver failure inside the bracket could violate that, and is listed in the
+search log. Each optimum is warm-started from the converged solution at the nearest pressure
+already solved with a *valid* optimum (at the same speed; the first solve at a new speed from the
+previous speed's nearest one). If a warm-started optimum is not valid (or does not converge), the
+pressure is solved once more from a cold start (the step command): a warm start can land in a
+basin whose optimum fails validation although a cold one passes, and vice versa.
+
+The step command's required pressure: the same search on the TA/TA_cam of the tuned step
+command (camless.baseline.step_baseline), which lands hard; a pressure where the step command
+cannot be tuned counts as not meeting the target.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CamlessError, InfeasibleError, InputError, SolverError
+from .parameters import Problem
+
+FACTOR = 1.25
+P_FLOOR = 0.5e6  # Pa abs: the lowest pressure searched
+CEIL_MARGIN = 1e-3  # p_ceil = (1 - margin) p_max: p_0 must stay below p_max
+
+
+def search(evaluate: Callable[[float], bool], p_start: float, tol: float, p_floor: float,
+           p_ceil: float, factor: float = FACTOR) -> dict:
+    """Bracket, then bisect, the lowest pressure where ``evaluate(p)`` is True (see module doc).
+
+    Returns p_required (None if unreachable up to p_ceil), p_below (the highest pressure found
+    not to meet it, None if met at the floor), reachable, at_floor, evaluations.
+    """
+    n = 0
+
+    def ev(p):
+        nonlocal n
+        n += 1
+        return bool(evaluate(p))
+
+    p = min(max(p_start, p_floor), p_ceil)
+    lo = hi = None
+    if ev(p):
+        hi = p
+        while lo is None:
+            if hi <= p_floor * (1 + 1e-9):
+                return dict(p_required=hi, p_below=None, reachable=True, at_floor=True,
+                            evaluations=n)
+            q = max(hi / factor, p_floor)
+            if ev(q):
+                hi = q
+            else:
+                lo = q
+    else:
+        lo = p
+        while hi is None:
+            if lo >= p_ceil * (1 - 1e-9):
+                return dict(p_required=None, p_below=lo, reachable=False, at_floor=False,
+                            evaluations=n)
+            q = min(lo * factor, p_ceil)
+            if ev(q):
+                hi = q
+            else:
+                lo = q
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if ev(mid):
+            hi = mid
+        else:
+            lo = mid
+    return dict(p_required=hi, p_below=lo, reachable=True, at_floor=False, evaluations=n)
+
+
+@dataclass
+class OptimumEvaluator:
+    """evaluate(p): does the validated optimum at supply pressure p reach the target ratio?"""
+
+    prob: Problem  # at the speed of the search
+    target: float
+    intervals: int | None = None
+    sample: float = 10e-6
+    seed: list = field(default_factory=list)  # [(p, OcpResult)] from a neighbouring speed
+    progress: Callable[[str], None] | None = None
+    solved: list = field(default_factory=list)  # [(p, OcpResult)] valid optima at this speed
+    log: list = field(default_factory=list)
+    optima: dict = field(default_factory=dict)  # p -> Optimum (valid ones)
+
+    def nearest(self, p: float):
+        pool = self.solved or self.seed
+        if not pool:
+            return None
+        return min(pool, key=lambda e: abs(math.log(e[0] / p)))[1]
+
+    def __call__(self, p: float) -> bool:
+        from .baseline import step_baseline
+        from .simulate import Simulator
+
+        q = self.prob.with_operating_point(p_0=p)
+        sim = Simulator(q)
+        t0 = time.perf_counter()
+        if self.progress:
+            self.progress(f"{q.scenario.rpm:g} rpm, optimum at {p / 1e6:.3f} MPa")
+        try:
+            step = step_baseline(q, sim)
+        except CamlessError:
+            step = None
+        warm = self.nearest(p)
+        opt, entry = self._solve(q, p, sim, step, warm, t0)
+        if (opt is None or not opt.valid) and warm is not None:
+            # a warm start can land in a basin whose optimum fails validation: retry cold
+            self.log.append(entry)
+            t0 = time.perf_counter()
+            opt, entry = self._solve(q, p, sim, step, None, t0)
+            entry["retry"] = "cold"
+        self.log.append(entry)
+        if opt is None:
+            return False
+        ratio = opt.validation.sim.figures["ta_ratio"]
+        if opt.valid:
+            self.solved.append((p, opt.result))
+            self.optima[p] = opt
+        return bool(opt.valid and ratio >= self.target)
+
+    def _solve(self, q, p, sim, step, warm, t0):
+        from .optimise import optimise
+
+        entry = dict(p_Pa=p, warm_started=warm is not None)
+        try:
+            opt = optimise(q, warm=warm, sim=sim, step=step, intervals=self.intervals,
+                           sample=self.sample)
+        except (InfeasibleError, SolverError) as err:
+            entry.update(status="infeasible" if isinstance(err, InfeasibleError) else
+                         "solver failure", meets=False, ta_ratio=None, valid=False,
+                         message=str(err).splitlines()[0], wall_s=time.perf_counter() - t0)
+            return None, entry
+        ratio = opt.validation.sim.figures["ta_ratio"]
+        entry.update(status="valid" if opt.valid else "invalid",
+                     meets=bool(opt.valid and ratio >= self.target), ta_ratio=ratio,
+                     ta_ratio_nlp=opt.result.figures["ta_ratio"], valid=opt.valid,
+                     iterations=int(sum(s["iterations"] for s in opt.solves)),
+                     wall_s=time.perf_counter() - t0,
+                     message=None if opt.valid else "; ".join(c["name"] for c in
+                                                              opt.validation.failed()))
+        return opt, entry
+
+
+@dataclass
+class StepEvaluator:
+    """evaluate(p): does the tuned step command at supply pressure p reach the target ratio?"""
+
+    prob: Problem
+    target: float
+    progress: Callable[[str], None] | None = None
+    log: list = field(default_factory=list)
+
+    def __call__(self, p: float) -> bool:
+        from .baseline import step_baseline
+
+        q = self.prob.with_operating_point(p_0=p)
+        if self.progress:
+            self.progress(f"{q.scenario.rpm:g} rpm, step command at {p / 1e6:.3f} MPa")
+        try:
+            base = step_baseline(q)
+        except CamlessError as err:
+            self.log.append(dict(p_Pa=p, meets=False, ta_ratio=None, status="infeasible",
+                                 message=str(err).splitlines()[0]))
+            return False
+        ratio = base.sim.figures["ta_ratio"]
+        meets = bool(ratio >= self.target)
+        self.log.append(dict(p_Pa=p, meets=meets, ta_ratio=ratio, status="tuned",
+                             seat_velocity_mps=base.sim.figures["seat_velocity_mps"]))
+        return meets
+
+
+def _ratio_at(log: list, p: float | None, key: str = "ta_ratio"):
+    """The value at pressure p: of the valid attempt there if any, else of the last one."""
+    if p is None:
+        return None
+    at = [e for e in log if e["p_Pa"] == p]
+    good = [e for e in at if e.get("status") in ("valid", "tuned")]
+    e = (good or at or [None])[-1]
+    return None if e is None else e.get(key)
+
+
+def _why(log: list, p: float | None) -> str | None:
+    """Why the optimum at p does not meet the target: its ratio, or its failure."""
+    for e in reversed(log):
+        if p is not None and e["p_Pa"] == p:
+            if e["status"] == "valid":
+                return "ratio below target"
+            return e["status"] + (f" ({e['message']})" if e.get("message") else "")
+    return None
+
+
+def required_pressure(prob: Problem, target: float, tol: float, p_start: float | None = None,
+                      intervals: int | None = None, sample: float = 10e-6, seed=(),
+                      progress=None, with_step: bool = True, p_floor: float = P_FLOOR) -> dict:
+    """Both searches at the problem's speed. Returns the row (SI) and the evaluators' logs."""
+    t0 = time.perf_counter()
+    p_ceil = prob.drive["p_max"] * (1 - CEIL_MARGIN)
+    p_start = prob.scenario.p_0 if p_start is None else p_start
+    ev = OptimumEvaluator(prob, target, intervals, sample, seed=list(seed), progress=progress)
+    r = search(ev, p_start, tol, p_floor, p_ceil)
+    row = dict(rpm=prob.scenario.rpm, target_ratio=target, p_required_Pa=r["p_required"],
+               ratio_at_p_required=_ratio_at(ev.log, r["p_required"]),
+               p_below_Pa=r["p_below"], ratio_at_p_below=_ratio_at(ev.log, r["p_below"]),
+               status_at_p_below=_why(ev.log, r["p_below"]),
+               reachable=r["reachable"], at_floor=r["at_floor"], solves=r["evaluations"],
+               p_ceil_Pa=p_ceil, p_floor_Pa=p_floor, tol_Pa=tol)
+    out = dict(row=row, log=ev.log, evaluator=ev)
+    if with_step:
+        sv = StepEvaluator(prob, target, progress=progress)
+        s = search(sv, r["p_required"] or p_start, tol, p_floor, p_ceil)
+        row.update(step_p_required_Pa=s["p_required"],
+                   step_ratio_at_p_required=_ratio_at(sv.log, s["p_required"]),
+                   step_p_below_Pa=s["p_below"], step_reachable=s["reachable"],
+                   step_at_floor=s["at_floor"], step_evaluations=s["evaluations"])
+        out["step_log"] = sv.log
+    row["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: float,
+                   p_start: float | None = None, intervals: int | None = None,
+                   sample: float = 10e-6, progress=None, with_step: bool = True) -> list[dict]:
+    """required_pressure at each speed (ascending); each search starts from the previous
+    speed's answer scaled by the speed ratio, and warm-starts its first solve from the previous
+    speed's nearest valid solution."""
+    results, seed, start, prev = [], [], p_start, None
+    for rpm in sorted(rpms):
+        q = prob.with_operating_point(rpm=rpm)
+        if prev is not None and start is not None:
+            # the window shrinks as 1/n: start the next search at the previous answer x n/n_prev
+            start = min(start * rpm / prev, prob.drive["p_max"] * (1 - CEIL_MARGIN))
+        res = required_pressure(q, target, tol, start, intervals, sample, seed, progress,
+                                with_step)
+        results.append(res)
+        row = res["row"]
+        if row["p_required_Pa"] is not None:
+            start = row["p_required_Pa"]
+        elif row["p_below_Pa"] is not None:
+            start = row["p_below_Pa"]
+        prev = rpm
+        seed = res["evaluator"].solved or seed
+    return results
+
+
+# ---------------------------------------------------------------------------------------------
+COLUMNS = ("rpm", "target_ratio", "p_required_Pa", "ratio_at_p_required", "p_below_Pa",
+           "ratio_at_p_below", "status_at_p_below", "reachable", "at_floor", "solves", "step_p_required_Pa",
+           "step_ratio_at_p_required", "step_p_below_Pa", "step_reachable", "step_at_floor",
+           "tol_Pa", "p_ceil_Pa", "wall_s")
+
+
+def curve_csv(rows: list[dict]) -> str:
+    lines = [",".join(COLUMNS)]
+    for r in rows:
+        cells = []
+        for c in COLUMNS:
+            v = r.get(c)
+            if isinstance(v, bool):
+                cells.append("true" if v else "false")
+            elif v is None:
+                cells.append("")
+            elif isinstance(v, (int, float)):
+                cells.append(f"{v:.10g}")
+            else:
+                cells.append('"' + str(v).replace('"', "'") + '"')
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110) -> Path:
+    """Required supply pressure over speed: optimum (soft landing) and step command."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    R = rows[0]["target_ratio"]
+    p_ceil = rows[0]["p_ceil_Pa"]
+    fig = Figure(figsize=(8, 5.5), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for key, below, reach, lab, st, c in (
+            ("p_required_Pa", "p_below_Pa", "reachable", "optimum, soft landing (validated)",
+             "o-", "tab:blue"),
+            ("step_p_required_Pa", "step_p_below_Pa", "step_reachable",
+             "step command (hard landings)", "s--", "tab:orange")):
+        x = [r["rpm"] for r in rows if r.get(key) is not None]
+        y = [r[key] / 1e6 for r in rows if r.get(key) is not None]
+        if x:
+            ax.plot(x, y, st, color=c, label=lab)
+            lo = [r[key] / 1e6 - (r[below] or r[key]) / 1e6 for r in rows if r.get(key) is not None]
+            ax.errorbar(x, y, yerr=[lo, np.zeros(len(lo))], fmt="none", ecolor=c, capsize=3,
+                        lw=0.8)
+        miss = [r["rpm"] for r in rows if r.get(reach) is False]
+        if miss:
+            ax.plot(miss, np.full(len(miss), p_ceil / 1e6), "^" if c == "tab:blue" else "v",
+                    color=c, ms=10, mfc="none", mew=1.5,
+                    label=f"{lab.split(',')[0].split(' (')[0]}: not reached up to p_max")
+    ax.axhline(p_ceil / 1e6, color="k", ls=":", lw=0.9,
+               label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa")
+    ax.set_xlabel("engine speed [rpm]")
+    ax.set_ylabel("required supply pressure p_0 [MPa abs]")
+    ax.set_title(f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g} "
+                 f"({prob.scenario.window_deg:g} deg window); bars: bracket")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(Path(path), format="png")
+    return Path(path)

@@ -1,0 +1,57 @@
+"""Required supply pressure: the search, and the answer at 3000 rpm for TA/TA_cam >= 1."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from camless import pressure
+from camless.cli import app
+
+runner = CliRunner()
+
+
+def test_search_brackets_then_bisects_a_monotone_threshold():
+    calls = []
+
+    def f(p):
+        calls.append(p)
+        return p >= 4.3e6
+
+    r = pressure.search(f, 6e6, 0.1e6, 0.5e6, 31e6)
+    assert r["reachable"] and 4.3e6 <= r["p_required"] <= 4.4e6
+    assert r["p_required"] - r["p_below"] <= 0.1e6 and r["p_below"] < 4.3e6
+    assert r["evaluations"] == len(calls)
+    up = pressure.search(lambda p: p >= 20e6, 6e6, 0.5e6, 0.5e6, 31e6)
+    assert up["reachable"] and 19.5e6 <= up["p_required"] - 0 and up["p_required"] < 20.5e6
+    never = pressure.search(lambda p: False, 6e6, 0.1e6, 0.5e6, 31e6)
+    assert not never["reachable"] and never["p_required"] is None and never["p_below"] == 31e6
+    always = pressure.search(lambda p: True, 6e6, 0.1e6, 0.5e6, 31e6)
+    assert always["at_floor"] and always["p_required"] == 0.5e6
+
+
+def test_min_pressure_at_3000_rpm_meets_the_target_and_5_percent_less_does_not(problem):
+    R = 1.0
+    res = pressure.required_pressure(problem, R, tol=0.25e6, p_start=4.8e6, with_step=False)
+    row = res["row"]
+    p = row["p_required_Pa"]
+    assert row["reachable"] and 2e6 < p < 6e6
+    assert row["p_required_Pa"] - row["p_below_Pa"] <= 0.25e6
+    # the optimum at the answer: validated, and at or above the target
+    opt = res["evaluator"].optima[p]
+    assert opt.valid and opt.validation.sim.figures["ta_ratio"] >= R
+    # 5 % lower: solved again by the search's own rule (warm from the nearest valid optimum,
+    # cold retry if that is not valid), and it does not reach the target
+    ev = res["evaluator"]
+    n = len(ev.log)
+    assert ev(0.95 * p) is False
+    assert len(ev.log) > n and ev.log[-1]["p_Pa"] == pytest.approx(0.95 * p)
+
+
+def test_min_pressure_cli_step_command_only_path(tmp_path, problem_file):
+    # the step command's search alone is cheap; the optimum's is covered above
+    out = tmp_path / "mp"
+    res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "3000",
+                              "--target-ratio", "2.5", "--out", str(out)])
+    assert res.exit_code == 2  # R >= 2 is impossible for any lift: refused before solving
+    assert "target-ratio" in res.output

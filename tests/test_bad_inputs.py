@@ -253,8 +253,6 @@ def test_bad_problem_file(name, tripwire):
 
 @pytest.mark.parametrize("name", sorted(TABLE_CASES))
 def test_bad_current_table(name, tripwire, request):
-    if name in SPAN_CASES:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=SPAN_REASON))
     f = BAD / f"{name}.csv"
     msg = _check_rejected(["simulate", P, "--command", str(f)], tripwire, TABLE_CASES[name])
     assert f"{f.name}:" in msg
@@ -268,8 +266,7 @@ def test_bad_command_line(argv, expect, tripwire):
 
 @pytest.mark.parametrize("case", sorted(OPTION_XFAIL))
 def test_bad_command_line_checked_by_the_command(case, tripwire, monkeypatch, request):
-    argv, expect, reason = OPTION_XFAIL[case]
-    request.applymarker(pytest.mark.xfail(strict=True, reason=reason))
+    argv, expect, _reason = OPTION_XFAIL[case]
     # calibrate computes (0.3 s), so that its own handling of the value is what is tested
     monkeypatch.setattr(camless.calibration, "report", _REPORT)
     _check_rejected(argv, tripwire, expect, with_out=False)

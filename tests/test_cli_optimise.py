@@ -181,9 +181,6 @@ def test_exported_current_reproduces_the_summary(run3000, problem):
     assert f["seat_velocity_mps"] <= prob.scenario.v_seat_max
 
 
-@pytest.mark.xfail(strict=True, reason="ocp.solve leaves the current up to ~7e-9 relative above "
-                   "i_max (Ipopt bound_relax_factor), and read_current_csv allows only 1e-9: "
-                   "`camless simulate --command <optimum>/current.csv` exits 2")
 def test_camless_simulate_accepts_the_optimums_current_csv(run3000, problem_file, tmp_path):
     _, out, _ = run3000
     res = runner.invoke(app, ["simulate", str(problem_file), "--rpm", "3000",

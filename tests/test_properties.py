@@ -88,10 +88,7 @@ def test_any_table_within_bounds_gives_a_result_or_a_clear_error(sim, table):
         assert abs(inflow - sum(terms)) <= 1e-3 * largest + FLOOR, (inflow, terms)
 
 
-# -- known simulator faults, found by the property test (see the reasons) -------------------------
-@pytest.mark.xfail(strict=True, reason="simulate.py: a run that starts seated with the opening "
-                   "force above the stiction F_t never lifts off (the lift-off event needs a "
-                   "crossing of F_net - F_t from below, and at t0 it is already positive)")
+# -- edge cases the property test found (fixed): start above stiction, zero current, tiny span ---
 @pytest.mark.parametrize("i0", [0.01, 0.03])
 def test_a_table_starting_at_opening_current_lifts_the_valve_at_once(sim, i0):
     s0 = model.hold_state(PROB, i0)
@@ -102,18 +99,16 @@ def test_a_table_starting_at_opening_current_lifts_the_valve_at_once(sim, i0):
     assert r.figures["liftoff_s"] is not None and r.figures["liftoff_s"] < T0 + 1e-4
 
 
-@pytest.mark.xfail(strict=True, reason="model.hold_state at i = 0 (spool exactly centred, both "
-                   "metering edges shut) is singular: the Newton solve returns chambers at "
-                   "~446 MPa, far above p_0, and the simulator starts from them without complaint")
-def test_the_hold_state_at_zero_current_is_physical():
-    s0 = model.hold_state(PROB, 0.0)
+def test_the_hold_state_at_zero_current_is_physical_or_refused():
+    try:
+        s0 = model.hold_state(PROB, 0.0)
+    except CamlessError as err:  # spool centred: both chambers shut off, no defined state
+        assert "holding state" in str(err)
+        return
     for name in ("p_A", "p_B"):
         assert D["p_min"] <= s0[model.IX[name]] <= SC.p_0, (name, s0[model.IX[name]])
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="simulate.py: a table spanning 1e-12 s "
-                   "or less skips the integration loop and _output_grid fails on no segments "
-                   "(ValueError: need at least one array to concatenate)")
 def test_a_table_of_a_picosecond_gives_a_result_or_a_clear_error(sim):
     table = CurrentTable(np.array([0.0, 1e-13]), np.array([SC.i_hold, SC.i_hold]))
     try:

@@ -226,4 +226,13 @@ def hold_state(prob: Problem, i_hold: float | None = None) -> np.ndarray:
     s0[IX["x"]] = i0 / d["i_max"] * d["x_max"]
     s0[IX["p_A"]] = d["p_z"] + 0.01 * (p0 - d["p_z"])
     s0[IX["p_B"]] = p0 - 0.01 * (p0 - d["p_z"])
-    return steady_state(prob, i0, ("phi", "x", "p_A", "p_B"), s0)
+    st = steady_state(prob, i0, ("phi", "x", "p_A", "p_B"), s0)
+    lo, hi = d["p_z"] - 1e-6 * p0, p0 * (1 + 1e-6)
+    if not (lo <= st[IX["p_A"]] <= hi and lo <= st[IX["p_B"]] <= hi):
+        from .errors import InputError
+
+        raise InputError(f"no physical holding state at i = {i0*1e3:g} mA (chamber pressures "
+                         f"{st[IX['p_A']]/1e6:.3g} / {st[IX['p_B']]/1e6:.3g} MPa): with the spool "
+                         "centred both chambers are shut off", prob.path,
+                         "start the current table at a non-zero current, e.g. the holding current")
+    return st

@@ -33,12 +33,13 @@ from scipy.integrate import solve_ivp
 
 from . import model
 from .current import CurrentTable
-from .errors import SolverError
+from .errors import InputError, SolverError
 from .model import IX, NX, PARAM_NAMES
 from .parameters import Problem
 from .timing import cam_time_area, curtain_area, window_time
 
 STUCK = 0
+MIN_SPAN = 1e-6  # s, shortest run
 
 
 # packed input of the numeric functions: z = [s (NX + 1), i, p_cyl, par, w]
@@ -217,6 +218,10 @@ class Simulator:
         d = self.prob.drive
         t0 = table.t_start if t0 is None else t0
         t1 = table.t_end if t1 is None else t1
+        if not t1 - t0 >= MIN_SPAN:
+            raise InputError(f"the simulated span {t0:g} .. {t1:g} s is shorter than "
+                             f"{MIN_SPAN:g} s", self.prob.path,
+                             "give a current table that covers the window")
         s = np.zeros(_NS)
         s[:NX] = self._hold_state(float(table(t0))) if s0 is None else s0
         mode = _Mode()
@@ -226,6 +231,14 @@ class Simulator:
         t = t0
         y_max = d["y_max"]
         h_max = self.step_bound(table, t0, t1)
+        # the start state may already break the stiction of a held spool or seated valve
+        F_net, F_sp = num.forces(t0, s)[:2]
+        if abs(F_sp) > d["F_ts"]:
+            self._switch(mode, "spool_slip", t0, s, num, events, y_max)
+        if F_net > d["F_t"]:
+            self._switch(mode, "liftoff", t0, s, num, events, y_max)
+            if stop_after_liftoff:
+                t1 = t0 + MIN_SPAN
 
         while t < t1 - 1e-12:
             num.set_mode(mode.w())

@@ -144,10 +144,11 @@ def simulate(
     """
     from . import export
     from .baseline import step_baseline
-    from .current import read_current_csv
+    from .current import read_command
     from .plots import plot_run
     from .simulate import Simulator
     from .timing import ceiling_time_area, max_piston_speed
+    from .validate import check_run
 
     prob = operating_point(load_problem(problem), rpm, supply_pressure)
     d, sc = prob.drive, prob.scenario
@@ -161,7 +162,7 @@ def simulate(
         extra.update(command="step", t_on_s=base.t_on, t_off_s=base.t_off)
         label = "step command"
     else:
-        table = read_current_csv(command_, d["i_max"])
+        table = read_command(command_, prob)
         with err_console.status("simulating ..."):
             res = Simulator(prob).run(table)
         extra.update(command=str(command_))
@@ -174,13 +175,16 @@ def simulate(
     fig.update(ta_ceiling_m2s=ta_ceil, ta_ceiling_ratio=fig["ta_m2s"] / ta_ceil,
                max_piston_speed_mps=v_cap)
     extra.update(wall_s=wall, sim_wall_s=res.wall_s)
+    # valid: the run meets the problem's limits (window, single opening, impacts, stroke, p)
+    limit_checks = check_run(prob, res)
+    fig["valid"] = all(c["ok"] for c in limit_checks)
 
     title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
              f"TA/TA_cam = {fig['ta_ratio']:.3f}")
     files = {
         "trajectory.csv": export.trajectory_csv(res, sc.rpm),
         "current.csv": export.current_csv(table, sc.rpm),
-        "summary.json": export.summary_json(prob, fig, res.events, **extra),
+        "summary.json": export.summary_json(prob, fig, res.events, limits=limit_checks, **extra),
         "lift.png": lambda p: plot_run(p, prob, [(label, res)], title),
     }
     with err_console.status("writing results ..."):
@@ -207,6 +211,8 @@ def simulate(
         ("max spool position", _fmt(fig["max_spool_m"], ms, 4),
          f"mm ({fig['max_spool_m'] / d['x_max']:.2f} x_max)"),
         ("wall time", _fmt(wall, 1, 1), "s"),
+        ("meets the problem's limits", "yes" if fig["valid"] else "no",
+         "; ".join(c["name"] for c in limit_checks if not c["ok"]) or "all checks passed"),
     ]
     if command_ == "step":
         rows.insert(3, ("step switching on / off", f"{base.t_on * ms:.3f} / {base.t_off * ms:.3f}",
@@ -234,6 +240,9 @@ def calibrate(
 
     prob = load_problem(problem)
     q_sheet = None if rated_flow is None else parse_quantity(rated_flow, "m^3/s", "--rated-flow")
+    if q_sheet is not None and not q_sheet > 0:
+        raise InputError(f"the datasheet's rated flow must be positive, got {rated_flow!r}",
+                         "--rated-flow", 'e.g. "10 l/min"')
     rep = calibration.report(prob)
     r, s = rep["rated"], rep["step"]
     lpm = 6e4
@@ -720,7 +729,7 @@ def _plot_lift_compare(path, prob: Problem, opt) -> None:
     ax.set_ylabel("valve lift [mm]")
     ax.set_title(f"{prob.name}: {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="lower center")
     fig.savefig(path, format="png")
 
 

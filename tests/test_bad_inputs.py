@@ -115,11 +115,6 @@ TABLE_CASES: dict[str, list[str]] = {
     "ends_before_window_end": ["ends at t = 5 ms", "window end T = 13.78 ms"],
     "longer_than_a_cycle": ["spans 10002 ms", "engine cycle (40 ms)"],
 }
-# the table is read, but cli.simulate does not yet check its span (read_command): see the reason
-SPAN_CASES = {"starts_after_liftoff", "ends_before_window_end", "longer_than_a_cycle"}
-SPAN_REASON = ("cli.simulate reads the table with read_current_csv(command_, d['i_max']) and "
-               "simulates whatever span it has; read_command(command_, prob) would check it")
-
 P = str(PROBLEM)
 # command line: (id, argv, substrings of the message)
 OPTION_CASES: list[tuple[str, list[str], list[str]]] = [
@@ -181,12 +176,12 @@ OPTION_CASES: list[tuple[str, list[str], list[str]]] = [
     ("cal_bad_problem", ["calibrate", str(BAD / "negative_mass.toml")], ["negative_mass.toml",
                                                                          "[drive] m"]),
 ]
-# options whose value the command itself checks, outside the shared parsers: see the reason
-OPTION_XFAIL = {
-    "cal_flow_negative": (["calibrate", P, "--rated-flow", "-10 l/min"], ["--rated-flow"],
-                          "cli.calibrate accepts a negative --rated-flow (prints a -200 % error)"),
-    "cal_flow_zero": (["calibrate", P, "--rated-flow", "0 l/min"], ["--rated-flow"],
-                      "cli.calibrate divides by --rated-flow: 0 l/min is a ZeroDivisionError"),
+# options that calibrate checks itself, after loading the problem: run with its real report
+CALIBRATE_CASES = {
+    "cal_flow_negative": (["calibrate", P, "--rated-flow", "-10 l/min"],
+                          ["--rated-flow", "must be positive", "'-10 l/min'"]),
+    "cal_flow_zero": (["calibrate", P, "--rated-flow", "0 l/min"],
+                      ["--rated-flow", "must be positive"]),  # was a ZeroDivisionError
 }
 
 
@@ -252,7 +247,7 @@ def test_bad_problem_file(name, tripwire):
 
 
 @pytest.mark.parametrize("name", sorted(TABLE_CASES))
-def test_bad_current_table(name, tripwire, request):
+def test_bad_current_table(name, tripwire):
     f = BAD / f"{name}.csv"
     msg = _check_rejected(["simulate", P, "--command", str(f)], tripwire, TABLE_CASES[name])
     assert f"{f.name}:" in msg
@@ -264,10 +259,10 @@ def test_bad_command_line(argv, expect, tripwire):
     _check_rejected(argv, tripwire, expect)
 
 
-@pytest.mark.parametrize("case", sorted(OPTION_XFAIL))
-def test_bad_command_line_checked_by_the_command(case, tripwire, monkeypatch, request):
-    argv, expect, _reason = OPTION_XFAIL[case]
-    # calibrate computes (0.3 s), so that its own handling of the value is what is tested
+@pytest.mark.parametrize("case", sorted(CALIBRATE_CASES))
+def test_bad_command_line_checked_by_the_command(case, tripwire, monkeypatch):
+    argv, expect = CALIBRATE_CASES[case]
+    # the real report (0.3 s): the value must be refused whether or not it comes first
     monkeypatch.setattr(camless.calibration, "report", _REPORT)
     _check_rejected(argv, tripwire, expect, with_out=False)
 
@@ -307,7 +302,7 @@ def test_the_corpus_is_covered_and_one_fault_per_file():
     assert table.t_start < 0 < window_time(248.0, 3000.0) < table.t_end
 
 
-# --- the span of a current table (checked by read_command; see SPAN_REASON for the CLI) -----------
+# --- the span of a current table (checked by read_command) ----------------------------------------
 def test_read_command_checks_the_span(problem):
     T = window_time(problem.scenario.window_deg, problem.scenario.rpm)
     for name, text in (("starts_after_liftoff", "starts at t = 1 ms"),

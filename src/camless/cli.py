@@ -578,7 +578,7 @@ def min_pressure(
         "--tol", help="width of the final pressure bracket, with unit, e.g. \"0.1 MPa\"")] = "0.1 MPa",
     start: Annotated[Optional[str], typer.Option(
         "--start", help="first pressure tried (default: the problem file's p_0; along a curve "
-        "each speed starts from the previous speed's answer times the speed ratio)",
+        "each speed starts from the previous speed's answer times the squared speed ratio)",
         show_default=False)] = None,
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,

@@ -244,14 +244,15 @@ def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: flo
                    p_start: float | None = None, intervals: int | None = None,
                    sample: float = 10e-6, progress=None, with_step: bool = True) -> list[dict]:
     """required_pressure at each speed (ascending); each search starts from the previous
-    speed's answer scaled by the speed ratio, and warm-starts its first solve from the previous
+    speed's answer times the squared speed ratio, and warm-starts its first solve from the previous
     speed's nearest valid solution."""
     results, seed, start, prev = [], [], p_start, None
     for rpm in sorted(rpms):
         q = prob.with_operating_point(rpm=rpm)
         if prev is not None and start is not None:
-            # the window shrinks as 1/n: start the next search at the previous answer x n/n_prev
-            start = min(start * rpm / prev, prob.drive["p_max"] * (1 - CEIL_MARGIN))
+            # the window shrinks as 1/n and the flow-limited piston speed grows as sqrt(p_0):
+            # start the next search at the previous answer x (n / n_prev)^2
+            start = min(start * (rpm / prev) ** 2, prob.drive["p_max"] * (1 - CEIL_MARGIN))
         res = required_pressure(q, target, tol, start, intervals, sample, seed, progress,
                                 with_step)
         results.append(res)

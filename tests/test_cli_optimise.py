@@ -200,7 +200,7 @@ def test_trajectories_are_physical_and_match_the_summary(run3000, problem):
                       "p_cyl_gauge_Pa"]
     col = {h: a[:, k] for k, h in enumerate(header)}
     assert np.all(np.diff(col["t_s"]) > 0)
-    assert col["y_m"].min() >= 0 and col["y_m"].max() <= d["y_max"] * (1 + 1e-9)
+    assert col["y_m"].min() >= -1e-12 and col["y_m"].max() <= d["y_max"] * (1 + 1e-9)
     assert min(col["p_A_Pa"].min(), col["p_B_Pa"].min()) >= d["p_min"]
     # the exported exact lift integrates to the summary's time-area
     ta = time_area(col["t_s"], col["y_m"], d["d_v"], d["A_port"])

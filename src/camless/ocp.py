@@ -470,6 +470,9 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     v_land = float(Z[f1, IX["v"]])
     tt, idx = np.unique(t, return_index=True)
     Z = Z[idx]
+    # Ipopt may relax bounds by ~1e-8: the exported table must respect |i| <= i_max exactly
+    i_max = prob.drive["i_max"]
+    Z[:, IZ_I] = np.clip(Z[:, IZ_I], -i_max, i_max)
     table = CurrentTable(tt, Z[:, IZ_I])
     figs = _figures(prob, tr, w, p, tt, Z, v_land)
     stats = dict(status=status, iterations=sum(a["iterations"] for a in attempts),

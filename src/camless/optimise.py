@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from . import ocp
 from .baseline import StepBaseline, step_baseline
 from .current import CurrentTable
-from .errors import InfeasibleError
+from .errors import InfeasibleError, SolverError
 from .ocp import OcpResult
 from .parameters import Problem
 from .simulate import Simulator
@@ -53,6 +53,36 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     """
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)
+    res, val, solves = None, None, []
+    try:
+        res, val, solves, step = _solve_and_validate(prob, warm, sim, intervals, progress, step,
+                                                     sample)
+    except SolverError:
+        if warm is None:
+            raise
+    if warm is not None and (res is None or not val.valid):
+        # a neighbour's solution can lead to a local optimum that fails validation: start cold
+        # from the step command instead (the chain continues from whichever result is returned)
+        if progress:
+            progress("warm start did not validate; cold start from the step command")
+        res, val, cold_solves, step = _solve_and_validate(prob, None, sim, intervals, progress,
+                                                          None, sample)
+        solves = solves + cold_solves
+    lift = res.figures["max_lift_m"]
+    min_lift = prob.scenario.min_lift
+    if lift < min_lift * (1 - 1e-3):
+        f = res.figures
+        raise InfeasibleError(
+            f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0/1e6:g} MPa peaks at "
+            f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
+            f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
+            prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
+    return Optimum(res, val, solves, step, res.table.resampled(sample))
+
+
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
+    """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
+    with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
@@ -73,7 +103,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     if progress:
         progress("validating by exact simulation")
     val = validate(res, sim, res.table.resampled(sample))
-    for extra in range(EXTRA_LEVELS):
+    for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
         level += 1
@@ -82,13 +112,4 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
         solves.append(dict(level=level, **{k: res.stats[k] for k in ("status", "iterations", "wall_s")}))
         val = validate(res, sim, res.table.resampled(sample))
-    lift = res.figures["max_lift_m"]
-    min_lift = prob.scenario.min_lift
-    if lift < min_lift * (1 - 1e-3):
-        f = res.figures
-        raise InfeasibleError(
-            f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0/1e6:g} MPa peaks at "
-            f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
-            f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
-            prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
-    return Optimum(res, val, solves, step, res.table.resampled(sample))
+    return res, val, solves, step

@@ -55,10 +55,11 @@ def current_map(tables: dict[float, CurrentTable], crank_deg: np.ndarray) -> np.
 
 
 def map_csv(crank_deg: np.ndarray, rpms: Sequence[float], values: np.ndarray) -> str:
-    """CSV text: ``crank_deg`` then one column ``current_A_<rpm>rpm`` per speed (17 digits)."""
+    """CSV text: ``crank_deg`` then one column ``current_A_<rpm>rpm`` per speed (shortest
+    round-trip digits: the values read back exactly)."""
     lines = [",".join(["crank_deg"] + [f"current_A_{n:g}rpm" for n in rpms])]
     for th, row in zip(crank_deg, values):
-        lines.append(",".join([f"{th:g}"] + [f"{v:.17g}" for v in row]))
+        lines.append(",".join([f"{th:g}"] + [repr(float(v)) for v in row]))
     return "\n".join(lines) + "\n"
 
 

@@ -17,9 +17,9 @@ meeting it. The search assumes that the best validated ratio grows with the pres
 limit ~ sqrt(p_0)); a solver failure inside the bracket could violate that, and is listed in the
 search log. Each optimum is warm-started from the converged solution at the nearest pressure
 already solved with a *valid* optimum (at the same speed; the first solve at a new speed from the
-previous speed's nearest one). If a warm-started optimum is not valid (or does not converge), the
-pressure is solved once more from a cold start (the step command): a warm start can land in a
-basin whose optimum fails validation although a cold one passes, and vice versa.
+previous speed's nearest one). If a warm-started optimum is not valid (or does not converge),
+optimise() solves the pressure once more from a cold start (the step command): a warm start can
+land in a basin whose optimum fails validation although a cold one passes, and vice versa.
 
 The step command's required pressure: the same search on the TA/TA_cam of the tuned step
 command (camless.baseline.step_baseline), which lands hard; a pressure where the step command
@@ -125,13 +125,8 @@ class OptimumEvaluator:
         except CamlessError:
             step = None
         warm = self.nearest(p)
+        # optimise() falls back to a cold start itself if the warm-started optimum is not valid
         opt, entry = self._solve(q, p, sim, step, warm, t0)
-        if (opt is None or not opt.valid) and warm is not None:
-            # a warm start can land in a basin whose optimum fails validation: retry cold
-            self.log.append(entry)
-            t0 = time.perf_counter()
-            opt, entry = self._solve(q, p, sim, step, None, t0)
-            entry["retry"] = "cold"
         self.log.append(entry)
         if opt is None:
             return False
@@ -154,6 +149,10 @@ class OptimumEvaluator:
                          message=str(err).splitlines()[0], wall_s=time.perf_counter() - t0)
             return None, entry
         ratio = opt.validation.sim.figures["ta_ratio"]
+        from .sweep import cold_solved
+
+        if warm is not None and cold_solved(opt):
+            entry.update(warm_started=False, retry="cold")
         entry.update(status="valid" if opt.valid else "invalid",
                      meets=bool(opt.valid and ratio >= self.target), ta_ratio=ratio,
                      ta_ratio_nlp=opt.result.figures["ta_ratio"], valid=opt.valid,
@@ -322,8 +321,9 @@ def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110
                label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa")
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("required supply pressure p_0 [MPa abs]")
-    ax.set_title(f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g} "
-                 f"({prob.scenario.window_deg:g} deg window); bars: bracket")
+    ax.set_title(f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g}\n"
+                 f"({prob.scenario.window_deg:g} deg window; bars: down to the highest pressure "
+                 "found not to reach it)", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(Path(path), format="png")

@@ -3,9 +3,9 @@
 The speeds are split into ``workers`` contiguous chunks (:func:`chunks`). Each chunk is one
 *chain* (:func:`run_chain`): its speeds are solved in ascending order, each warm-started from
 the last speed of the chain whose optimum was valid (the first one cold, from the step
-command). If the warm-started optimum fails validation (or Ipopt fails from it), the speed is
-solved once more from a cold start; ``warm_started`` and ``cold_retry`` in its record say which
-start gave the result. Chains run in this process (one chunk), in spawned processes
+command). If the warm-started optimum fails validation (or Ipopt fails from it), optimise()
+solves the speed once more from a cold start; ``warm_started`` and ``cold_retry`` in its record
+say which start gave the result. Chains run in this process (one chunk), in spawned processes
 (``concurrent.futures.ProcessPoolExecutor``) or on a dask.distributed cluster; the chain
 function and its argument are plain picklable objects, so the three paths are the same code.
 
@@ -173,6 +173,12 @@ def _load_warm(folder: Path):
         return None
 
 
+def cold_solved(opt) -> bool:
+    """Whether the optimum's homotopy began cold (level 0): a warm start begins at the warm
+    result's level (>= 1), so a level-0 solve means a cold start or optimise()'s cold fallback."""
+    return any(s.get("level") == 0 for s in opt.solves)
+
+
 def solve_speed(spec: ChainSpec, rpm: float, warm):
     """Solve, validate and write one speed; return (record, warm for the next speed or None)."""
     from . import export
@@ -196,29 +202,13 @@ def solve_speed(spec: ChainSpec, rpm: float, warm):
         step = step_baseline(prob, sim)
     except CamlessError as err:
         step_msg = str(err)
-    def attempt(start):
-        return optimise(prob, warm=start, sim=sim, step=step, intervals=spec.intervals,
-                        sample=spec.sample, progress=say)
-
-    first = None
-    if warm is not None:
-        # a warm start can land in a basin whose optimum fails validation (or Ipopt can fail
-        # from it) where a cold start from the step command passes: then retry cold, once
-        try:
-            opt = attempt(warm)
-            if opt.valid:
-                first = "warm"
-            else:
-                first = "warm start: failed validation"
-        except (InfeasibleError, SolverError) as err:
-            first = f"warm start: {type(err).__name__}: {str(err).splitlines()[0]}"
-        if first != "warm" and say:
-            say("retrying from a cold start")
-    base["warm_started"] = first == "warm"
-    base["cold_retry"] = None if first in (None, "warm") else first
     try:
-        if first != "warm":
-            opt = attempt(None)
+        # optimise() itself falls back to a cold start (from the step command) when the
+        # warm-started optimum fails validation or the solver fails from it
+        opt = optimise(prob, warm=warm, sim=sim, step=step, intervals=spec.intervals,
+                       sample=spec.sample, progress=say)
+        base["warm_started"] = warm is not None and not cold_solved(opt)
+        base["cold_retry"] = warm is not None and cold_solved(opt)
     except (InfeasibleError, SolverError, InputError) as err:
         status = {InfeasibleError: "infeasible", SolverError: "solver failure",
                   InputError: "bad input"}[type(err)]

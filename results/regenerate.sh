@@ -39,9 +39,8 @@ run sweep $E --rpm 1000:7000:1000 --supply-pressure 6MPa --out $RE/sweep_6MPa
 run min-pressure $I --rpm 3000,6000 --target-ratio 1.25 --tol "0.25 MPa" --start "5 MPa" --out $RI/min_pressure_R1.25
 run min-pressure $E --rpm 3000 --target-ratio 1.0 --tol "0.25 MPa" --start "5 MPa" --out $RE/min_pressure_R1.0
 run min-pressure $E --rpm 3000 --target-ratio 1.25 --tol "0.25 MPa" --start "6 MPa" --out $RE/min_pressure_R1.25
-# the required pressure for R = 1 over speed, and the exhaust sweep in 500 rpm steps
+# the required pressure for R = 1 over speed
 run min-pressure $I --rpm 3000:7000:1000 --target-ratio 1.0 --tol "0.25 MPa" --start "4 MPa" --out $RI/min_pressure_R1.0_curve
-run sweep $E --rpm 1000:7000:500 --supply-pressure 6MPa --out $RE/sweep_6MPa_500
 
 # keep results/ small: per-speed sweep folders keep summary.json, record.json and current.csv;
 # the single operating points keep every file but the exact trajectory, which is subsampled

@@ -39,9 +39,18 @@ NZ = NX + 1  # drive states + current
 IZ_I = NX
 HELD_ROWS = [k for k in range(NZ) if k not in (IX["y"], IX["v"])]
 PRE_GRADING = 0.7
-RELAX_PATH = (20.0, 4.0, 1.0)
+RELAX_PATH = (1.0,)
+IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
+              "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
+              "nlp_scaling_method": "gradient-based"}
+COLD_OPTS: dict = {}  # extra Ipopt options of the first cold solve
 WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
              "warm_start_mult_bound_push": 1e-6}
+# warm start from the same operating point at a coarser smoothing level (the homotopy): the
+# solution moves little, so start closer to the boundary (half the iterations of WARM_OPTS)
+HOMOTOPY_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-8,
+                 "warm_start_mult_bound_push": 1e-8}
+NEIGHBOUR_OPTS: dict = {}  # primal-only start from a neighbouring operating point
 SEAT_APPROACH = 0.3  # the NLP seats with v(T) in [-margin, -SEAT_APPROACH * margin] * v_seat_max
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
@@ -78,10 +87,21 @@ class Mesh:
         return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]))
 
 
+def _scales(x_max, y_max, i_max):
+    """Scale of each of the NZ variables (SI value = scale * NLP variable), numeric or symbolic."""
+    return [1e-3, 10.0, x_max, 0.1, 1e6, 1e6, y_max, 1.0, i_max]
+
+
 def variable_scale(prob: Problem) -> np.ndarray:
     """Scale of each of the NZ variables: SI value = scale * NLP variable."""
     d = prob.drive
-    return np.array([1e-3, 10.0, d["x_max"], 0.1, 1e6, 1e6, d["y_max"], 1.0, d["i_max"]])
+    return np.array(_scales(d["x_max"], d["y_max"], d["i_max"]), dtype=float)
+
+
+def rate_scale(prob: Problem) -> float:
+    """Scale of the current rate u [A/s]: SI value = rate_scale * NLP variable, so that the
+    slew limit |u| <= di_dt_max is |u| <= 1 in the NLP (it was ~6700 in units of i_max/s)."""
+    return prob.drive["di_dt_max"]
 
 
 class Transcription:
@@ -109,7 +129,7 @@ class Transcription:
         mf = model.build("smooth", flow_force)
         # --- one interval: residuals and path quantities --------------------------------------
         Zk = ca.MX.sym("Zk", NZ, d + 1)  # scaled
-        uk = ca.MX.sym("uk")  # scaled by i_max [1/s]
+        uk = ca.MX.sym("uk")  # current rate over i_max [1/s] (the NLP's U times di_dt_max / i_max)
         hk = ca.MX.sym("hk")  # [s]
         pc = ca.MX.sym("pc", 1, d)  # gas pressure at the collocation points [Pa]
         par = ca.MX.sym("par", npar)
@@ -147,13 +167,14 @@ class Transcription:
         reg, F_t_scale = p_ocp[npar + 7], p_ocp[npar + 8]
         v_seat, v_buf, a_env, f_margin = (p_ocp[npar + 9 + k] for k in range(4))
         pcv = ca.reshape(p_ocp[npar + 13:], 1, n_pc)
-        Sv = ca.vertcat(1e-3, 10.0, parv[PARAM_NAMES.index("x_max")], 0.1, 1e6, 1e6,
-                        parv[PARAM_NAMES.index("y_max")], 1.0, parv[PARAM_NAMES.index("i_max")])
+        pn = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
+        Sv = ca.vertcat(*_scales(pn["x_max"], pn["y_max"], pn["i_max"]))
+        u_sc = pn["di_dt_max"] / pn["i_max"]  # NLP rate U -> rate over i_max [1/s]
         fr_pre, fr_fl, fr_post = mesh.fractions()
         h = ca.horzcat(t_pre * ca.DM(fr_pre).T, T * ca.DM(fr_fl).T, t_post * ca.DM(fr_post).T)
         Zk_all = ca.horzsplit(Zall, (d + 1))
         Zcat = ca.horzcat(*Zk_all)  # same as Zall; per-interval blocks for map
-        res_all, ta_all, Fn_all = imap(Zcat, U, h, pcv, ca.repmat(parv, 1, K),
+        res_all, ta_all, Fn_all = imap(Zcat, U * u_sc, h, pcv, ca.repmat(parv, 1, K),
                                        ca.repmat(epsv, 1, K), ca.repmat(Sv, 1, K))
         flight = range(mesh.n_pre, mesh.n_pre + mesh.n_flight)
         # held on the seat: every pre-lift interval but the last (where the force rises through
@@ -203,7 +224,7 @@ class Transcription:
         ta = ca.sum2(ta_all[:, list(flight)])
         ta_rect = np.pi * P_["d_v"] * P_["y_max"] * T
         Tsum = t_pre + T + t_post
-        reg_term = reg * ca.sum2(U**2 * h) / Tsum / (P_["di_dt_max"] / P_["i_max"]) ** 2
+        reg_term = reg * ca.sum2(U**2 * h) / Tsum  # U = di/dt / di_dt_max
         obj = -ta / ta_rect + reg_term
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
@@ -214,19 +235,37 @@ class Transcription:
         self._ta_fun = ca.Function("ta", [w, p_ocp], [ta])
         self.nlp = {"x": w, "p": p_ocp, "f": obj, "g": gg}
         self._solver = None
-        self._opts_key = None
+        self._solvers: dict = {}  # Ipopt instance per option set
+        self._nlp_sx = None  # the NLP expanded to SX (built with the first instance)
+        self._derivatives: dict = {}  # derivative functions shared by the instances
+        self.build_s = 0.0  # time spent building Ipopt instances [s]
 
     # -------------------------------------------------------------------------------------------
     def solver(self, max_iter: int, extra: dict | None = None):
-        key = (max_iter, tuple(sorted((extra or {}).items())))
-        if self._solver is None or key != self._opts_key:
-            ipopt = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "max_iter": max_iter,
-                     "tol": 1e-7, "acceptable_tol": 1e-4, "acceptable_iter": 10,
-                     "mu_strategy": "adaptive", "nlp_scaling_method": "gradient-based"}
-            ipopt.update(extra or {})
-            self._solver = ca.nlpsol("camless", "ipopt", self.nlp,
-                                     {"expand": True, "print_time": False, "ipopt": ipopt})
-            self._opts_key = key
+        """The Ipopt instance for these options, built once per option set and cached. The NLP
+        is expanded to SX once; its derivative functions (gradient, constraint Jacobian, Hessian
+        of the Lagrangian) are generated by the first instance and shared by the others."""
+        opts = dict(IPOPT_OPTS, max_iter=max_iter)
+        opts.update(extra or {})
+        key = tuple(sorted(opts.items()))
+        if key not in self._solvers:
+            t0 = time.perf_counter()
+            if self._nlp_sx is None:
+                F = ca.Function("nlp", [self.nlp["x"], self.nlp["p"]],
+                                [self.nlp["f"], self.nlp["g"]]).expand()
+                xs, ps = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
+                f, g = F(xs, ps)
+                self._nlp_sx = {"x": xs, "p": ps, "f": f, "g": g}
+            nopts = {"print_time": False, "ipopt": opts}
+            nopts.update(self._derivatives)
+            s = ca.nlpsol("camless", "ipopt", self._nlp_sx, nopts)
+            if not self._derivatives:
+                self._derivatives = {"grad_f": s.get_function("nlp_grad_f"),
+                                     "jac_g": s.get_function("nlp_jac_g"),
+                                     "hess_lag": s.get_function("nlp_hess_l")}
+            self._solvers[key] = s
+            self.build_s += time.perf_counter() - t0
+        self._solver = self._solvers[key]
         return self._solver
 
     def times(self, T: float, t_pre: float, t_post: float) -> np.ndarray:
@@ -239,10 +278,10 @@ class Transcription:
             hs.extend(np.diff(edges))
         return np.concatenate([s + h * self.tau for s, h in zip(starts, hs)])
 
-    def unpack(self, w: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(Z in SI as (K*(d+1), NZ), U in A/s as (K,))."""
+    def unpack(self, w: np.ndarray, S: np.ndarray, u_scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Z in SI as (K*(d+1), NZ), U in A/s as (K,)); ``u_scale``: rate_scale(prob)."""
         Z = np.asarray(w[:self.nw_z]).reshape(((self.mesh.degree + 1) * self.mesh.K, NZ))
-        return Z * S, np.asarray(w[self.nw_z:]) * S[IZ_I]
+        return Z * S, np.asarray(w[self.nw_z:]) * u_scale
 
 
 @lru_cache(maxsize=8)
@@ -323,7 +362,7 @@ def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray, relax: float =
     hi[post, IZ_I] = 0.0
     lo[-1, IZ_I] = hi[-1, IZ_I] = sc.i_hold / d["i_max"]
     hi[-1, IX["x"]] = 0.0
-    ub_u = d["di_dt_max"] / d["i_max"]
+    ub_u = d["di_dt_max"] / rate_scale(prob)  # = 1
     lbx = np.concatenate([lo.ravel(), np.full(m.K, -ub_u)])
     ubx = np.concatenate([hi.ravel(), np.full(m.K, ub_u)])
     return lbx, ubx
@@ -355,7 +394,14 @@ def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=N
         Z[inside, IX["p_A"]] = mid + 0.3 * (sc.p_0 - d["p_z"]) * v[inside] / vmax
         Z[inside, IX["p_B"]] = mid - 0.3 * (sc.p_0 - d["p_z"]) * v[inside] / vmax
     Z[:, IX["x"]] = np.clip(Z[:, IX["x"]], -d["x_max"], d["x_max"])
-    return np.concatenate([(Z / S).ravel(), np.zeros(tr.mesh.K)])
+    # the current rate of each interval from the guessed current at its ends (within the slew
+    # limit), so that the current rows do not start infeasible with a zero rate
+    n1 = tr.mesh.degree + 1
+    tk = t.reshape(tr.mesh.K, n1)
+    ik = Z[:, IZ_I].reshape(tr.mesh.K, n1)
+    i_end = np.append(ik[1:, 0], ik[-1, -1])
+    U = np.clip((i_end - ik[:, 0]) / (tk[:, -1] - tk[:, 0]), -d["di_dt_max"], d["di_dt_max"])
+    return np.concatenate([(Z / S).ravel(), U / rate_scale(prob)])
 
 
 def feasibility_precheck(prob: Problem) -> None:
@@ -421,9 +467,25 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         return sol, st
 
     same = warm is not None and warm.mesh == mesh and warm.warm
-    if same:
+    if same and warm.prob.scenario == prob.scenario:
+        # the homotopy (same operating point, finer smoothing) or a repeat
         x0 = np.clip(warm.warm["x"], lbx, ubx)
-        sol, st = run(x0, warm.warm["lam_x"], warm.warm["lam_g"], extra=WARM_OPTS)
+        sol, st = run(x0, warm.warm["lam_x"], warm.warm["lam_g"],
+                      extra=HOMOTOPY_OPTS if warm.smoothing["level"] != level else WARM_OPTS)
+    elif same:
+        # a neighbouring operating point: its multipliers belong to another active set (Ipopt
+        # then wanders for 100-300 iterations), so start from its primal point alone at the
+        # coarsest smoothing, then follow the homotopy to `level` as a cold start does
+        x0 = np.clip(warm.warm["x"], lbx, ubx)
+        path = list(range(0, int(level) + 1)) if level >= 1 and level == int(level) else [level]
+        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, path[0])),
+                      extra=NEIGHBOUR_OPTS or None)
+        for lv in path[1:]:
+            if st["return_status"] not in SUCCESS:
+                break
+            sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
+                          np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
+                          pvec=_param(tr, prob, smoothing_widths(prob, lv)), extra=HOMOTOPY_OPTS)
     else:
         # cold start: first with landing limits relaxed RELAX_COLD times (an easy problem close
         # to a hard-landing optimum), then tighten them in RELAX_STEPS warm-started solves
@@ -433,7 +495,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
             lbx, ubx = _bounds(tr, prob, s_hold, relax)
             pr = _param(tr, prob, eps, relax)
             if relax == RELAX_PATH[0]:
-                sol, st = run(x0, pvec=pr)
+                sol, st = run(x0, pvec=pr, extra=COLD_OPTS or None)
             else:
                 sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
                               np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
@@ -462,7 +524,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                           f"({sum(a['iterations'] for a in attempts)} iterations)", prob.path,
                           "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
     w = np.array(sol["x"]).ravel()
-    Z, U = tr.unpack(w, S)
+    Z, U = tr.unpack(w, S, rate_scale(prob))
     t = tr.times(window_time(prob.scenario.window_deg, prob.scenario.rpm),
                  prob.scenario.t_pre, prob.scenario.t_post)
     # interval starts and ends coincide (continuity); keep unique times for the table

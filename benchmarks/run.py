@@ -1,14 +1,36 @@
-"""Benchmark of camless: solve speed, scale, memory, mesh convergence, single-shooting baseline.
+"""Benchmark of the optimiser: cold solves, warm-started sweep, exact simulation, memory, mesh
+convergence, and the single-shooting baseline side by side.
 
     .venv/bin/python benchmarks/run.py [--quick] [--out benchmarks/results.json]
+                                      [--only cold,sim,sweep,mesh,shooting]
 
-Prints a table and writes JSON. Targets (issue 5) are reported, never asserted.
+Prints a table and writes the figures as JSON (default benchmarks/results.json). The issue's
+targets are reported, never asserted. Run it on an otherwise idle machine: every figure is wall
+time of one process (CPU time is recorded as well).
+
+Definitions
+-----------
+cold solve      the NLP solves of one cold ``camless.optimise.optimise(prob)`` (level 0 from the
+                step command, then the smoothing homotopy, and any extra level the validation
+                asks for): the sum of ``Optimum.solves[*]["wall_s"]``, what ``camless optimise``
+                prints as "solve time". No Ipopt warm start is reused; the transcription and its
+                Ipopt instances are built once per process and cached, and that one-time build is
+                reported separately ("build").
+cold optimise   the whole ``optimise(prob)`` call: step command (exact simulations and root
+                finding), cold solve, validation by exact simulation.
+sweep           13 speeds 1000..7000 rpm (step 500) at 10 MPa, each ``optimise(prob,
+                warm=previous.result)`` (the first cold), against 13 cold optimisations.
+simulation      one ``Simulator.run`` of the 3000 rpm optimum's exported table (10 us grid).
+mesh            cold optimisation at 25, 50, 100, 200, 400 flight intervals, 3000 rpm / 6 MPa.
+single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
+                simulator, 16-knot spline, capped at 10 min).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import platform
 import resource
 import statistics
 import sys
@@ -18,131 +40,335 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
+
 from camless import ocp  # noqa: E402
-from camless.baseline import step_baseline  # noqa: E402
 from camless.export import json_safe  # noqa: E402
 from camless.optimise import optimise  # noqa: E402
 from camless.parameters import load_problem  # noqa: E402
 from camless.simulate import Simulator  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
+SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
+MESH_TA_TOL = 0.005  # the default mesh: coarsest whose validated TA is within 0.5 % of 400's
 
 
-def timed(fn, *a, **k):
-    t = time.perf_counter()
-    out = fn(*a, **k)
-    return out, time.perf_counter() - t
+def log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
-def cold(prob, intervals=None):
-    """A cold optimisation: step command, relaxation path, homotopy, validation."""
-    return timed(optimise, prob, intervals=intervals)
+def peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+def run_optimise(prob, **kw) -> dict:
+    """optimise() with its wall and CPU time and the figures the benchmark reports."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    try:
+        o = optimise(prob, **kw)
+    except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
+        return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}",
+                    wall_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    f, fs = o.result.figures, o.validation.sim.figures
+    return dict(
+        wall_s=wall, cpu_s=cpu, solve_s=sum(s["wall_s"] for s in o.solves),
+        iterations=sum(s["iterations"] for s in o.solves),
+        solves=[dict(level=s["level"], iterations=s["iterations"], status=s["status"],
+                     wall_s=s["wall_s"]) for s in o.solves],
+        cold_fallback=kw.get("warm") is not None and any(not s["warm"] for s in o.solves),
+        valid=o.valid, failed=[c["name"] for c in o.validation.failed()],
+        ta_nlp=f["ta_ratio"], ta_sim=fs["ta_ratio"], ta_agreement=fs["ta_m2s"] / f["ta_m2s"] - 1,
+        seat_velocity_mps=fs["seat_velocity_mps"], buffer_velocity_mps=fs["buffer_velocity_mps"],
+        _opt=o)
+
+
+def stats(values) -> dict:
+    v = list(values)
+    return dict(median=statistics.median(v), min=min(v), max=max(v), n=len(v))
+
+
+def public(r: dict) -> dict:
+    return {k: v for k, v in r.items() if not k.startswith("_")}
+
+
+# ---------------------------------------------------------------------------------------------
+def bench_build(base) -> dict:
+    """One-time build of the default transcription and its Ipopt instances, and the NLP size."""
+    prob = base.with_operating_point(rpm=3000, p_0=6e6)
+    mesh = ocp.Mesh.of(prob)
+    ocp.transcription.cache_clear()
+    t0 = time.perf_counter()
+    tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
+    t_mx = time.perf_counter() - t0
+    max_iter = int(prob.ocp["max_iter"])
+    opt_sets = {"cold": getattr(ocp, "COLD_OPTS", None) or None, "warm": ocp.WARM_OPTS}
+    if hasattr(ocp, "HOMOTOPY_OPTS"):
+        opt_sets["homotopy"] = ocp.HOMOTOPY_OPTS
+    builds = {}
+    for name, extra in opt_sets.items():
+        t0 = time.perf_counter()
+        solver = tr.solver(max_iter, extra)
+        builds[name] = time.perf_counter() - t0
+    jac = solver.get_function("nlp_jac_g").sparsity_out(1).nnz()
+    hess = solver.get_function("nlp_hess_l").sparsity_out(0).nnz()
+    lbx, ubx = ocp._bounds(tr, prob, __import__("camless.model", fromlist=["x"]).hold_state(prob))
+    free = int(np.sum(lbx < ubx))
+    return dict(mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
+                          degree=mesh.degree),
+                variables=tr.n_w, free_variables=free, constraints=tr.n_g, jac_g_nonzeros=jac,
+                hess_lag_nonzeros=hess, transcription_s=t_mx, ipopt_instances_s=builds,
+                build_s=t_mx + sum(builds.values()))
+
+
+def bench_cold(base, reps: int) -> dict:
+    out = {}
+    for rpm, p0 in ((3000, 6e6), (6000, 10e6)):
+        prob = base.with_operating_point(rpm=rpm, p_0=p0)
+        sim = Simulator(prob)
+        runs = []
+        for k in range(reps):
+            r = run_optimise(prob, sim=sim)
+            log(f"  cold {rpm} rpm run {k + 1}/{reps}: "
+                + (r.get("error") or f"solve {r['solve_s']:.2f} s, optimise {r['wall_s']:.2f} s, "
+                   f"{r['iterations']} iterations, valid {r['valid']}"))
+            runs.append(r)
+        ok = [r for r in runs if "error" not in r]
+        out[f"{rpm}rpm_{p0/1e6:g}MPa"] = dict(
+            rpm=rpm, p_0_Pa=p0, runs=[public(r) for r in runs],
+            solve_s=stats(r["solve_s"] for r in ok) if ok else None,
+            optimise_s=stats(r["wall_s"] for r in ok) if ok else None,
+            cpu_s=stats(r["cpu_s"] for r in ok) if ok else None,
+            iterations=stats(r["iterations"] for r in ok) if ok else None,
+            valid=all(r.get("valid") for r in runs),
+            ta_sim=ok[0]["ta_sim"] if ok else None, _last=ok[-1] if ok else None)
+    return out
+
+
+def bench_sim(base, optimum) -> dict:
+    prob = base.with_operating_point(rpm=3000, p_0=6e6)
+    sim = Simulator(prob)
+    table = optimum.table
+    sim.run(table)  # first call: hold-state Newton solve, memoised
+    t = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        sim.run(table)
+        t.append(time.perf_counter() - t0)
+    return dict(table_rows=len(table.t), **{f"{k}_s": v for k, v in stats(t).items() if k != "n"},
+                n=len(t))
+
+
+def bench_sweep(base, speeds) -> dict:
+    warm_runs, prev = [], None
+    t0 = time.perf_counter()
+    for rpm in speeds:
+        prob = base.with_operating_point(rpm=rpm, p_0=10e6)
+        r = run_optimise(prob, warm=None if prev is None else prev.result)
+        if "error" not in r:
+            prev = r["_opt"]
+        log(f"  warm chain {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
+            f"{r['iterations']} iterations, valid {r['valid']}, cold fallback {r['cold_fallback']}"))
+        warm_runs.append(dict(rpm=rpm, **public(r)))
+    warm_s = time.perf_counter() - t0
+    cold_runs = []
+    t0 = time.perf_counter()
+    for rpm in speeds:
+        r = run_optimise(base.with_operating_point(rpm=rpm, p_0=10e6))
+        log(f"  cold {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
+            f"{r['iterations']} iterations, valid {r['valid']}"))
+        cold_runs.append(dict(rpm=rpm, **public(r)))
+    cold_s = time.perf_counter() - t0
+    return dict(p_0_Pa=10e6, speeds=list(speeds), warm_s=warm_s, cold_s=cold_s,
+                warm_valid=sum(bool(r.get("valid")) for r in warm_runs),
+                cold_valid=sum(bool(r.get("valid")) for r in cold_runs),
+                warm_solve_s=sum(r.get("solve_s", 0.0) for r in warm_runs),
+                cold_solve_s=sum(r.get("solve_s", 0.0) for r in cold_runs),
+                warm_iterations=sum(r.get("iterations", 0) for r in warm_runs),
+                cold_iterations=sum(r.get("iterations", 0) for r in cold_runs),
+                warm=warm_runs, cold=cold_runs)
+
+
+def bench_mesh(base, meshes) -> dict:
+    prob = base.with_operating_point(rpm=3000, p_0=6e6)
+    sim = Simulator(prob)
+    rows = []
+    for n in meshes:
+        mesh = ocp.Mesh.of(prob, n)
+        t0 = time.perf_counter()
+        tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
+        t_mx = time.perf_counter() - t0
+        b0 = tr.build_s if hasattr(tr, "build_s") else 0.0
+        r = run_optimise(prob, sim=sim, intervals=n)
+        build = t_mx + ((tr.build_s - b0) if hasattr(tr, "build_s") else 0.0)
+        log(f"  mesh {n}: " + (r.get("error") or f"solve {r['solve_s']:.1f} s, TA NLP "
+            f"{r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"))
+        rows.append(dict(intervals=n, variables=tr.n_w, constraints=tr.n_g, build_s=build,
+                         **public(r)))
+    ref = next((r for r in rows if r["intervals"] == max(meshes) and "error" not in r), None)
+    coarsest = None
+    if ref is not None:
+        for r in rows:
+            r["ta_sim_vs_finest"] = r["ta_sim"] / ref["ta_sim"] - 1 if "error" not in r else None
+        ok = [r["intervals"] for r in rows if "error" not in r and r["valid"]
+              and abs(r["ta_sim_vs_finest"]) <= MESH_TA_TOL]
+        coarsest = min(ok) if ok else None
+    return dict(rows=rows, finest=max(meshes), coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
+                default_intervals=int(prob.ocp["intervals"]))
+
+
+# ---------------------------------------------------------------------------------------------
+def fmt(v, spec=".2f", unit=""):
+    return "-" if v is None else f"{v:{spec}}{unit}"
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="fewer repeats, speeds and meshes")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true",
+                    help="2 cold repeats, 5 sweep speeds, meshes 25/50/100, 2 min shooting cap")
     ap.add_argument("--out", default=str(HERE / "results.json"))
-    args = ap.parse_args()
-    q = args.quick
+    ap.add_argument("--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS))
+    a = ap.parse_args()
+    only = set(a.only.split(","))
+    q = a.quick
     base = load_problem(PROBLEM)
-    out: dict = {"quick": q}
+    res: dict = dict(quick=q, machine=dict(python=platform.python_version(), casadi=ca.__version__,
+                                           cpus=__import__("os").cpu_count(),
+                                           platform=platform.platform()),
+                     started=time.strftime("%Y-%m-%d %H:%M:%S"))
+    t_all = time.perf_counter()
+    log("build ...")
+    res["build"] = bench_build(base)
+    optimum = None
+    if "cold" in only or "sim" in only or "shooting" in only:
+        log("cold solves ...")
+        res["cold"] = bench_cold(base, 2 if q else 5)
+        optimum = res["cold"]["3000rpm_6MPa"]["_last"]
+        res["peak_memory_after_cold_MB"] = peak_mb()
+    if "sim" in only and optimum is not None:
+        log("exact simulation ...")
+        res["simulation"] = bench_sim(base, optimum["_opt"])
+    if "sweep" in only:
+        log("sweep ...")
+        res["sweep"] = bench_sweep(base, range(1000, 7001, 1500 if q else 500))
+    if "mesh" in only:
+        log("mesh convergence ...")
+        res["mesh"] = bench_mesh(base, (25, 50, 100) if q else (25, 50, 100, 200, 400))
+    if "shooting" in only and optimum is not None:
+        from single_shooting import single_shooting
+
+        log("single shooting (capped) ...")
+        prob = base.with_operating_point(rpm=3000, p_0=6e6)
+        ss = single_shooting(prob, max_wall=120.0 if q else 600.0)
+        tool = res["cold"]["3000rpm_6MPa"]
+        ss["tool_optimise_s"] = tool["optimise_s"]["median"]
+        ss["tool_ta_sim"] = tool["ta_sim"]
+        ss["wall_ratio_tool_over_baseline"] = tool["optimise_s"]["median"] / ss["wall_s"]
+        ss["ta_ratio_tool_over_baseline"] = tool["ta_sim"] / ss["ta_ratio"]
+        res["single_shooting"] = ss
+    res["peak_memory_MB"] = peak_mb()
+    res["total_s"] = time.perf_counter() - t_all
+    res["targets"] = targets(res)
+    for sec in res.get("cold", {}).values():
+        sec.pop("_last", None)
+    report(res)
+    Path(a.out).write_text(json.dumps(json_safe(res), indent=2) + "\n")
+    print(f"written: {a.out}")
+
+
+def targets(res: dict) -> dict:
+    t = {}
+    c3 = res.get("cold", {}).get("3000rpm_6MPa", {})
+    cold = (c3.get("solve_s") or {}).get("median")
+    if cold is not None:
+        t["cold solve 3000 rpm median < 1 s"] = dict(value=cold, met=cold < 1.0)
+    sw = res.get("sweep")
+    if sw and cold is not None:
+        # NLP solve time of the whole warm chain (cold fallbacks included) against one cold
+        # solve's; the wall time of the chain (step commands, validations) is in the table too
+        t["13-speed warm sweep < 5 x cold solve"] = dict(value=sw["warm_solve_s"] / cold,
+                                                         met=sw["warm_solve_s"] < 5 * cold)
+    sim = res.get("simulation")
+    if sim and cold is not None:
+        t["one exact simulation < cold solve / 3"] = dict(value=sim["median_s"] / cold,
+                                                          met=sim["median_s"] < cold / 3)
+    ss = res.get("single_shooting")
+    if ss:
+        t[">= 20 x faster than single shooting at >= its validated TA"] = dict(
+            value=1.0 / ss["wall_ratio_tool_over_baseline"],
+            met=(ss["wall_ratio_tool_over_baseline"] <= 1 / 20 and res["cold"]["3000rpm_6MPa"]["valid"]
+                 and (not ss["valid"] or ss["ta_ratio_tool_over_baseline"] >= 1.0)))
+    t["peak memory < 500 MB"] = dict(value=res["peak_memory_MB"], met=res["peak_memory_MB"] < 500)
+    m = res.get("mesh")
+    if m and m["coarsest_within_tol"] is not None:
+        t["default intervals = coarsest within 0.5 % of the finest"] = dict(
+            value=m["coarsest_within_tol"], met=m["coarsest_within_tol"] == m["default_intervals"])
+    return t
+
+
+def report(res: dict) -> None:
     rows = []
-
-    # one-time build of the transcription (cached afterwards)
-    p3 = base.with_operating_point(rpm=3000, p_0=6e6)
-    mesh = ocp.Mesh.of(p3)
-    ocp.transcription.cache_clear()
-    _, t_build = timed(ocp.transcription, mesh, p3.flow_force, False)
-    tr = ocp.transcription(mesh, p3.flow_force, False)
-    solver = tr.solver(int(p3.ocp["max_iter"]))
-    nnz = solver.get_function("nlp_jac_g").sparsity_out(1).nnz()
-    out["nlp"] = dict(variables=tr.n_w, constraints=tr.n_g, jac_g_nonzeros=nnz,
-                      build_s=t_build, mesh=vars(mesh) if hasattr(mesh, "__dict__") else str(mesh))
-    rows.append(("NLP size", f"{tr.n_w} var, {tr.n_g} con, {nnz} nnz(J)",
-                 f"build {t_build:.2f} s (once per process)"))
-
-    # cold solves
-    reps = 2 if q else 5
-    for rpm, p0 in ((3000, 6e6), (6000, 10e6)):
-        prob = base.with_operating_point(rpm=rpm, p_0=p0)
-        times, its, valid = [], [], []
-        for _ in range(reps):
-            o, t = cold(prob)
-            times.append(t)
-            its.append(sum(s["iterations"] for s in o.solves))
-            valid.append(o.valid)
-        out[f"cold_{rpm}"] = dict(median_s=statistics.median(times), min_s=min(times),
-                                  max_s=max(times), iterations=its, valid=valid)
-        rows.append((f"cold optimise {rpm} rpm / {p0/1e6:g} MPa",
-                     f"median {statistics.median(times):.2f} s (min {min(times):.2f}, max "
-                     f"{max(times):.2f})", f"{its} iterations, valid {valid}"))
-
-    # one exact simulation
-    sim = Simulator(p3)
-    step = step_baseline(p3, sim)
-    sims = [timed(sim.run, step.table)[1] for _ in range(5)]
-    out["simulation_s"] = statistics.median(sims)
-    rows.append(("one exact simulation", f"{statistics.median(sims)*1e3:.0f} ms", "median of 5"))
-
-    # warm sweep against cold solves
-    speeds = list(range(1000, 7001, 1500 if q else 500))
-    chain_t, n_valid, prev = time.perf_counter(), 0, None
-    for rpm in speeds:
-        prob = base.with_operating_point(rpm=rpm, p_0=10e6)
-        try:
-            o = optimise(prob, warm=prev)
-            prev, n_valid = o.result, n_valid + o.valid
-        except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
-            print(f"  sweep {rpm} rpm: {exc}".splitlines()[0])
-    chain_t = time.perf_counter() - chain_t
-    cold_t, n_cold = time.perf_counter(), 0
-    for rpm in speeds:
-        try:
-            n_cold += optimise(base.with_operating_point(rpm=rpm, p_0=10e6)).valid
-        except Exception as exc:  # noqa: BLE001
-            print(f"  cold {rpm} rpm: {exc}".splitlines()[0])
-    cold_t = time.perf_counter() - cold_t
-    out["sweep"] = dict(speeds=speeds, warm_s=chain_t, cold_s=cold_t, warm_valid=n_valid,
-                        cold_valid=n_cold)
-    rows.append((f"{len(speeds)}-speed sweep at 10 MPa", f"warm {chain_t:.1f} s / cold {cold_t:.1f} s",
-                 f"valid {n_valid} / {n_cold} of {len(speeds)}"))
-
-    # mesh convergence
-    meshes = (25, 50, 100) if q else (25, 50, 100, 200, 400)
-    conv = []
-    for n in meshes:
-        try:
-            o, t = cold(p3, intervals=n)
-            conv.append(dict(intervals=n, wall_s=t, ta_nlp=o.result.figures["ta_ratio"],
-                             ta_sim=o.validation.sim.figures["ta_ratio"], valid=o.valid))
-        except Exception as exc:  # noqa: BLE001
-            conv.append(dict(intervals=n, error=str(exc).splitlines()[0]))
-    out["mesh"] = conv
-    for c in conv:
-        rows.append((f"mesh {c['intervals']} intervals",
-                     c.get("error") or f"{c['wall_s']:.1f} s, TA/TA_cam NLP {c['ta_nlp']:.4f} "
-                     f"exact {c['ta_sim']:.4f}", "" if "error" in c else f"valid {c['valid']}"))
-
-    # single-shooting baseline, side by side
-    from single_shooting import single_shooting
-
-    ss = single_shooting(p3, max_wall=120.0 if q else 600.0)
-    tool = out["cold_3000"]
-    out["single_shooting"] = ss
-    rows.append(("single shooting (SLSQP, 16-knot spline)",
-                 f"{ss['wall_s']:.1f} s, TA/TA_cam {ss['ta_ratio']:.3f}, valid {ss['valid']}",
-                 f"{ss['simulations']} simulations; {ss['status']}"))
-    rows.append(("tool / baseline", f"wall {tool['median_s'] / ss['wall_s']:.3f}x",
-                 "validated TA ratio: see above"))
-
-    out["peak_memory_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    rows.append(("peak memory of the process", f"{out['peak_memory_MB']:.0f} MB", ""))
-    w = max(len(r[0]) for r in rows)
+    b = res["build"]
+    rows.append(("NLP (default mesh)", f"{b['variables']} variables ({b['free_variables']} free), "
+                 f"{b['constraints']} constraints", f"{b['jac_g_nonzeros']} Jacobian nonzeros, "
+                 f"{b['hess_lag_nonzeros']} Hessian"))
+    rows.append(("one-time build", f"{b['build_s']:.2f} s", "transcription "
+                 f"{b['transcription_s']:.2f} s + Ipopt instances "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in b["ipopt_instances_s"].items())))
+    for key, c in res.get("cold", {}).items():
+        if c["solve_s"] is None:
+            rows.append((f"cold {key}", "failed", c["runs"][0].get("error", "")))
+            continue
+        s, o, it = c["solve_s"], c["optimise_s"], c["iterations"]
+        rows.append((f"cold solve {key}", f"median {s['median']:.2f} s (min {s['min']:.2f}, max "
+                     f"{s['max']:.2f}, n={s['n']})", f"Ipopt iterations median {it['median']:.0f} "
+                     f"({it['min']:.0f}..{it['max']:.0f}); valid {c['valid']}, TA/TA_cam "
+                     f"{fmt(c['ta_sim'], '.4f')}"))
+        rows.append((f"cold optimise {key}", f"median {o['median']:.2f} s (min {o['min']:.2f}, "
+                     f"max {o['max']:.2f})", "step command + solve + validation"))
+    if "simulation" in res:
+        s = res["simulation"]
+        rows.append(("one exact simulation", f"median {s['median_s']*1e3:.0f} ms",
+                     f"min {s['min_s']*1e3:.0f}, max {s['max_s']*1e3:.0f} ms, {s['table_rows']}-row table"))
+    if "sweep" in res:
+        s = res["sweep"]
+        n = len(s["speeds"])
+        rows.append((f"{n}-speed sweep, 10 MPa", f"solve: warm chain {s['warm_solve_s']:.1f} s, "
+                     f"cold {s['cold_solve_s']:.1f} s", f"wall (step commands, validation): "
+                     f"{s['warm_s']:.1f} s / {s['cold_s']:.1f} s; valid {s['warm_valid']}/{n} warm, "
+                     f"{s['cold_valid']}/{n} cold; iterations {s['warm_iterations']} / "
+                     f"{s['cold_iterations']}; cold fallbacks "
+                     f"{sum(bool(r.get('cold_fallback')) for r in s['warm'])}"))
+    if "mesh" in res:
+        m = res["mesh"]
+        for r in m["rows"]:
+            if "error" in r:
+                rows.append((f"mesh {r['intervals']} intervals", "failed", r["error"]))
+                continue
+            rows.append((f"mesh {r['intervals']} intervals", f"solve {r['solve_s']:.1f} s, "
+                         f"{r['iterations']} it", f"TA/TA_cam NLP {r['ta_nlp']:.4f}, exact "
+                         f"{r['ta_sim']:.4f} (agreement {r['ta_agreement']*100:+.2f} %, vs finest "
+                         f"{fmt(r.get('ta_sim_vs_finest'), '+.2%')}), valid {r['valid']}"))
+        rows.append(("mesh: coarsest within 0.5 %", fmt(m["coarsest_within_tol"], "d"),
+                     f"default [ocp] intervals = {m['default_intervals']}"))
+    if "single_shooting" in res:
+        s = res["single_shooting"]
+        rows.append(("single shooting 3000/6 (SLSQP)", f"{s['wall_s']:.1f} s, TA/TA_cam "
+                     f"{s['ta_ratio']:.4f}, valid {s['valid']}", f"{s['simulations']} simulations, "
+                     f"{s['iterations']} iterations; {s['status']}; {s['returned']}"
+                     + (f"; fails {s['failed']}" if s["failed"] else "")))
+        rows.append(("tool / single shooting", f"wall {s['wall_ratio_tool_over_baseline']:.3f}x",
+                     f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x (tool "
+                     f"{fmt(s['tool_ta_sim'], '.4f')})"))
+    rows.append(("peak memory (ru_maxrss)", f"{res['peak_memory_MB']:.0f} MB",
+                 f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB"))
+    for name, t in res["targets"].items():
+        rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
     for r in rows:
-        print(f"{r[0]:<{w}}  {r[1]}  {r[2]}")
-    Path(args.out).write_text(json.dumps(json_safe(out), indent=2) + "\n")
-    print(f"written: {args.out}")
+        print(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import pytest
 from camless import ocp
 from camless.baseline import step_baseline
 from camless.model import IX
-from camless.optimise import optimise
+from camless.optimise import EXTRA_LEVELS, optimise
 from camless.simulate import Simulator
 
 POINTS = {"3000rpm_6MPa": (3000.0, 6e6), "6000rpm_10MPa": (6000.0, 10e6)}
@@ -51,9 +51,12 @@ def test_optimum_is_validated_by_every_check(point):
     assert failed == [], f"{name}: {failed}"
     assert opt.valid
     assert all(s["status"] in ocp.SUCCESS for s in opt.solves)
-    # the homotopy ran from level 0 down to homotopy_steps (at least), each solve converged
-    assert [s["level"] for s in opt.solves][:2] == [0, 1]
-    assert opt.result.smoothing["level"] >= prob.ocp["homotopy_steps"]
+    # the homotopy ran from level 0 down to homotopy_steps (at least), one level per solve,
+    # and further only while the validation failed; each solve converged
+    levels = [s["level"] for s in opt.solves]
+    assert levels == list(range(len(levels))) and levels[0] == 0
+    assert prob.ocp["homotopy_steps"] <= opt.result.smoothing["level"] \
+        <= prob.ocp["homotopy_steps"] + EXTRA_LEVELS
 
 
 def test_exact_run_opens_once_in_the_window(point):

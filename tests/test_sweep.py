@@ -1,6 +1,6 @@
 """camless sweep: warm-started chain, ECU map, DCM read-back, dask path, kill and resume.
 
-One reference sweep (3000:3100:50 rpm at 6 MPa, --workers 1) is solved once per session; the
+One reference sweep (3500:3600:50 rpm at 6 MPa, --workers 1) is solved once per session; the
 other tests compare against it. Speeds 50 rpm apart keep the warm starts short.
 """
 
@@ -23,8 +23,8 @@ from camless import ecu, sweep
 from camless.cli import app
 
 runner = CliRunner()
-RPM = "3000:3100:50"
-SPEEDS = [3000.0, 3050.0, 3100.0]
+RPM = "3500:3600:50"
+SPEEDS = [3500.0, 3550.0, 3600.0]
 ARGS = ["--rpm", RPM, "--supply-pressure", "6MPa"]
 
 
@@ -96,7 +96,7 @@ def test_sweep_solves_every_speed_warm_started_and_valid(reference):
         assert {"current.csv", "trajectory.csv", "summary.json", "lift.png", "record.json",
                 "warm.pkl"} <= {p.name for p in d.iterdir()}
         assert json.loads((d / "summary.json").read_text())["valid"] is True
-    assert "3050" in res.output and "valid" in res.output
+    assert "3550" in res.output and "valid" in res.output
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
 
 
@@ -106,8 +106,8 @@ def test_map_columns_are_the_current_tables_on_the_crank_grid(reference, problem
     assert rpms == SPEEDS
     sc = problem.scenario
     assert np.all(np.diff(crank) == 1.0)
-    assert crank[0] == np.floor(-6 * 3100 * sc.t_pre) and crank[-1] == np.ceil(
-        sc.window_deg + 6 * 3100 * sc.t_post)
+    assert crank[0] == np.floor(-6 * 3600 * sc.t_pre) and crank[-1] == np.ceil(
+        sc.window_deg + 6 * 3600 * sc.t_post)
     for k, rpm in enumerate(rpms):
         table = sweep.read_table(out / f"{rpm:g}rpm" / "current.csv")
         # the whole table lies inside the grid
@@ -145,7 +145,7 @@ def test_dask_scheduler_gives_the_same_figures_as_one_worker(reference, tmp_path
                      "--scheduler", cluster.scheduler_address)
     assert res.exit_code == 0, res.output
     a, b = _rows(ref / "sweep.csv"), _rows(tmp_path / "dask" / "sweep.csv")
-    # two chunks: [3000, 3050] and [3100]; 3100 starts cold there, warm in the reference
+    # two chunks: [3500, 3550] and [3600]; 3600 starts cold there, warm in the reference
     assert [r["warm_started"] for r in b] == ["false", "true", "false"]
     for ra, rb in zip(a, b):
         assert rb["valid"] == "true"
@@ -161,7 +161,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, prob
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
-        first = out / "3000rpm" / "record.json"
+        first = out / "3500rpm" / "record.json"
         deadline = time.monotonic() + 300
         while not first.exists():
             assert proc.poll() is None, "the sweep ended before its first speed finished"
@@ -170,7 +170,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, prob
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep's own process group
         proc.wait()
-    assert not (out / "3100rpm").exists() and not (out / "sweep.csv").exists()
+    assert not (out / "3600rpm").exists() and not (out / "sweep.csv").exists()
     man = json.loads((out / "manifest.json").read_text())
     assert not man["complete"]
     res = _sweep(problem_file, out, "--resume")

@@ -42,7 +42,7 @@ PRE_GRADING = 0.7
 RELAX_PATH = (1.0,)
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
               "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
-              "nlp_scaling_method": "gradient-based"}
+              "nlp_scaling_method": "none", "mumps_pivtol": 1e-4}
 COLD_OPTS: dict = {}  # extra Ipopt options of the first cold solve
 WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
              "warm_start_mult_bound_push": 1e-6}

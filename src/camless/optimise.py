@@ -80,6 +80,13 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     return Optimum(res, val, solves, step, res.table.resampled(sample))
 
 
+def _record(res: OcpResult, level: int) -> dict:
+    """One solve of the pipeline: level, Ipopt status, iterations, wall time [s], and whether it
+    started from another solution (``warm``: a neighbour or the previous homotopy level)."""
+    return dict(level=level, warm=bool(res.stats["warm_started"]),
+                **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
+
+
 def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step)."""
@@ -99,7 +106,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
             progress(f"solving, smoothing level {level}")
         res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
                         guess=None if step is None else step.sim)
-        solves.append(dict(level=level, **{k: res.stats[k] for k in ("status", "iterations", "wall_s")}))
+        solves.append(_record(res, level))
     if progress:
         progress("validating by exact simulation")
     val = validate(res, sim, res.table.resampled(sample))
@@ -110,6 +117,6 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
         res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
-        solves.append(dict(level=level, **{k: res.stats[k] for k in ("status", "iterations", "wall_s")}))
+        solves.append(_record(res, level))
         val = validate(res, sim, res.table.resampled(sample))
     return res, val, solves, step

@@ -129,7 +129,7 @@ OCP_DEFAULTS: dict[str, float] = {
     "eps_xd": 2e-3,
     "eps_p": 2e4,
     "eps_x": 2e-6,
-    "homotopy_steps": 1,
+    "homotopy_steps": 0,
     "homotopy_factor": 0.1,
     "reg_weight": 1e-2,
     "ta_tol": 0.01,

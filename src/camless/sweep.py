@@ -174,9 +174,9 @@ def _load_warm(folder: Path):
 
 
 def cold_solved(opt) -> bool:
-    """Whether the optimum's homotopy began cold (level 0): a warm start begins at the warm
-    result's level (>= 1), so a level-0 solve means a cold start or optimise()'s cold fallback."""
-    return any(s.get("level") == 0 for s in opt.solves)
+    """Whether one of the optimum's solves started cold (from the step command): a cold start,
+    or optimise()'s cold fallback after a warm start that did not validate."""
+    return any(not s.get("warm", False) for s in opt.solves)
 
 
 def solve_speed(spec: ChainSpec, rpm: float, warm):

@@ -166,8 +166,8 @@ def bench_sweep(base, speeds) -> dict:
     for rpm in speeds:
         prob = base.with_operating_point(rpm=rpm, p_0=10e6)
         r = run_optimise(prob, warm=None if prev is None else prev.result)
-        if "error" not in r:
-            prev = r["_opt"]
+        if "error" not in r and r["valid"]:
+            prev = r["_opt"]  # as camless sweep: the chain goes on from the last valid speed
         log(f"  warm chain {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
             f"{r['iterations']} iterations, valid {r['valid']}, cold fallback {r['cold_fallback']}"))
         warm_runs.append(dict(rpm=rpm, **public(r)))

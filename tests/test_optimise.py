@@ -154,3 +154,31 @@ def test_warm_start_from_a_neighbour_needs_fewer_iterations(problem, optima):
     assert warm.figures["ta_ratio"] == pytest.approx(cold.figures["ta_ratio"], rel=1e-3)
     # the shorter window costs time-area against the cam, as with the step command
     assert warm.figures["ta_ratio"] < o3000.result.figures["ta_ratio"]
+
+
+def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(problem, optima,
+                                                                         monkeypatch):
+    """From a neighbour Ipopt may declare the problem locally infeasible (seen at 2500 rpm /
+    10 MPa from the 2000 rpm optimum) where a cold start succeeds: only a cold verdict stands."""
+    from camless.errors import InfeasibleError
+
+    _, o3000 = optima["3000rpm_6MPa"]
+    prob = problem.with_operating_point(rpm=3000.0, p_0=6e6)
+    real = ocp.solve
+    calls = []
+
+    def solve(p, warm=None, **kw):
+        calls.append(warm is not None)
+        if warm is not None and warm.prob.scenario != p.scenario:
+            raise InfeasibleError("locally infeasible from the neighbour", p.path, "-")
+        return real(p, warm=warm, **kw)
+
+    monkeypatch.setattr(ocp, "solve", solve)
+    neighbour = o3000.result
+    moved = problem.with_operating_point(rpm=3050.0, p_0=6e6)
+    neighbour = type(neighbour)(**{**neighbour.__dict__, "prob": moved})
+    opt = optimise(prob, warm=neighbour)
+    assert calls[0] is True and calls[1] is False  # the warm attempt, then a cold start
+    assert opt.valid and not opt.solves[0]["warm"]
+    assert opt.validation.sim.figures["ta_ratio"] == pytest.approx(
+        o3000.validation.sim.figures["ta_ratio"], rel=1e-3)

@@ -57,7 +57,9 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     try:
         res, val, solves, step = _solve_and_validate(prob, warm, sim, intervals, progress, step,
                                                      sample)
-    except SolverError:
+    except (SolverError, InfeasibleError):
+        # from a neighbour's solution Ipopt can fail or declare the problem (locally)
+        # infeasible where a cold start succeeds: only a cold start's verdict stands
         if warm is None:
             raise
     if warm is not None and (res is None or not val.valid):

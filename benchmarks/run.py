@@ -21,7 +21,10 @@ cold optimise   the whole ``optimise(prob)`` call: step command (exact simulatio
 sweep           13 speeds 1000..7000 rpm (step 500) at 10 MPa, each ``optimise(prob,
                 warm=previous.result)`` (the first cold), against 13 cold optimisations.
 simulation      one ``Simulator.run`` of the 3000 rpm optimum's exported table (10 us grid).
-mesh            cold optimisation at 25, 50, 100, 200, 400 flight intervals, 3000 rpm / 6 MPa.
+mesh            25, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa:
+                each cold (as ``camless optimise --intervals N``) and continued from the next
+                coarser mesh's optimum (one local optimum followed through the meshes: the
+                discretisation error; the default-mesh target is judged on this column).
 single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
                 simulator, 16-knot spline, capped at 10 min).
 """
@@ -48,6 +51,7 @@ from camless.export import json_safe  # noqa: E402
 from camless.optimise import optimise  # noqa: E402
 from camless.parameters import load_problem  # noqa: E402
 from camless.simulate import Simulator  # noqa: E402
+from camless.validate import validate  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
 SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
@@ -60,6 +64,26 @@ def log(text: str) -> None:
 
 def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+ONE_SOLVE = """
+import resource, sys
+from camless.optimise import optimise
+from camless.parameters import load_problem
+o = optimise(load_problem(sys.argv[1]).with_operating_point(rpm=3000, p_0=6e6))
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, o.valid)
+"""
+
+
+def bench_memory() -> dict:
+    """Peak resident memory [MB] of a fresh process that does one cold optimise at 3000 rpm /
+    6 MPa (imports, build, step command, solve, validation) - what one `camless optimise` needs."""
+    import subprocess
+
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", ONE_SOLVE, str(PROBLEM)], capture_output=True,
+                         text=True, check=True).stdout.split()
+    return dict(peak_MB=float(out[0]), valid=out[1] == "True", wall_s=time.perf_counter() - t0)
 
 
 def run_optimise(prob, **kw) -> dict:
@@ -190,31 +214,72 @@ def bench_sweep(base, speeds) -> dict:
                 warm=warm_runs, cold=cold_runs)
 
 
+def continued(prob, sim, n: int, guess) -> dict:
+    """The optimise() pipeline on `n` intervals, started from another mesh's optimum (`guess`,
+    interpolated in time) instead of the step command: level 0, one finer level if the
+    validation fails. Follows one local optimum through the meshes."""
+    t0 = time.perf_counter()
+    solves, res = [], None
+    try:
+        res = ocp.solve(prob, intervals=n, level=0, guess=guess)
+        solves.append(res.stats)
+        val = validate(res, sim, res.table.resampled(10e-6))
+        if not val.valid:
+            res = ocp.solve(prob, warm=res, intervals=n, level=1)
+            solves.append(res.stats)
+            val = validate(res, sim, res.table.resampled(10e-6))
+    except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
+        return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+    fs = val.sim.figures
+    return dict(solve_s=sum(x["wall_s"] for x in solves), wall_s=time.perf_counter() - t0,
+                iterations=sum(x["iterations"] for x in solves), valid=val.valid,
+                failed=[c["name"] for c in val.failed()], ta_nlp=res.figures["ta_ratio"],
+                ta_sim=fs["ta_ratio"], ta_agreement=fs["ta_m2s"] / res.figures["ta_m2s"] - 1,
+                _res=res)
+
+
 def bench_mesh(base, meshes) -> dict:
+    """Each mesh solved cold (as `camless optimise --intervals N`), and continued: started
+    from the next coarser mesh's continued optimum, so that the column compares one local
+    optimum across meshes (the discretisation error), not whichever optimum a cold start
+    finds."""
     prob = base.with_operating_point(rpm=3000, p_0=6e6)
     sim = Simulator(prob)
-    rows = []
-    for n in meshes:
+    rows, prev = [], None
+    for n in sorted(meshes):
         mesh = ocp.Mesh.of(prob, n)
         t0 = time.perf_counter()
         tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
         t_mx = time.perf_counter() - t0
-        b0 = tr.build_s if hasattr(tr, "build_s") else 0.0
+        b0 = tr.build_s
         r = run_optimise(prob, sim=sim, intervals=n)
-        build = t_mx + ((tr.build_s - b0) if hasattr(tr, "build_s") else 0.0)
-        log(f"  mesh {n}: " + (r.get("error") or f"solve {r['solve_s']:.1f} s, TA NLP "
+        build = t_mx + tr.build_s - b0
+        log(f"  mesh {n} cold: " + (r.get("error") or f"solve {r['solve_s']:.1f} s, TA NLP "
             f"{r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"))
+        if prev is None:
+            c = {k: r[k] for k in ("solve_s", "iterations", "valid", "failed", "ta_nlp", "ta_sim",
+                                   "ta_agreement") if k in r} if "error" not in r else dict(r)
+            c["_res"] = r["_opt"].result if "error" not in r else None
+        else:
+            c = continued(prob, sim, n, prev)
+        log(f"  mesh {n} continued: " + (c.get("error") or f"solve {c['solve_s']:.1f} s, TA NLP "
+            f"{c['ta_nlp']:.4f} exact {c['ta_sim']:.4f}, valid {c['valid']}"))
+        if c.get("_res") is not None:
+            prev = c["_res"]
         rows.append(dict(intervals=n, variables=tr.n_w, constraints=tr.n_g, build_s=build,
-                         **public(r)))
-    ref = next((r for r in rows if r["intervals"] == max(meshes) and "error" not in r), None)
+                         **public(r), continued=public(c)))
     coarsest = None
-    if ref is not None:
+    finest = max(meshes)
+    ref = next(r["continued"] for r in rows if r["intervals"] == finest)
+    if "error" not in ref:
         for r in rows:
+            c = r["continued"]
+            c["ta_sim_vs_finest"] = c["ta_sim"] / ref["ta_sim"] - 1 if "error" not in c else None
             r["ta_sim_vs_finest"] = r["ta_sim"] / ref["ta_sim"] - 1 if "error" not in r else None
-        ok = [r["intervals"] for r in rows if "error" not in r and r["valid"]
-              and abs(r["ta_sim_vs_finest"]) <= MESH_TA_TOL]
+        ok = [r["intervals"] for r in rows if "error" not in r["continued"]
+              and r["continued"]["valid"] and abs(r["continued"]["ta_sim_vs_finest"]) <= MESH_TA_TOL]
         coarsest = min(ok) if ok else None
-    return dict(rows=rows, finest=max(meshes), coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
+    return dict(rows=rows, finest=finest, coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
                 default_intervals=int(prob.ocp["intervals"]))
 
 
@@ -254,7 +319,7 @@ def main() -> None:
         res["sweep"] = bench_sweep(base, range(1000, 7001, 1500 if q else 500))
     if "mesh" in only:
         log("mesh convergence ...")
-        res["mesh"] = bench_mesh(base, (25, 50, 100) if q else (25, 50, 100, 200, 400))
+        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 50, 60, 100, 200, 400))
     if "shooting" in only and optimum is not None:
         from single_shooting import single_shooting
 
@@ -267,6 +332,8 @@ def main() -> None:
         ss["wall_ratio_tool_over_baseline"] = tool["optimise_s"]["median"] / ss["wall_s"]
         ss["ta_ratio_tool_over_baseline"] = tool["ta_sim"] / ss["ta_ratio"]
         res["single_shooting"] = ss
+    log("peak memory of one solve (fresh process) ...")
+    res["memory_one_solve"] = bench_memory()
     res["peak_memory_MB"] = peak_mb()
     res["total_s"] = time.perf_counter() - t_all
     res["targets"] = targets(res)
@@ -299,7 +366,8 @@ def targets(res: dict) -> dict:
             value=1.0 / ss["wall_ratio_tool_over_baseline"],
             met=(ss["wall_ratio_tool_over_baseline"] <= 1 / 20 and res["cold"]["3000rpm_6MPa"]["valid"]
                  and (not ss["valid"] or ss["ta_ratio_tool_over_baseline"] >= 1.0)))
-    t["peak memory < 500 MB"] = dict(value=res["peak_memory_MB"], met=res["peak_memory_MB"] < 500)
+    one = res["memory_one_solve"]["peak_MB"]
+    t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
     m = res.get("mesh")
     if m and m["coarsest_within_tol"] is not None:
         t["default intervals = coarsest within 0.5 % of the finest"] = dict(
@@ -343,13 +411,15 @@ def report(res: dict) -> None:
     if "mesh" in res:
         m = res["mesh"]
         for r in m["rows"]:
-            if "error" in r:
-                rows.append((f"mesh {r['intervals']} intervals", "failed", r["error"]))
-                continue
-            rows.append((f"mesh {r['intervals']} intervals", f"solve {r['solve_s']:.1f} s, "
-                         f"{r['iterations']} it", f"TA/TA_cam NLP {r['ta_nlp']:.4f}, exact "
-                         f"{r['ta_sim']:.4f} (agreement {r['ta_agreement']*100:+.2f} %, vs finest "
-                         f"{fmt(r.get('ta_sim_vs_finest'), '+.2%')}), valid {r['valid']}"))
+            c = r["continued"]
+            cold = r.get("error") or (f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA "
+                                      f"{r['ta_nlp']:.4f} / {r['ta_sim']:.4f} (NLP / exact, "
+                                      f"{r['ta_agreement']*100:+.2f} %), valid {r['valid']}")
+            cont = c.get("error") or (f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / "
+                                      f"{c['ta_sim']:.4f} ({c['ta_agreement']*100:+.2f} %), vs "
+                                      f"finest {fmt(c.get('ta_sim_vs_finest'), '+.2%')}, "
+                                      f"valid {c['valid']}")
+            rows.append((f"mesh {r['intervals']} ({r['variables']} var)", cold, cont))
         rows.append(("mesh: coarsest within 0.5 %", fmt(m["coarsest_within_tol"], "d"),
                      f"default [ocp] intervals = {m['default_intervals']}"))
     if "single_shooting" in res:
@@ -361,8 +431,12 @@ def report(res: dict) -> None:
         rows.append(("tool / single shooting", f"wall {s['wall_ratio_tool_over_baseline']:.3f}x",
                      f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x (tool "
                      f"{fmt(s['tool_ta_sim'], '.4f')})"))
-    rows.append(("peak memory (ru_maxrss)", f"{res['peak_memory_MB']:.0f} MB",
-                 f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB"))
+    m1 = res["memory_one_solve"]
+    rows.append(("peak memory, one solve", f"{m1['peak_MB']:.0f} MB", "ru_maxrss of a fresh process "
+                 f"doing one cold optimise at 3000 rpm / 6 MPa (valid {m1['valid']})"))
+    rows.append(("peak memory, this benchmark", f"{res['peak_memory_MB']:.0f} MB",
+                 f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB; "
+                 "all meshes' transcriptions stay cached"))
     for name, t in res["targets"].items():
         rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
     w0 = max(len(r[0]) for r in rows)

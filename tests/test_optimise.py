@@ -53,8 +53,11 @@ def test_optimum_is_validated_by_every_check(point):
     assert all(s["status"] in ocp.SUCCESS for s in opt.solves)
     # the homotopy ran from level 0 down to homotopy_steps (at least), one level per solve,
     # and further only while the validation failed; each solve converged
-    levels = [s["level"] for s in opt.solves]
-    assert levels == list(range(len(levels))) and levels[0] == 0
+    default = [s["level"] for s in opt.solves if s["intervals"] == prob.ocp["intervals"]]
+    assert default == list(range(len(default))) and default[0] == 0
+    refined = [s for s in opt.solves if s["intervals"] != prob.ocp["intervals"]]
+    assert len(refined) <= 1 and all(s["intervals"] == ocp.refined_intervals(prob, 60)
+                                      for s in refined)
     assert prob.ocp["homotopy_steps"] <= opt.result.smoothing["level"] \
         <= prob.ocp["homotopy_steps"] + EXTRA_LEVELS
 
@@ -182,3 +185,39 @@ def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(problem,
     assert opt.valid and not opt.solves[0]["warm"]
     assert opt.validation.sim.figures["ta_ratio"] == pytest.approx(
         o3000.validation.sim.figures["ta_ratio"], rel=1e-3)
+
+
+def test_refined_mesh_resolves_the_oil_column_mode(problem):
+    # 2 pi sqrt(m / (E_c A^2 (1/V_A0 + 1/V_B0))) with the bundled drive: 0.63 ms
+    assert ocp.hydraulic_period(problem) == pytest.approx(0.6305e-3, rel=1e-3)
+    for rpm, n in ((1000, 400), (3000, 150), (7000, 150)):
+        prob = problem.with_operating_point(rpm=rpm, p_0=6e6)
+        n_ref = ocp.refined_intervals(prob, 60)
+        assert n_ref == n and n_ref % 50 == 0 and n_ref >= 120
+        T = prob.scenario.window_deg / (6 * rpm)
+        assert T / n_ref <= ocp.hydraulic_period(prob) / ocp.REFINE_PER_PERIOD
+
+
+def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
+    """Every default-mesh result is declared invalid: the pipeline must go on to the refined
+    mesh (from the last default-mesh solution) and report that result and its validation."""
+    import camless.optimise as pipeline
+    from camless.validate import validate as real_validate
+
+    prob = problem.with_operating_point(rpm=3000.0, p_0=6e6)
+
+    def validate(res, sim, table):
+        val = real_validate(res, sim, table)
+        if res.mesh.n_flight == prob.ocp["intervals"]:
+            val.checks.append(dict(name="forced failure", ok=False, value=1, limit=0, unit="-"))
+            val.valid = False
+        return val
+
+    monkeypatch.setattr(pipeline, "validate", validate)
+    opt = optimise(prob)
+    assert [s["intervals"] for s in opt.solves][-1] == 150 == opt.result.mesh.n_flight
+    assert opt.solves[-1]["warm"]  # started from the default-mesh solution
+    assert opt.valid, opt.validation.failed()
+    f, fs = opt.result.figures, opt.validation.sim.figures
+    assert fs["ta_m2s"] / f["ta_m2s"] - 1 == pytest.approx(0, abs=prob.ocp["ta_tol"])
+    assert fs["ta_ratio"] > 1.15 and fs["seat_velocity_mps"] <= prob.scenario.v_seat_max

@@ -39,6 +39,7 @@ NZ = NX + 1  # drive states + current
 IZ_I = NX
 HELD_ROWS = [k for k in range(NZ) if k not in (IX["y"], IX["v"])]
 PRE_GRADING = 0.7
+REFINE_PER_PERIOD = 6  # flight intervals per hydraulic period on the refined mesh
 RELAX_PATH = (1.0,)
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
               "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
@@ -90,6 +91,24 @@ class Mesh:
 def _scales(x_max, y_max, i_max):
     """Scale of each of the NZ variables (SI value = scale * NLP variable), numeric or symbolic."""
     return [1e-3, 10.0, x_max, 0.1, 1e6, 1e6, y_max, 1.0, i_max]
+
+
+def hydraulic_period(prob: Problem) -> float:
+    """Natural period [s] of the valve mass on the oil columns of both chambers (at their
+    dead volumes): 2 pi sqrt(m / (E_c A^2 (1/V_A0 + 1/V_B0))); 0.63 ms for the bundled drive."""
+    d = prob.drive
+    k_h = d["E_c"] * d["A"] ** 2 * (1.0 / d["V_A0"] + 1.0 / d["V_B0"])
+    return 2.0 * math.pi * math.sqrt(d["m"] / k_h)
+
+
+def refined_intervals(prob: Problem, n: int) -> int:
+    """Flight intervals of the refined mesh: at least REFINE_PER_PERIOD per hydraulic period
+    (the default mesh leaves the ~1.6 kHz oil-column mode under-resolved, and Radau damps it
+    numerically where the exact run rings) and at least twice ``n``, rounded up to a multiple
+    of 50 so that neighbouring speeds share one transcription."""
+    T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
+    need = max(2 * n, math.ceil(T * REFINE_PER_PERIOD / hydraulic_period(prob)))
+    return int(50 * math.ceil(need / 50))
 
 
 def variable_scale(prob: Problem) -> np.ndarray:
@@ -467,6 +486,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         return sol, st
 
     same = warm is not None and warm.mesh == mesh and warm.warm
+    if warm is not None and not same and guess is None:
+        guess = warm  # a solution on another mesh: its trajectory, sampled on this grid
     if same and warm.prob.scenario == prob.scenario:
         # the homotopy (same operating point, finer smoothing) or a repeat
         x0 = np.clip(warm.warm["x"], lbx, ubx)
@@ -539,7 +560,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     figs = _figures(prob, tr, w, p, tt, Z, v_land)
     stats = dict(status=status, iterations=sum(a["iterations"] for a in attempts),
                  attempts=attempts, wall_s=time.perf_counter() - wall0,
-                 n_variables=tr.n_w, n_constraints=tr.n_g, warm_started=bool(same),
+                 n_variables=tr.n_w, n_constraints=tr.n_g, warm_started=warm is not None,
                  mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
                            degree=mesh.degree, scheme="radau"))
     smoothing = dict(level=level, eps_v_mps=eps[0], eps_xd_mps=eps[1], eps_p_Pa=eps[2],

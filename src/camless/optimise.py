@@ -5,7 +5,10 @@
    warm-started from the previous one.
 3. Validate by exact simulation; if the validation fails, shrink once more (at most
    ``EXTRA_LEVELS`` times) and validate again.
-4. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
+4. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
+   oil-column mode resolved), started from that solution, and validate that (a warm start
+   from a neighbour skips this step and falls back to a cold start, which takes it).
+5. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
    infeasible.
 """
 
@@ -56,7 +59,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     res, val, solves = None, None, []
     try:
         res, val, solves, step = _solve_and_validate(prob, warm, sim, intervals, progress, step,
-                                                     sample)
+                                                     sample, refine=warm is None)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -85,11 +88,11 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
 def _record(res: OcpResult, level: int) -> dict:
     """One solve of the pipeline: level, Ipopt status, iterations, wall time [s], and whether it
     started from another solution (``warm``: a neighbour or the previous homotopy level)."""
-    return dict(level=level, warm=bool(res.stats["warm_started"]),
+    return dict(level=level, intervals=res.mesh.n_flight, warm=bool(res.stats["warm_started"]),
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step)."""
     if warm is None and step is None:
@@ -121,4 +124,18 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample):
         res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
         solves.append(_record(res, level))
         val = validate(res, sim, res.table.resampled(sample))
+    if not val.valid and refine:
+        # the default mesh under-resolves the oil-column mode that the exact run rings with:
+        # solve once more on a mesh that resolves it, started from this solution
+        n_ref = ocp.refined_intervals(prob, res.mesh.n_flight)
+        if progress:
+            progress(f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} "
+                     "intervals")
+        try:
+            fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level)
+        except SolverError:
+            fine = None  # the coarse result stands, with its failed validation
+        if fine is not None:
+            solves.append(_record(fine, level))
+            res, val = fine, validate(fine, sim, fine.table.resampled(sample))
     return res, val, solves, step

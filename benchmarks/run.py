@@ -24,7 +24,8 @@ simulation      one ``Simulator.run`` of the 3000 rpm optimum's exported table (
 mesh            25, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa:
                 each cold (as ``camless optimise --intervals N``) and continued from the next
                 coarser mesh's optimum (one local optimum followed through the meshes: the
-                discretisation error; the default-mesh target is judged on this column).
+                discretisation error; the default-mesh target is judged on this column,
+                against the best validated TA of the two finest meshes).
 single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
                 simulator, 16-knot spline, capped at 10 min).
 """
@@ -67,11 +68,13 @@ def peak_mb() -> float:
 
 
 ONE_SOLVE = """
-import resource, sys
+import sys
 from camless.optimise import optimise
 from camless.parameters import load_problem
 o = optimise(load_problem(sys.argv[1]).with_operating_point(rpm=3000, p_0=6e6))
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, o.valid)
+# VmHWM: peak resident set of this process image (ru_maxrss survives exec from the parent)
+hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")]
+print(float(hwm[0]) / 1024.0, o.valid)
 """
 
 
@@ -270,8 +273,13 @@ def bench_mesh(base, meshes) -> dict:
                          **public(r), continued=public(c)))
     coarsest = None
     finest = max(meshes)
-    ref = next(r["continued"] for r in rows if r["intervals"] == finest)
-    if "error" not in ref:
+    # the reference: the best validated exact TA of the two finest meshes (cold or continued).
+    # On 400 intervals Ipopt can stop at an 'acceptable' point far from any optimum (TA/TA_cam
+    # 0.55-0.69 from the 200-interval optimum, measured), so one solve there is no reference
+    fine = [x for r in rows if r["intervals"] in sorted(meshes)[-2:] for x in (r, r["continued"])
+            if "error" not in x and x["valid"]]
+    ref = max(fine, key=lambda x: x["ta_sim"]) if fine else None
+    if ref is not None:
         for r in rows:
             c = r["continued"]
             c["ta_sim_vs_finest"] = c["ta_sim"] / ref["ta_sim"] - 1 if "error" not in c else None
@@ -279,7 +287,8 @@ def bench_mesh(base, meshes) -> dict:
         ok = [r["intervals"] for r in rows if "error" not in r["continued"]
               and r["continued"]["valid"] and abs(r["continued"]["ta_sim_vs_finest"]) <= MESH_TA_TOL]
         coarsest = min(ok) if ok else None
-    return dict(rows=rows, finest=finest, coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
+    return dict(rows=rows, finest=finest, reference_ta_sim=None if ref is None else ref["ta_sim"],
+                coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
                 default_intervals=int(prob.ocp["intervals"]))
 
 
@@ -370,7 +379,7 @@ def targets(res: dict) -> dict:
     t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
     m = res.get("mesh")
     if m and m["coarsest_within_tol"] is not None:
-        t["default intervals = coarsest within 0.5 % of the finest"] = dict(
+        t["default intervals = coarsest within 0.5 % of the finest meshes"] = dict(
             value=m["coarsest_within_tol"], met=m["coarsest_within_tol"] == m["default_intervals"])
     return t
 
@@ -417,20 +426,25 @@ def report(res: dict) -> None:
                                       f"{r['ta_agreement']*100:+.2f} %), valid {r['valid']}")
             cont = c.get("error") or (f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / "
                                       f"{c['ta_sim']:.4f} ({c['ta_agreement']*100:+.2f} %), vs "
-                                      f"finest {fmt(c.get('ta_sim_vs_finest'), '+.2%')}, "
+                                      f"reference {fmt(c.get('ta_sim_vs_finest'), '+.2%')}, "
                                       f"valid {c['valid']}")
             rows.append((f"mesh {r['intervals']} ({r['variables']} var)", cold, cont))
         rows.append(("mesh: coarsest within 0.5 %", fmt(m["coarsest_within_tol"], "d"),
-                     f"default [ocp] intervals = {m['default_intervals']}"))
+                     f"of the reference TA/TA_cam {fmt(m['reference_ta_sim'], '.4f')} (best "
+                     f"validated of the two finest meshes), continued column; default [ocp] "
+                     f"intervals = {m['default_intervals']}"))
     if "single_shooting" in res:
         s = res["single_shooting"]
         rows.append(("single shooting 3000/6 (SLSQP)", f"{s['wall_s']:.1f} s, TA/TA_cam "
                      f"{s['ta_ratio']:.4f}, valid {s['valid']}", f"{s['simulations']} simulations, "
                      f"{s['iterations']} iterations; {s['status']}; {s['returned']}"
                      + (f"; fails {s['failed']}" if s["failed"] else "")))
-        rows.append(("tool / single shooting", f"wall {s['wall_ratio_tool_over_baseline']:.3f}x",
-                     f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x (tool "
-                     f"{fmt(s['tool_ta_sim'], '.4f')})"))
+        ta_cmp = (f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x" if s["valid"] else
+                  "the baseline found no valid table (its TA is not a validated TA)")
+        rows.append(("tool / single shooting", f"wall {s['wall_ratio_tool_over_baseline']:.4f}x "
+                     f"({1 / s['wall_ratio_tool_over_baseline']:.0f} times faster)",
+                     f"{ta_cmp}; tool: cold optimise median, validated TA/TA_cam "
+                     f"{fmt(s['tool_ta_sim'], '.4f')}"))
     m1 = res["memory_one_solve"]
     rows.append(("peak memory, one solve", f"{m1['peak_MB']:.0f} MB", "ru_maxrss of a fresh process "
                  f"doing one cold optimise at 3000 rpm / 6 MPa (valid {m1['valid']})"))

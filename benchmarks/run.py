@@ -1,10 +1,11 @@
 """Benchmark of the optimiser: cold solves, warm-started sweep, exact simulation, memory, mesh
 convergence, and the single-shooting baseline side by side.
 
-    .venv/bin/python benchmarks/run.py [--quick] [--out benchmarks/results.json]
+    .venv/bin/python benchmarks/run.py [--quick] [--out results/benchmark/results.json]
                                       [--only cold,sim,sweep,mesh,shooting]
 
-Prints a table and writes the figures as JSON (default benchmarks/results.json). The issue's
+Prints a table and writes the figures as JSON (default results/benchmark/results.json, the
+table beside it as results.txt). The issue's
 targets are reported, never asserted. Run it on an otherwise idle machine: every figure is wall
 time of one process (CPU time is recorded as well).
 
@@ -301,7 +302,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="2 cold repeats, 5 sweep speeds, meshes 25/50/100, 2 min shooting cap")
-    ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument("--out", default=str(HERE.parent / "results" / "benchmark" / "results.json"),
+                    help="JSON of every figure; the table goes beside it as .txt")
     ap.add_argument("--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS))
     a = ap.parse_args()
     only = set(a.only.split(","))
@@ -348,9 +350,12 @@ def main() -> None:
     res["targets"] = targets(res)
     for sec in res.get("cold", {}).values():
         sec.pop("_last", None)
-    report(res)
-    Path(a.out).write_text(json.dumps(json_safe(res), indent=2) + "\n")
-    print(f"written: {a.out}")
+    text = report(res)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(json_safe(res), indent=2) + "\n")
+    out.with_suffix(".txt").write_text(text + "\n")
+    print(f"written: {out} and {out.with_suffix('.txt')}")
 
 
 def targets(res: dict) -> dict:
@@ -384,7 +389,7 @@ def targets(res: dict) -> dict:
     return t
 
 
-def report(res: dict) -> None:
+def report(res: dict) -> str:
     rows = []
     b = res["build"]
     rows.append(("NLP (default mesh)", f"{b['variables']} variables ({b['free_variables']} free), "
@@ -455,8 +460,9 @@ def report(res: dict) -> None:
         rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows)
-    for r in rows:
-        print(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}")
+    text = "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
+    print(text)
+    return text
 
 
 if __name__ == "__main__":

@@ -221,3 +221,32 @@ def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monk
     f, fs = opt.result.figures, opt.validation.sim.figures
     assert fs["ta_m2s"] / f["ta_m2s"] - 1 == pytest.approx(0, abs=prob.ocp["ta_tol"])
     assert fs["ta_ratio"] > 1.15 and fs["seat_velocity_mps"] <= prob.scenario.v_seat_max
+
+
+def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(problem,
+                                                                               monkeypatch):
+    """Ipopt failing (or calling the problem infeasible) on the refined mesh is no verdict on
+    the request: the default-mesh result is returned with its failed validation (exit 5)."""
+    import camless.optimise as pipeline
+    from camless.errors import InfeasibleError
+    from camless.validate import validate as real_validate
+
+    prob = problem.with_operating_point(rpm=3000.0, p_0=6e6)
+    real_solve = ocp.solve
+
+    def validate(res, sim, table):
+        val = real_validate(res, sim, table)
+        val.checks.append(dict(name="forced failure", ok=False, value=1, limit=0, unit="-"))
+        val.valid = False
+        return val
+
+    def solve(p, warm=None, intervals=None, **kw):
+        if intervals is not None and intervals != p.ocp["intervals"]:
+            raise InfeasibleError("refined mesh: locally infeasible", p.path, "-")
+        return real_solve(p, warm=warm, intervals=intervals, **kw)
+
+    monkeypatch.setattr(pipeline, "validate", validate)
+    monkeypatch.setattr(ocp, "solve", solve)
+    opt = optimise(prob)
+    assert not opt.valid and opt.result.mesh.n_flight == prob.ocp["intervals"]
+    assert all(s["intervals"] == prob.ocp["intervals"] for s in opt.solves)

@@ -133,7 +133,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
                      "intervals")
         try:
             fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level)
-        except SolverError:
+        except (SolverError, InfeasibleError):
             fine = None  # the coarse result stands, with its failed validation
         if fine is not None:
             solves.append(_record(fine, level))

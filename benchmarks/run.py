@@ -451,7 +451,7 @@ def report(res: dict) -> str:
                      f"{ta_cmp}; tool: cold optimise median, validated TA/TA_cam "
                      f"{fmt(s['tool_ta_sim'], '.4f')}"))
     m1 = res["memory_one_solve"]
-    rows.append(("peak memory, one solve", f"{m1['peak_MB']:.0f} MB", "ru_maxrss of a fresh process "
+    rows.append(("peak memory, one solve", f"{m1['peak_MB']:.0f} MB", "VmHWM of a fresh process "
                  f"doing one cold optimise at 3000 rpm / 6 MPa (valid {m1['valid']})"))
     rows.append(("peak memory, this benchmark", f"{res['peak_memory_MB']:.0f} MB",
                  f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB; "

@@ -368,7 +368,7 @@ def targets(res: dict) -> dict:
     if sw and cold is not None:
         # NLP solve time of the whole warm chain (cold fallbacks included) against one cold
         # solve's; the wall time of the chain (step commands, validations) is in the table too
-        t["13-speed warm sweep < 5 x cold solve"] = dict(value=sw["warm_solve_s"] / cold,
+        t[f"{len(sw['speeds'])}-speed warm sweep < 5 x cold solve"] = dict(value=sw["warm_solve_s"] / cold,
                                                          met=sw["warm_solve_s"] < 5 * cold)
     sim = res.get("simulation")
     if sim and cold is not None:

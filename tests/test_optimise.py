@@ -143,7 +143,7 @@ def test_nlp_solution_respects_its_constraints(point):
 
 # --- (e) warm start ------------------------------------------------------------------------------
 def test_warm_start_from_a_neighbour_needs_fewer_iterations(problem, optima):
-    """3500 rpm from the 3000 rpm optimum against a cold start (step command, relaxation path),
+    """3500 rpm from the 3000 rpm optimum against a cold start from the step command,
     both at smoothing level 0; both must reach the same optimum."""
     _, o3000 = optima["3000rpm_6MPa"]
     prob = problem.with_operating_point(rpm=3500.0, p_0=6e6)
@@ -152,7 +152,7 @@ def test_warm_start_from_a_neighbour_needs_fewer_iterations(problem, optima):
     warm = ocp.solve(prob, warm=o3000.result, level=0)
     assert cold.smoothing["level"] == warm.smoothing["level"] == 0
     assert not cold.stats["warm_started"] and warm.stats["warm_started"]
-    assert len(cold.stats["attempts"]) == len(ocp.RELAX_PATH)  # cold: the whole relaxation path
+    assert len(cold.stats["attempts"]) == 1  # cold: one solve from the step command
     assert warm.stats["iterations"] < cold.stats["iterations"], (warm.stats, cold.stats)
     assert warm.figures["ta_ratio"] == pytest.approx(cold.figures["ta_ratio"], rel=1e-3)
     # the shorter window costs time-area against the cam, as with the step command

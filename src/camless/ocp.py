@@ -40,18 +40,15 @@ IZ_I = NX
 HELD_ROWS = [k for k in range(NZ) if k not in (IX["y"], IX["v"])]
 PRE_GRADING = 0.7
 REFINE_PER_PERIOD = 6  # flight intervals per hydraulic period on the refined mesh
-RELAX_PATH = (1.0,)
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
               "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
               "nlp_scaling_method": "none", "mumps_pivtol": 1e-4}
-COLD_OPTS: dict = {}  # extra Ipopt options of the first cold solve
 WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
              "warm_start_mult_bound_push": 1e-6}
 # warm start from the same operating point at a coarser smoothing level (the homotopy): the
 # solution moves little, so start closer to the boundary (half the iterations of WARM_OPTS)
 HOMOTOPY_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-8,
                  "warm_start_mult_bound_push": 1e-8}
-NEIGHBOUR_OPTS: dict = {}  # primal-only start from a neighbouring operating point
 SEAT_APPROACH = 0.3  # the NLP seats with v(T) in [-margin, -SEAT_APPROACH * margin] * v_seat_max
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
@@ -253,7 +250,6 @@ class Transcription:
         self.n_g = gg.numel()
         self._ta_fun = ca.Function("ta", [w, p_ocp], [ta])
         self.nlp = {"x": w, "p": p_ocp, "f": obj, "g": gg}
-        self._solver = None
         self._solvers: dict = {}  # Ipopt instance per option set
         self._nlp_sx = None  # the NLP expanded to SX (built with the first instance)
         self._derivatives: dict = {}  # derivative functions shared by the instances
@@ -284,8 +280,7 @@ class Transcription:
                                      "hess_lag": s.get_function("nlp_hess_l")}
             self._solvers[key] = s
             self.build_s += time.perf_counter() - t0
-        self._solver = self._solvers[key]
-        return self._solver
+        return self._solvers[key]
 
     def times(self, T: float, t_pre: float, t_post: float) -> np.ndarray:
         """Time [s] of every variable column (K*(d+1)), interval starts included."""
@@ -331,9 +326,8 @@ def smoothing_widths(prob: Problem, level: int) -> np.ndarray:
     return np.array([o["eps_v"], o["eps_xd"], o["eps_p"], o["eps_x"]]) * o["homotopy_factor"] ** level
 
 
-def _param(tr: Transcription, prob: Problem, eps: np.ndarray, relax: float = 1.0) -> np.ndarray:
-    """NLP parameter vector; ``relax`` > 1 widens the landing limits and the seat-force
-    margins (cold-start homotopy); relax = 1 is the problem as posed."""
+def _param(tr: Transcription, prob: Problem, eps: np.ndarray) -> np.ndarray:
+    """NLP parameter vector at smoothing widths ``eps``."""
     sc, d = prob.scenario, prob.drive
     T = window_time(sc.window_deg, sc.rpm)
     tc = tr.times(T, sc.t_pre, sc.t_post).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
@@ -343,12 +337,11 @@ def _param(tr: Transcription, prob: Problem, eps: np.ndarray, relax: float = 1.0
     o = prob.ocp
     m = o["landing_margin"]
     return np.concatenate([par, [T, sc.t_pre, sc.t_post], eps,
-                           [o["reg_weight"], F_scale, relax * m * sc.v_seat_max,
-                            relax * m * sc.v_buffer_max, relax * o["landing_decel"],
-                            o["seat_force_margin"] / relax], pc])
+                           [o["reg_weight"], F_scale, m * sc.v_seat_max, m * sc.v_buffer_max,
+                            o["landing_decel"], o["seat_force_margin"]], pc])
 
 
-def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray, relax: float = 1.0):
+def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
     d, sc = prob.drive, prob.scenario
     m, dg = tr.mesh, tr.mesh.degree
     S = variable_scale(prob)
@@ -369,7 +362,7 @@ def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray, relax: float =
     lo[f0, IX["y"]] = hi[f0, IX["y"]] = lo[f0, IX["v"]] = hi[f0, IX["v"]] = 0.0
     f1 = (m.n_pre + m.n_flight) * (dg + 1) - 1
     lo[f1, IX["y"]] = hi[f1, IX["y"]] = 0.0
-    v_land = relax * prob.ocp["landing_margin"] * sc.v_seat_max
+    v_land = prob.ocp["landing_margin"] * sc.v_seat_max
     lo[f1, IX["v"]], hi[f1, IX["v"]] = -v_land, -SEAT_APPROACH * v_land
     # initial state: the holding steady state
     lo[0, :NX] = hi[0, :NX] = s_hold / S[:NX]
@@ -455,7 +448,7 @@ def _pressure_for_window(prob: Problem, T: float) -> float:
 def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
           level: int = 0, guess=None) -> OcpResult:
     """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
-    cold from ``guess`` (a simulated run, see _initial_guess) through the relaxation path.
+    cold from ``guess`` (a simulated run or a solution on another mesh, see _initial_guess).
 
     Retry strategy on an Ipopt failure: (1) continue from the last iterate with more iterations,
     (2) restart from the cold guess with the smoothing one level coarser, then this level again.
@@ -498,32 +491,17 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # then wanders for 100-300 iterations), so start from its primal point alone at the
         # coarsest smoothing, then follow the homotopy to `level` as a cold start does
         x0 = np.clip(warm.warm["x"], lbx, ubx)
-        path = list(range(0, int(level) + 1)) if level >= 1 and level == int(level) else [level]
-        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, path[0])),
-                      extra=NEIGHBOUR_OPTS or None)
-        for lv in path[1:]:
+        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0)))
+        for lv in range(1, level + 1):
             if st["return_status"] not in SUCCESS:
                 break
             sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
                           np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
                           pvec=_param(tr, prob, smoothing_widths(prob, lv)), extra=HOMOTOPY_OPTS)
     else:
-        # cold start: first with landing limits relaxed RELAX_COLD times (an easy problem close
-        # to a hard-landing optimum), then tighten them in RELAX_STEPS warm-started solves
-        lbx_real, ubx_real = lbx, ubx
-        x0 = _initial_guess(tr, prob, s_hold, guess)
-        for relax in RELAX_PATH:
-            lbx, ubx = _bounds(tr, prob, s_hold, relax)
-            pr = _param(tr, prob, eps, relax)
-            if relax == RELAX_PATH[0]:
-                sol, st = run(x0, pvec=pr, extra=COLD_OPTS or None)
-            else:
-                sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
-                              np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
-                              pvec=pr, extra=WARM_OPTS)
-            if st["return_status"] not in SUCCESS:
-                break
-        lbx, ubx = lbx_real, ubx_real
+        # cold start from the guess, on the problem as posed (a relaxation path of widened
+        # landing limits reached the same optima in more iterations; docs/optimisation.md)
+        sol, st = run(_initial_guess(tr, prob, s_hold, guess))
     status = st["return_status"]
     if status not in SUCCESS and status in RETRYABLE:
         sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx), it=3 * max_iter)

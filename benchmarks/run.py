@@ -50,10 +50,9 @@ import numpy as np  # noqa: E402
 
 from camless import ocp  # noqa: E402
 from camless.export import json_safe  # noqa: E402
-from camless.optimise import optimise  # noqa: E402
+from camless.optimise import optimise, validated_table  # noqa: E402
 from camless.parameters import load_problem  # noqa: E402
 from camless.simulate import Simulator  # noqa: E402
-from camless.validate import validate  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
 SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
@@ -109,7 +108,7 @@ def run_optimise(prob, **kw) -> dict:
         valid=o.valid, failed=[c["name"] for c in o.validation.failed()],
         ta_nlp=f["ta_ratio"], ta_sim=fs["ta_ratio"], ta_agreement=fs["ta_m2s"] / f["ta_m2s"] - 1,
         seat_velocity_mps=fs["seat_velocity_mps"], buffer_velocity_mps=fs["buffer_velocity_mps"],
-        _opt=o)
+        retimed_us=None if o.phasing is None else o.phasing.delta_s * 1e6, _opt=o)
 
 
 def stats(values) -> dict:
@@ -219,17 +218,18 @@ def bench_sweep(base, speeds) -> dict:
 def continued(prob, sim, n: int, guess) -> dict:
     """The optimise() pipeline on `n` intervals, started from another mesh's optimum (`guess`,
     interpolated in time) instead of the step command: level 0, one finer level if the
-    validation fails. Follows one local optimum through the meshes."""
+    validation fails, each validation with the landing re-timing as in optimise(). Follows one
+    local optimum through the meshes."""
     t0 = time.perf_counter()
     solves, res = [], None
     try:
         res = ocp.solve(prob, intervals=n, level=0, guess=guess)
         solves.append(res.stats)
-        val = validate(res, sim, res.table.resampled(10e-6))
+        val = validated_table(res, sim, 10e-6)[0]
         if not val.valid:
             res = ocp.solve(prob, warm=res, intervals=n, level=1)
             solves.append(res.stats)
-            val = validate(res, sim, res.table.resampled(10e-6))
+            val = validated_table(res, sim, 10e-6)[0]
     except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
         return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
     fs = val.sim.figures

@@ -250,3 +250,53 @@ def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(pro
     opt = optimise(prob)
     assert not opt.valid and opt.result.mesh.n_flight == prob.ocp["intervals"]
     assert all(s["intervals"] == prob.ocp["intervals"] for s in opt.solves)
+
+
+# --- landing re-timing ---------------------------------------------------------------------------
+def test_phase_moves_only_what_follows_the_stretch():
+    from camless import landing
+    from camless.current import CurrentTable
+
+    t = np.linspace(0.0, 10e-3, 1001)
+    i = np.where(t < 6e-3, 0.02, 0.02 - 8.0 * (t - 6e-3))  # constant, then a ramp from 6 ms
+    table = CurrentTable(t, i)
+    stretch = landing.quiet_stretch(table, 10e-3, di_dt_max=10.0)
+    assert stretch[0] == pytest.approx(1e-3) and stretch[1] == pytest.approx(6e-3)
+    assert np.array_equal(landing.phase(table, stretch, 0.0).i, i)
+    later = landing.phase(table, stretch, 20e-6)
+    assert np.array_equal(later.i[t <= 1e-3], i[t <= 1e-3])  # before the stretch: untouched
+    after = t >= 6e-3 + 20e-6
+    assert later(t[after]) == pytest.approx(table(t[after] - 20e-6), abs=1e-12)  # delayed
+    # the slope never exceeds the original's: the shift is spread over a constant stretch
+    assert np.max(np.abs(np.diff(later.i) / np.diff(t))) <= 8.0 * (1 + 1e-9)
+
+
+def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
+    """The 3000 rpm optimum's closing stroke delayed by 10 us lands too hard (about 0.01 m/s
+    per us on the braking parabola); the re-timing must find a passing table again, close to
+    the undone delay, and validated_table must hand it over with its verdict."""
+    import dataclasses
+
+    from camless import landing
+    from camless.optimise import validated_table
+
+    prob, opt = optima["3000rpm_6MPa"]
+    res = opt.result
+    T = opt.validation.sim.figures["window_s"]
+    stretch = landing.quiet_stretch(opt.table, T, prob.drive["di_dt_max"])
+    spoiled = landing.phase(res.table, stretch, 10e-6)
+    sim = Simulator(prob)
+    bad = dataclasses.replace(res, table=spoiled)
+    from camless.validate import validate
+
+    first = validate(bad, sim, spoiled.resampled(10e-6))
+    assert not first.valid
+    assert {c["name"] for c in first.failed()} <= set(landing.LANDING_CHECKS)
+    val, table, ph = validated_table(bad, sim, 10e-6)
+    assert val.valid, val.failed()
+    assert ph is not None and -landing.PHASE_MAX <= ph.delta_s < 0
+    assert ph.valid_range_s[0] <= ph.delta_s <= ph.valid_range_s[1]
+    assert val.sim.figures["seat_velocity_mps"] <= prob.scenario.v_seat_max
+    # the handed-over table is the re-timed one, and re-simulating it gives the same verdict
+    assert not np.array_equal(table.i, spoiled.resampled(10e-6).i)
+    assert validate(bad, sim, table).valid

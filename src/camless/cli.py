@@ -345,6 +345,7 @@ def optimum_files(prob: Problem, opt, table, title: str) -> dict:
             step_command=None if step is None else dict(step.sim.figures, t_on_s=step.t_on,
                                                         t_off_s=step.t_off),
             solver=dict(res.stats, solves=opt.solves), smoothing=res.smoothing,
+            landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
             sample_s=float(table.t[1] - table.t[0])),
         "lift.png": lambda p: plot_run(p, prob, runs, title, extra_lifts=extra_lifts),
     }
@@ -398,6 +399,11 @@ def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
                      f"{_fmt(f['buffer_velocity_mps'], 1, 2)} m/s"))
         rows.append(("soft landing costs", _fmt(100 * (1 - s["ta_m2s"] / f["ta_m2s"]), 1, 1),
                      "% of the step command's TA"))
+    if opt.phasing is not None:
+        ph = opt.phasing
+        rows.append(("closing stroke re-timed", _fmt(ph.delta_s, 1e6, 1),
+                     f"us (exact landing; passes for {_fmt(ph.valid_range_s[0], 1e6, 1)} .. "
+                     f"{_fmt(ph.valid_range_s[1], 1e6, 1)} us)"))
     rows += [
         ("solve time", _fmt(sum(x["wall_s"] for x in opt.solves), 1, 2),
          f"s, {sum(x['iterations'] for x in opt.solves)} Ipopt iterations, "

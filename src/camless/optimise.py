@@ -3,12 +3,14 @@
 1. Solve the NLP at smoothing level 0 (cold, or warm from a neighbouring solution).
 2. Shrink every smoothing width by ``homotopy_factor`` ``homotopy_steps`` times, each solve
    warm-started from the previous one.
-3. Validate by exact simulation; if the validation fails, shrink once more (at most
-   ``EXTRA_LEVELS`` times) and validate again.
-4. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
+3. Validate by exact simulation. If only landing checks fail, re-time the closing stroke by
+   a few microseconds (``landing.trim``, exact simulations only) and validate that.
+4. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
+   (with the re-timing).
+5. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
    oil-column mode resolved), started from that solution, and validate that (a warm start
    from a neighbour skips this step and falls back to a cold start, which takes it).
-5. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
+6. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
    infeasible.
 """
 
@@ -16,14 +18,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import ocp
+from . import landing, ocp
 from .baseline import StepBaseline, step_baseline
 from .current import CurrentTable
 from .errors import InfeasibleError, SolverError
 from .ocp import OcpResult
 from .parameters import Problem
 from .simulate import Simulator
-from .validate import Validation, validate
+from .validate import Validation, validate, verdict
 
 EXTRA_LEVELS = 1
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
@@ -38,6 +40,7 @@ class Optimum:
     solves: list[dict]
     step: StepBaseline | None
     table: CurrentTable  # the current on the controller's sample grid (what was validated)
+    phasing: landing.Phasing | None = None  # the landing re-timing, if the table needed one
 
     @property
     def valid(self) -> bool:
@@ -56,9 +59,9 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     """
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)
-    res, val, solves = None, None, []
+    res, val, solves, table, phasing = None, None, [], None, None
     try:
-        res, val, solves, step = _solve_and_validate(prob, warm, sim, intervals, progress, step,
+        res, val, solves, step, table, phasing = _solve_and_validate(prob, warm, sim, intervals, progress, step,
                                                      sample, refine=warm is None)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
@@ -70,8 +73,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         # from the step command instead (the chain continues from whichever result is returned)
         if progress:
             progress("warm start did not validate; cold start from the step command")
-        res, val, cold_solves, step = _solve_and_validate(prob, None, sim, intervals, progress,
-                                                          None, sample)
+        res, val, cold_solves, step, table, phasing = _solve_and_validate(
+            prob, None, sim, intervals, progress, None, sample)
         solves = solves + cold_solves
     lift = res.figures["max_lift_m"]
     min_lift = prob.scenario.min_lift
@@ -82,7 +85,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
             f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
             prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
-    return Optimum(res, val, solves, step, res.table.resampled(sample))
+    return Optimum(res, val, solves, step, table, phasing)
 
 
 def _record(res: OcpResult, level: int) -> dict:
@@ -92,9 +95,25 @@ def _record(res: OcpResult, level: int) -> dict:
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
 
+def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None):
+    """Validate the optimum's table on the sample grid; if only landing checks fail, try the
+    landing re-timing. Returns (validation, table, phasing or None)."""
+    table = res.table.resampled(sample)
+    val = validate(res, sim, table)
+    if val.valid or any(c["name"] not in landing.LANDING_CHECKS for c in val.failed()):
+        return val, table, None
+    if progress:
+        progress(f"validation failed ({val.failed()[0]['name']}); re-timing the closing stroke")
+    ph = landing.trim(res.prob, sim, table, extra_ok=lambda run: verdict(res, run).checks[-1]["ok"])
+    if ph is None:
+        return val, table, None
+    return verdict(res, ph.run), ph.table, ph
+
+
 def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
-    with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step)."""
+    with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step,
+    table, phasing)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
@@ -114,7 +133,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         solves.append(_record(res, level))
     if progress:
         progress("validating by exact simulation")
-    val = validate(res, sim, res.table.resampled(sample))
+    val, table, phasing = validated_table(res, sim, sample, progress)
     for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
@@ -123,7 +142,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
         res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
         solves.append(_record(res, level))
-        val = validate(res, sim, res.table.resampled(sample))
+        val, table, phasing = validated_table(res, sim, sample, progress)
     if not val.valid and refine:
         # the default mesh under-resolves the oil-column mode that the exact run rings with:
         # solve once more on a mesh that resolves it, started from this solution
@@ -137,5 +156,6 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
             fine = None  # the coarse result stands, with its failed validation
         if fine is not None:
             solves.append(_record(fine, level))
-            res, val = fine, validate(fine, sim, fine.table.resampled(sample))
-    return res, val, solves, step
+            res = fine
+            val, table, phasing = validated_table(res, sim, sample, progress)
+    return res, val, solves, step, table, phasing

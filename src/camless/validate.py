@@ -62,15 +62,22 @@ def check_run(prob, run: SimResult) -> list[dict]:
     return checks
 
 
-def validate(res: OcpResult, sim: Simulator | None = None, table=None) -> Validation:
-    """Re-run the optimum's current (``table``, default the NLP's own) exactly and check it:
-    the limit checks of :func:`check_run` and the NLP-vs-simulation time-area agreement."""
-    prob = res.prob
-    sim = sim or Simulator(prob)
-    run = sim.run(res.table if table is None else table)
+def ta_agreement(res: OcpResult, run: SimResult) -> dict:
+    """The check that the exact run's time-area agrees with the NLP's within ``ta_tol``."""
     f = run.figures
-    checks = check_run(prob, run)
     rel = f["ta_m2s"] / res.figures["ta_m2s"] - 1 if res.figures["ta_m2s"] > 0 else float("inf")
-    checks.append(dict(name="time-area agrees with the NLP", ok=bool(abs(rel) <= prob.ocp["ta_tol"]),
-                       value=rel, limit=prob.ocp["ta_tol"], unit="relative"))
+    return dict(name="time-area agrees with the NLP", ok=bool(abs(rel) <= res.prob.ocp["ta_tol"]),
+                value=rel, limit=res.prob.ocp["ta_tol"], unit="relative")
+
+
+def verdict(res: OcpResult, run: SimResult) -> Validation:
+    """The validation of an exact run of the optimum's current: :func:`check_run` and the
+    time-area agreement."""
+    checks = check_run(res.prob, run) + [ta_agreement(res, run)]
     return Validation(all(c["ok"] for c in checks), checks, run)
+
+
+def validate(res: OcpResult, sim: Simulator | None = None, table=None) -> Validation:
+    """Re-run the optimum's current (``table``, default the NLP's own) exactly and check it."""
+    sim = sim or Simulator(res.prob)
+    return verdict(res, sim.run(res.table if table is None else table))

@@ -1,0 +1,134 @@
+"""Landing phasing: re-time the closing stroke of an optimum by a few microseconds so that the
+exact run lands where the NLP does.
+
+The NLP's smooth model and the exact hybrid run differ by micrometres of valve position at the
+end of the stroke (smoothed friction creeps where the exact valve sticks or slips, the smoothed
+flows near a closed spool leak). On the braking parabola the seat impact speed is
+hypersensitive to that: about 0.01 m/s per microsecond of phase, or 0.15 m/s per micrometre
+(docs/optimisation.md, section 7). When the exact run of an optimum fails only a landing check,
+:func:`phase` delays (or advances) everything after a quiet stretch of the current by ``delta``
+and :func:`trim` searches ``delta`` in +-PHASE_MAX by exact simulations. The stretch is where the
+current changes slowly, so that the re-timed current keeps the slew limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from .current import CurrentTable
+from .simulate import SimResult, Simulator
+from .timing import window_time
+from .validate import check_run
+
+PHASE_MAX = 20e-6  # s, largest re-timing tried
+PHASE_STEPS = (2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
+QUIET_SLEW = 0.5  # the stretch may only cover current slopes below this fraction of di_dt_max
+MIN_STRETCH = 0.2e-3  # s, shortest stretch the re-timing is spread over
+LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
+                  "buffer impact velocity", "stays seated after seating")
+
+
+@dataclass
+class Phasing:
+    """A re-timed table, its exact run and checks; ``delta_s`` > 0 delays the closing stroke;
+    ``valid_range_s`` the scanned deltas around it that passed every check (timing margin)."""
+
+    table: CurrentTable
+    run: SimResult
+    checks: list[dict]
+    delta_s: float
+    stretch_s: tuple[float, float]
+    valid_range_s: tuple[float, float]
+    simulations: int
+
+
+    def summary(self) -> dict:
+        """The re-timing as plain figures for summary.json [s]."""
+        return dict(delta_s=self.delta_s, stretch_s=list(self.stretch_s),
+                    valid_range_s=list(self.valid_range_s), simulations=self.simulations)
+
+
+def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
+    """The longest stretch [s] inside [0.1 T, T - 1 ms] where |di/dt| <= QUIET_SLEW di_dt_max
+    (at least MIN_STRETCH long, else that whole range)."""
+    lo, hi = 0.1 * T, max(0.1 * T + MIN_STRETCH, T - 1e-3)
+    t, i = table.t, table.i
+    slope = np.abs(np.diff(i) / np.diff(t))
+    mid_ok = (slope <= QUIET_SLEW * di_dt_max) & (t[:-1] >= lo) & (t[1:] <= hi)
+    best, start = (lo, hi), None
+    best_len = 0.0
+    for k, ok in enumerate(np.append(mid_ok, False)):
+        if ok and start is None:
+            start = t[k]
+        elif not ok and start is not None:
+            if t[k] - start > best_len:
+                best, best_len = (start, t[k]), t[k] - start
+            start = None
+    return best if best_len >= MIN_STRETCH else (lo, hi)
+
+
+def phase(table: CurrentTable, stretch: tuple[float, float], delta: float) -> CurrentTable:
+    """The table with everything after ``stretch`` moved by ``delta`` [s] (> 0: later), the
+    shift spread linearly over the stretch; the last value is held at the end."""
+    a, b = stretch
+    w = np.clip((table.t - a) / (b - a), 0.0, 1.0)
+    return CurrentTable(table.t, table(table.t - delta * w))
+
+
+def _merit(prob, T: float, checks: list[dict], extra: bool) -> float:
+    """Largest landing figure over its limit (<= 1: the landing checks pass); 100 if any other
+    check fails (``extra``: the caller's checks)."""
+    if not extra or any(not c["ok"] for c in checks if c["name"] not in LANDING_CHECKS):
+        return 100.0
+    sc, f = prob.scenario, {c["name"]: c["value"] for c in checks}
+    seat, dt = f["seat impact velocity"], f["seating at the window end"]
+    return max(10.0 if seat is None else seat / sc.v_seat_max,
+               f["buffer impact velocity"] / sc.v_buffer_max,
+               10.0 if dt is None else abs(dt) / (prob.ocp["window_tol"] * T),
+               10.0 * f["stays seated after seating"])
+
+
+def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -> Phasing | None:
+    """Search the re-timing of the closing stroke that passes every check of the exact run
+    (``extra_ok(run)`` for checks outside :func:`validate.check_run`, e.g. the TA agreement).
+    Returns the best passing re-timing, or None if none within +-PHASE_MAX passes."""
+    T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
+    stretch = quiet_stretch(table, T, prob.drive["di_dt_max"])
+    seen: dict[float, tuple[float, SimResult, list[dict]]] = {}
+
+    def evaluate(delta: float) -> float:
+        key = round(delta * 1e9) / 1e9
+        if key not in seen:
+            run = sim.run(phase(table, stretch, key))
+            checks = check_run(prob, run)
+            seen[key] = (_merit(prob, T, checks, extra_ok(run)), run, checks)
+        return seen[key][0]
+
+    evaluate(0.0)
+    for s in PHASE_STEPS:
+        evaluate(s)
+        evaluate(-s)
+    grid = sorted(seen)
+    k = int(np.argmin([seen[d][0] for d in grid]))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    if hi > lo:
+        minimize_scalar(evaluate, bounds=(lo, hi), method="bounded",
+                        options={"xatol": 0.25e-6, "maxiter": 8})
+    passing = [d for d, (m, _, c) in seen.items() if m <= 1.0 and all(x["ok"] for x in c)]
+    if not passing:
+        return None
+    best = min(passing, key=lambda d: seen[d][0])
+    # the contiguous run of passing deltas around the best one: the timing margin
+    grid = sorted(seen)
+    j = grid.index(best)
+    a = b = j
+    while a > 0 and grid[a - 1] in passing:
+        a -= 1
+    while b + 1 < len(grid) and grid[b + 1] in passing:
+        b += 1
+    m, run, checks = seen[best]
+    return Phasing(phase(table, stretch, best), run, checks, best, stretch,
+                   (grid[a], grid[b]), len(seen))

@@ -126,9 +126,12 @@ def test_summary_has_the_optimum_keys(run3000, problem):
     for key in ("window_s", "ta_ratio", "ta_ceiling_ratio", "seat_velocity_mps",
                 "buffer_velocity_mps", "min_pressure_Pa", "valid", "parameters", "nlp",
                 "simulation", "solver", "smoothing", "validation", "ta_ratio_step",
-                "soft_landing_cost", "step_command", "events", "sample_s"):
+                "soft_landing_cost", "step_command", "events", "sample_s", "landing_phasing"):
         assert key in s, key
     assert s["valid"] is True and all(c["ok"] for c in s["validation"])
+    ph = s["landing_phasing"]  # null, or the re-timing that the validated table carries
+    assert ph is None or (abs(ph["delta_s"]) <= 20e-6
+                          and ph["valid_range_s"][0] <= ph["delta_s"] <= ph["valid_range_s"][1])
     assert s["parameters"]["k_i"] == pytest.approx(0.9596)
     assert s["parameters"]["x_max"] == pytest.approx(0.1205e-3)
     assert s["parameter_units"]["k_i"] == "N*m/A"

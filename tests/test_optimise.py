@@ -260,7 +260,7 @@ def test_phase_moves_only_what_follows_the_stretch():
     t = np.linspace(0.0, 10e-3, 1001)
     i = np.where(t < 6e-3, 0.02, 0.02 - 8.0 * (t - 6e-3))  # constant, then a ramp from 6 ms
     table = CurrentTable(t, i)
-    stretch = landing.quiet_stretch(table, 10e-3, di_dt_max=10.0)
+    stretch = landing.quiet_stretch(table, 10e-3, di_dt_max=100.0)
     assert stretch[0] == pytest.approx(1e-3) and stretch[1] == pytest.approx(6e-3)
     assert np.array_equal(landing.phase(table, stretch, 0.0).i, i)
     later = landing.phase(table, stretch, 20e-6)

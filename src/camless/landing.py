@@ -24,8 +24,8 @@ from .timing import window_time
 from .validate import check_run
 
 PHASE_MAX = 20e-6  # s, largest re-timing tried
-PHASE_STEPS = (2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
-QUIET_SLEW = 0.5  # the stretch may only cover current slopes below this fraction of di_dt_max
+PHASE_STEPS = (1e-6, 2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
+QUIET_SLEW = 0.02  # the stretch: current slopes below this fraction of di_dt_max (nearly flat)
 MIN_STRETCH = 0.2e-3  # s, shortest stretch the re-timing is spread over
 LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
                   "buffer impact velocity", "stays seated after seating")
@@ -52,22 +52,23 @@ class Phasing:
 
 
 def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
-    """The longest stretch [s] inside [0.1 T, T - 1 ms] where |di/dt| <= QUIET_SLEW di_dt_max
-    (at least MIN_STRETCH long, else that whole range)."""
+    """The last stretch [s] inside [0.1 T, T - 1 ms] at least MIN_STRETCH long where
+    |di/dt| <= QUIET_SLEW di_dt_max (else that whole range): usually the saturated current of
+    the closing stroke's fast descent, so that the re-timing moves the braking against the
+    descent (a position offset at the start of the descent is a phase error at the seat)."""
     lo, hi = 0.1 * T, max(0.1 * T + MIN_STRETCH, T - 1e-3)
     t, i = table.t, table.i
     slope = np.abs(np.diff(i) / np.diff(t))
-    mid_ok = (slope <= QUIET_SLEW * di_dt_max) & (t[:-1] >= lo) & (t[1:] <= hi)
-    best, start = (lo, hi), None
-    best_len = 0.0
-    for k, ok in enumerate(np.append(mid_ok, False)):
-        if ok and start is None:
+    ok = (slope <= QUIET_SLEW * di_dt_max) & (t[:-1] >= lo) & (t[1:] <= hi)
+    found, start = None, None
+    for k, flag in enumerate(np.append(ok, False)):
+        if flag and start is None:
             start = t[k]
-        elif not ok and start is not None:
-            if t[k] - start > best_len:
-                best, best_len = (start, t[k]), t[k] - start
+        elif not flag and start is not None:
+            if t[k] - start >= MIN_STRETCH:
+                found = (start, t[k])
             start = None
-    return best if best_len >= MIN_STRETCH else (lo, hi)
+    return found or (lo, hi)
 
 
 def phase(table: CurrentTable, stretch: tuple[float, float], delta: float) -> CurrentTable:

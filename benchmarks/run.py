@@ -22,7 +22,7 @@ cold optimise   the whole ``optimise(prob)`` call: step command (exact simulatio
 sweep           13 speeds 1000..7000 rpm (step 500) at 10 MPa, each ``optimise(prob,
                 warm=previous.result)`` (the first cold), against 13 cold optimisations.
 simulation      one ``Simulator.run`` of the 3000 rpm optimum's exported table (10 us grid).
-mesh            25, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa:
+mesh            25, 40, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa:
                 each cold (as ``camless optimise --intervals N``) and continued from the next
                 coarser mesh's optimum (one local optimum followed through the meshes: the
                 discretisation error; the default-mesh target is judged on this column,
@@ -328,7 +328,7 @@ def main() -> None:
         res["sweep"] = bench_sweep(base, range(1000, 7001, 1500 if q else 500))
     if "mesh" in only:
         log("mesh convergence ...")
-        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 50, 60, 100, 200, 400))
+        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 40, 50, 60, 100, 200, 400))
     if "shooting" in only and optimum is not None:
         from single_shooting import single_shooting
 

@@ -142,7 +142,11 @@ def test_summary_has_the_optimum_keys(run3000, problem):
     assert s["ta_ratio"] == pytest.approx(s["nlp"]["ta_ratio"], rel=problem.ocp["ta_tol"])
     assert 0 < s["ta_ceiling_ratio"] < 1
     assert s["solver"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    assert [x["level"] for x in s["solver"]["solves"]][:2] == [0, 1]
+    # cold: first the coarse mesh, then the default mesh from level 0 on
+    solves = s["solver"]["solves"]
+    assert solves[0]["intervals"] == problem.ocp["coarse_start"] and not solves[0]["warm"]
+    default = [x["level"] for x in solves if x["intervals"] == problem.ocp["intervals"]]
+    assert default == list(range(len(default))) and solves[1]["intervals"] == 60
     assert s["smoothing"]["level"] == s["solver"]["solves"][-1]["level"]
     assert s["smoothing"]["reg_weight"] == pytest.approx(1e-2)
 

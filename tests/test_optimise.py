@@ -51,11 +51,13 @@ def test_optimum_is_validated_by_every_check(point):
     assert failed == [], f"{name}: {failed}"
     assert opt.valid
     assert all(s["status"] in ocp.SUCCESS for s in opt.solves)
-    # the homotopy ran from level 0 down to homotopy_steps (at least), one level per solve,
+    # a cold start solves the coarse mesh first (level 0, from the step command); then the
+    # homotopy ran from level 0 down to homotopy_steps (at least), one level per solve,
     # and further only while the validation failed; each solve converged
+    assert opt.solves[0]["intervals"] == prob.ocp["coarse_start"] and not opt.solves[0]["warm"]
     default = [s["level"] for s in opt.solves if s["intervals"] == prob.ocp["intervals"]]
     assert default == list(range(len(default))) and default[0] == 0
-    refined = [s for s in opt.solves if s["intervals"] != prob.ocp["intervals"]]
+    refined = [s for s in opt.solves[1:] if s["intervals"] != prob.ocp["intervals"]]
     assert len(refined) <= 1 and all(s["intervals"] == ocp.refined_intervals(prob, 60)
                                       for s in refined)
     assert prob.ocp["homotopy_steps"] <= opt.result.smoothing["level"] \
@@ -253,21 +255,25 @@ def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(pro
 
 
 # --- landing re-timing ---------------------------------------------------------------------------
-def test_phase_moves_only_what_follows_the_stretch():
+def test_phase_moves_only_what_follows_the_stretch_and_keeps_the_end():
     from camless import landing
     from camless.current import CurrentTable
 
+    # constant, a ramp from 6 ms to 7 ms, constant again (the "post-seat" hold from 7 ms)
     t = np.linspace(0.0, 10e-3, 1001)
-    i = np.where(t < 6e-3, 0.02, 0.02 - 8.0 * (t - 6e-3))  # constant, then a ramp from 6 ms
+    i = np.clip(0.02 - 8.0 * (t - 6e-3), 0.012, 0.02)
     table = CurrentTable(t, i)
-    stretch = landing.quiet_stretch(table, 10e-3, di_dt_max=100.0)
-    assert stretch[0] == pytest.approx(1e-3) and stretch[1] == pytest.approx(6e-3)
-    assert np.array_equal(landing.phase(table, stretch, 0.0).i, i)
-    later = landing.phase(table, stretch, 20e-6)
-    assert np.array_equal(later.i[t <= 1e-3], i[t <= 1e-3])  # before the stretch: untouched
-    after = t >= 6e-3 + 20e-6
-    assert later(t[after]) == pytest.approx(table(t[after] - 20e-6), abs=1e-12)  # delayed
-    # the slope never exceeds the original's: the shift is spread over a constant stretch
+    T = 7e-3
+    stretch = landing.quiet_stretch(table, T, di_dt_max=100.0)
+    back = landing.return_stretch(table, T, di_dt_max=100.0)
+    assert stretch == pytest.approx((0.7e-3, 6e-3)) and back == pytest.approx((7.5e-3, 10e-3))
+    assert np.array_equal(landing.phase(table, stretch, 0.0, back).i, i)
+    later = landing.phase(table, stretch, 20e-6, back)
+    assert np.array_equal(later.i[t <= 0.7e-3], i[t <= 0.7e-3])  # before the stretch: untouched
+    ramp = (t >= 6e-3 + 20e-6) & (t <= 7e-3)
+    assert later(t[ramp]) == pytest.approx(table(t[ramp] - 20e-6), abs=1e-12)  # delayed
+    assert later.i[-1] == i[-1]  # the table still ends where it ended (the holding current)
+    # the slope never exceeds the original's: the shifts sit where the current is flat
     assert np.max(np.abs(np.diff(later.i) / np.diff(t))) <= 8.0 * (1 + 1e-9)
 
 
@@ -284,7 +290,8 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     res = opt.result
     T = opt.validation.sim.figures["window_s"]
     stretch = landing.quiet_stretch(opt.table, T, prob.drive["di_dt_max"])
-    spoiled = landing.phase(res.table, stretch, 10e-6)
+    back = landing.return_stretch(opt.table, T, prob.drive["di_dt_max"])
+    spoiled = landing.phase(res.table, stretch, 10e-6, back)
     sim = Simulator(prob)
     bad = dataclasses.replace(res, table=spoiled)
     from camless.validate import validate
@@ -300,3 +307,4 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     # the handed-over table is the re-timed one, and re-simulating it gives the same verdict
     assert not np.array_equal(table.i, spoiled.resampled(10e-6).i)
     assert validate(bad, sim, table).valid
+    assert table.i[-1] == spoiled.resampled(10e-6).i[-1]  # the end is not re-timed

@@ -7,8 +7,9 @@ flows near a closed spool leak). On the braking parabola the seat impact speed i
 hypersensitive to that: about 0.01 m/s per microsecond of phase, or 0.15 m/s per micrometre
 (docs/optimisation.md, section 7). When the exact run of an optimum fails only a landing check,
 :func:`phase` delays (or advances) everything after a quiet stretch of the current by ``delta``
-and :func:`trim` searches ``delta`` in +-PHASE_MAX by exact simulations. The stretch is where the
-current changes slowly, so that the re-timed current keeps the slew limit.
+and gives the shift back while the valve is held on the seat, and :func:`trim` searches
+``delta`` in +-PHASE_MAX by exact simulations. Both stretches are where the current is nearly
+flat, so that the re-timed current keeps the slew limit and ends in the holding state.
 """
 
 from __future__ import annotations
@@ -41,22 +42,20 @@ class Phasing:
     checks: list[dict]
     delta_s: float
     stretch_s: tuple[float, float]
+    back_s: tuple[float, float]
     valid_range_s: tuple[float, float]
     simulations: int
-
 
     def summary(self) -> dict:
         """The re-timing as plain figures for summary.json [s]."""
         return dict(delta_s=self.delta_s, stretch_s=list(self.stretch_s),
-                    valid_range_s=list(self.valid_range_s), simulations=self.simulations)
+                    back_s=list(self.back_s), valid_range_s=list(self.valid_range_s),
+                    simulations=self.simulations)
 
 
-def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
-    """The last stretch [s] inside [0.1 T, T - 1 ms] at least MIN_STRETCH long where
-    |di/dt| <= QUIET_SLEW di_dt_max (else that whole range): usually the saturated current of
-    the closing stroke's fast descent, so that the re-timing moves the braking against the
-    descent (a position offset at the start of the descent is a phase error at the seat)."""
-    lo, hi = 0.1 * T, max(0.1 * T + MIN_STRETCH, T - 1e-3)
+def _last_quiet(table: CurrentTable, lo: float, hi: float, di_dt_max: float):
+    """The last stretch [s] inside [lo, hi] at least MIN_STRETCH long where
+    |di/dt| <= QUIET_SLEW di_dt_max, or None."""
     t, i = table.t, table.i
     slope = np.abs(np.diff(i) / np.diff(t))
     ok = (slope <= QUIET_SLEW * di_dt_max) & (t[:-1] >= lo) & (t[1:] <= hi)
@@ -66,16 +65,40 @@ def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[floa
             start = t[k]
         elif not flag and start is not None:
             if t[k] - start >= MIN_STRETCH:
-                found = (start, t[k])
+                found = (float(start), float(t[k]))
             start = None
-    return found or (lo, hi)
+    return found
 
 
-def phase(table: CurrentTable, stretch: tuple[float, float], delta: float) -> CurrentTable:
-    """The table with everything after ``stretch`` moved by ``delta`` [s] (> 0: later), the
-    shift spread linearly over the stretch; the last value is held at the end."""
+def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
+    """Where the shift is taken up [s]: the last nearly flat stretch inside [0.1 T, T - 1 ms]
+    (else that whole range): usually the saturated current of the closing stroke's fast
+    descent, so that the re-timing moves the braking against the descent (a position offset at
+    the start of the descent is a phase error at the seat)."""
+    lo, hi = 0.1 * T, max(0.1 * T + MIN_STRETCH, T - 1e-3)
+    return _last_quiet(table, lo, hi, di_dt_max) or (lo, hi)
+
+
+def return_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
+    """Where the shift is given back [s], with the valve held on the seat: the last nearly flat
+    stretch after T + 0.5 ms (else the second half of the post-seat phase), so that the table
+    still ends in the holding state at its last sample."""
+    lo, hi = T + 0.5e-3, table.t_end
+    if hi - lo < MIN_STRETCH:
+        lo = 0.5 * (T + hi)
+    return _last_quiet(table, lo, hi, di_dt_max) or (lo, hi)
+
+
+def phase(table: CurrentTable, stretch: tuple[float, float], delta: float,
+          back: tuple[float, float] | None = None) -> CurrentTable:
+    """The table with what follows ``stretch`` moved by ``delta`` [s] (> 0: later), the shift
+    spread linearly over the stretch and, with ``back``, given back linearly over that later
+    stretch (so that the table's end is unchanged)."""
     a, b = stretch
     w = np.clip((table.t - a) / (b - a), 0.0, 1.0)
+    if back is not None:
+        c, e = back
+        w = w - np.clip((table.t - c) / (e - c), 0.0, 1.0)
     return CurrentTable(table.t, table(table.t - delta * w))
 
 
@@ -98,12 +121,13 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     Returns the best passing re-timing, or None if none within +-PHASE_MAX passes."""
     T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
     stretch = quiet_stretch(table, T, prob.drive["di_dt_max"])
+    back = return_stretch(table, T, prob.drive["di_dt_max"])
     seen: dict[float, tuple[float, SimResult, list[dict]]] = {}
 
     def evaluate(delta: float) -> float:
         key = round(delta * 1e9) / 1e9
         if key not in seen:
-            run = sim.run(phase(table, stretch, key))
+            run = sim.run(phase(table, stretch, key, back))
             checks = check_run(prob, run)
             seen[key] = (_merit(prob, T, checks, extra_ok(run)), run, checks)
         return seen[key][0]
@@ -131,5 +155,5 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     while b + 1 < len(grid) and grid[b + 1] in passing:
         b += 1
     m, run, checks = seen[best]
-    return Phasing(phase(table, stretch, best), run, checks, best, stretch,
+    return Phasing(phase(table, stretch, best, back), run, checks, best, stretch, back,
                    (grid[a], grid[b]), len(seen))

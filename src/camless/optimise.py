@@ -1,6 +1,8 @@
 """The optimisation pipeline of one operating point: solve, shrink the smoothing, validate.
 
-1. Solve the NLP at smoothing level 0 (cold, or warm from a neighbouring solution).
+1. Solve the NLP at smoothing level 0: warm from a neighbouring solution, or cold: first on the
+   coarse mesh of ``[ocp] coarse_start`` intervals from the step command, then on the default
+   mesh from that solution (falling back to the step command if that fails).
 2. Shrink every smoothing width by ``homotopy_factor`` ``homotopy_steps`` times, each solve
    warm-started from the previous one.
 3. Validate by exact simulation. If only landing checks fail, re-time the closing stroke by
@@ -121,6 +123,19 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
     steps = int(prob.ocp["homotopy_steps"])
     solves = []
     res = warm
+    n_mesh = ocp.Mesh.of(prob, intervals).n_flight
+    coarse = int(prob.ocp["coarse_start"])
+    if warm is None and 0 < coarse < n_mesh:
+        # coarse-to-fine cold start: a coarse mesh reaches a better basin at some points
+        # (3000 rpm / 6 MPa: 1.203 against 1.161) and a cheaper one overall (docs, section 6)
+        if progress:
+            progress(f"solving on the coarse mesh, {coarse} intervals")
+        try:
+            res = ocp.solve(prob, intervals=coarse, level=0,
+                            guess=None if step is None else step.sim)
+            solves.append(_record(res, 0))
+        except (SolverError, InfeasibleError):
+            res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
     same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
     start = min(warm.smoothing["level"], steps) if same_mesh else 0
@@ -128,8 +143,15 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
     for level in range(start, steps + 1):
         if progress:
             progress(f"solving, smoothing level {level}")
-        res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
-                        guess=None if step is None else step.sim)
+        from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
+        try:
+            res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
+                            guess=None if (step is None or from_coarse) else step.sim)
+        except (SolverError, InfeasibleError):
+            if not from_coarse:
+                raise
+            # from the coarse solution Ipopt can fail where the step command succeeds
+            res = ocp.solve(prob, intervals=intervals, level=level, guess=step.sim)
         solves.append(_record(res, level))
     if progress:
         progress("validating by exact simulation")

@@ -118,6 +118,8 @@ OCP: dict[str, tuple[str, str, str | None]] = {
     "max_iter": ("", "Ipopt iteration limit per solve", "pos"),
     "landing_margin": ("", "fraction of each impact limit the NLP may use (robustness margin)", "pos"),
     "landing_decel": ("m/s^2", "deceleration of the landing envelopes towards seat and buffer", "pos"),
+    "coarse_start": ("", "flight intervals of the first cold solve, whose optimum starts the "
+                     "default mesh's (0: start the default mesh from the step command)", "nonneg"),
     "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t",
                           "nonneg"),
 }
@@ -137,9 +139,11 @@ OCP_DEFAULTS: dict[str, float] = {
     "max_iter": 1000,
     "landing_margin": 0.8,
     "landing_decel": 6000.0,
+    "coarse_start": 40,
     "seat_force_margin": 1.0,
 }
-_INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter"}
+_INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter",
+                "coarse_start"}
 
 
 @dataclass(frozen=True)

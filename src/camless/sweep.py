@@ -139,7 +139,8 @@ def _row(prob: Problem, opt) -> dict:
                seat_velocity_mps=f["seat_velocity_mps"], buffer_velocity_mps=f["buffer_velocity_mps"],
                min_pressure_Pa=f["min_pressure_Pa"], max_lift_m=f["max_lift_m"],
                iterations=int(sum(s["iterations"] for s in opt.solves)),
-               solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves))
+               solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves),
+               retime_s=None if opt.phasing is None else float(opt.phasing.delta_s))
     return row
 
 
@@ -454,7 +455,7 @@ def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list
 COLUMNS = ("rpm", "p_0_Pa", "window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio",
            "ta_ratio_step", "seat_velocity_mps", "buffer_velocity_mps", "step_seat_velocity_mps",
            "step_buffer_velocity_mps", "min_pressure_Pa", "max_lift_m", "iterations", "solve_s",
-           "wall_s", "warm_started", "cold_retry", "reused", "valid", "status", "message")
+           "retime_s", "wall_s", "warm_started", "cold_retry", "reused", "valid", "status", "message")
 
 
 def sweep_csv(res: SweepResult) -> str:

@@ -308,3 +308,25 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     assert not np.array_equal(table.i, spoiled.resampled(10e-6).i)
     assert validate(bad, sim, table).valid
     assert table.i[-1] == spoiled.resampled(10e-6).i[-1]  # the end is not re-timed
+
+
+@pytest.mark.parametrize("status, error", [("Solved_To_Acceptable_Level", "SolverError"),
+                                           ("Solve_Succeeded", "InfeasibleError")])
+def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatch, status,
+                                                              error):
+    """A peak lift below min_lift proves infeasibility only at a converged optimum; Ipopt's
+    'acceptable' point can be far from it (400 intervals: 3.1 mm where 200 give 8 mm)."""
+    import dataclasses
+
+    import camless.optimise as pipeline
+    from camless import errors
+
+    prob, opt = optima["3000rpm_6MPa"]
+    low = dataclasses.replace(opt.result, figures=dict(opt.result.figures, max_lift_m=3.1e-3),
+                              stats=dict(opt.result.stats, status=status))
+    monkeypatch.setattr(pipeline, "_solve_and_validate",
+                        lambda *a, **k: (low, opt.validation, opt.solves, opt.step, opt.table,
+                                         None))
+    with pytest.raises(getattr(errors, error)) as exc:
+        optimise(prob)
+    assert "3.10 mm" in str(exc.value)

@@ -82,6 +82,16 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     min_lift = prob.scenario.min_lift
     if lift < min_lift * (1 - 1e-3):
         f = res.figures
+        if res.stats["status"] != "Solve_Succeeded":
+            # Ipopt's 'acceptable' point can be far from the optimum (on fine meshes, measured:
+            # peak lift 3.1 mm at 400 intervals, 3000 rpm / 6 MPa, where 200 intervals give
+            # 8 mm): no verdict on the request
+            raise SolverError(
+                f"Ipopt stopped at an acceptable point ({res.stats['status']}) whose lift peaks at "
+                f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm, on "
+                f"{res.mesh.n_flight} intervals: that is no proof that the request is infeasible",
+                prob.path, "use fewer [ocp] intervals (the default 60 converges), or raise "
+                "[ocp] max_iter")
         raise InfeasibleError(
             f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0/1e6:g} MPa peaks at "
             f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "

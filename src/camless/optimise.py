@@ -63,8 +63,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     ocp.feasibility_precheck(prob)
     res, val, solves, table, phasing = None, None, [], None, None
     try:
-        res, val, solves, step, table, phasing = _solve_and_validate(prob, warm, sim, intervals, progress, step,
-                                                     sample, refine=warm is None)
+        res, val, solves, step, table, phasing = _solve_and_validate(
+            prob, warm, sim, intervals, progress, step, sample, refine=warm is None)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands

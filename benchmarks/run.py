@@ -303,7 +303,13 @@ def main() -> None:
     ap.add_argument("--out", default=str(HERE.parent / "results" / "benchmark" / "results.json"),
                     help="JSON of every figure; the table goes beside it as .txt")
     ap.add_argument("--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS))
+    ap.add_argument("--table-from", metavar="JSON",
+                    help="only print (and write beside it as .txt) the table of a saved run")
     a = ap.parse_args()
+    if a.table_from:
+        src = Path(a.table_from)
+        src.with_suffix(".txt").write_text(report(json.loads(src.read_text())) + "\n")
+        return
     only = set(a.only.split(","))
     q = a.quick
     base = load_problem(PROBLEM)
@@ -387,6 +393,17 @@ def targets(res: dict) -> dict:
     return t
 
 
+def _short(error: str | None, n: int = 80) -> str | None:
+    """An error for the table: without the problem path, at most n characters (the JSON has
+    it whole)."""
+    if not error:
+        return error
+    kind, _, text = error.partition(": ")
+    text = text.split(".toml: ", 1)[-1]
+    text = f"{kind}: {text}"
+    return text if len(text) <= n else text[:n - 3] + "..."
+
+
 def report(res: dict) -> str:
     rows = []
     b = res["build"]
@@ -424,10 +441,10 @@ def report(res: dict) -> str:
         m = res["mesh"]
         for r in m["rows"]:
             c = r["continued"]
-            cold = r.get("error") or (f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA "
+            cold = _short(r.get("error")) or (f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA "
                                       f"{r['ta_nlp']:.4f} / {r['ta_sim']:.4f} (NLP / exact, "
                                       f"{r['ta_agreement']*100:+.2f} %), valid {r['valid']}")
-            cont = c.get("error") or (f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / "
+            cont = _short(c.get("error")) or (f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / "
                                       f"{c['ta_sim']:.4f} ({c['ta_agreement']*100:+.2f} %), vs "
                                       f"reference {fmt(c.get('ta_sim_vs_finest'), '+.2%')}, "
                                       f"valid {c['valid']}")

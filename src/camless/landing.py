@@ -34,12 +34,11 @@ LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
 
 @dataclass
 class Phasing:
-    """A re-timed table, its exact run and checks; ``delta_s`` > 0 delays the closing stroke;
+    """A re-timed table and its exact run; ``delta_s`` > 0 delays the closing stroke;
     ``valid_range_s`` the scanned deltas around it that passed every check (timing margin)."""
 
     table: CurrentTable
     run: SimResult
-    checks: list[dict]
     delta_s: float
     stretch_s: tuple[float, float]
     back_s: tuple[float, float]
@@ -154,6 +153,5 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
         a -= 1
     while b + 1 < len(grid) and grid[b + 1] in passing:
         b += 1
-    m, run, checks = seen[best]
-    return Phasing(phase(table, stretch, best, back), run, checks, best, stretch, back,
+    return Phasing(phase(table, stretch, best, back), seen[best][1], best, stretch, back,
                    (grid[a], grid[b]), len(seen))

@@ -27,7 +27,7 @@ from .errors import InfeasibleError, SolverError
 from .ocp import OcpResult
 from .parameters import Problem
 from .simulate import Simulator
-from .validate import Validation, validate, verdict
+from .validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
@@ -102,7 +102,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
 
 def _record(res: OcpResult, level: int) -> dict:
     """One solve of the pipeline: level, Ipopt status, iterations, wall time [s], and whether it
-    started from another solution (``warm``: a neighbour or the previous homotopy level)."""
+    started from another solution (``warm``: a neighbour, the coarse-start optimum or the
+    previous homotopy level)."""
     return dict(level=level, intervals=res.mesh.n_flight, warm=bool(res.stats["warm_started"]),
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
@@ -116,7 +117,7 @@ def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None
         return val, table, None
     if progress:
         progress(f"validation failed ({val.failed()[0]['name']}); re-timing the closing stroke")
-    ph = landing.trim(res.prob, sim, table, extra_ok=lambda run: verdict(res, run).checks[-1]["ok"])
+    ph = landing.trim(res.prob, sim, table, extra_ok=lambda run: ta_agreement(res, run)["ok"])
     if ph is None:
         return val, table, None
     return verdict(res, ph.run), ph.table, ph

@@ -22,11 +22,13 @@ cold optimise   the whole ``optimise(prob)`` call: step command (exact simulatio
 sweep           13 speeds 1000..7000 rpm (step 500) at 10 MPa, each ``optimise(prob,
                 warm=previous.result)`` (the first cold), against 13 cold optimisations.
 simulation      one ``Simulator.run`` of the 3000 rpm optimum's exported table (10 us grid).
-mesh            25, 40, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa:
-                each cold (as ``camless optimise --intervals N``) and continued from the next
-                coarser mesh's optimum (one local optimum followed through the meshes: the
-                discretisation error; the default-mesh target is judged on this column,
-                against the best validated TA of the two finest meshes).
+mesh            25, 40, 50, 60 (the default), 100, 200, 400 flight intervals at 3000 rpm / 6 MPa,
+                1500 rpm / 10 MPa and 4000 rpm / 10 MPa: each cold (as ``camless optimise
+                --intervals N``) and continued from the next coarser mesh's optimum (one local
+                optimum followed through the meshes: the discretisation error). Reference: the
+                best validated TA on 400 intervals. The default-mesh target is judged on the
+                cold column, at every point (one point alone does not set a default: 40
+                intervals are within 0.5 % at 3000 rpm / 6 MPa, not at 4000 rpm / 10 MPa).
 single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
                 simulator, 16-knot spline, capped at 10 min).
 """
@@ -240,12 +242,16 @@ def continued(prob, sim, n: int, guess) -> dict:
                 _res=res)
 
 
-def bench_mesh(base, meshes) -> dict:
-    """Each mesh solved cold (as `camless optimise --intervals N`), and continued: started
-    from the next coarser mesh's continued optimum, so that the column compares one local
-    optimum across meshes (the discretisation error), not whichever optimum a cold start
-    finds."""
-    prob = base.with_operating_point(rpm=3000, p_0=6e6)
+MESH_POINTS = ((3000, 6), (1500, 10), (4000, 10))  # (rpm, MPa) of the mesh study
+
+
+def bench_mesh_point(base, rpm: float, p0_MPa: float, meshes) -> dict:
+    """One operating point of the mesh study: each mesh solved cold (as ``camless optimise
+    --intervals N``), and continued: started from the next coarser mesh's continued optimum,
+    so that the column follows one local optimum across meshes (the discretisation error), not
+    whichever optimum a cold start finds. Reference: the best validated exact TA of the finest
+    mesh (cold or continued)."""
+    prob = base.with_operating_point(rpm=rpm, p_0=p0_MPa * 1e6)
     sim = Simulator(prob)
     rows, prev = [], None
     for n in sorted(meshes):
@@ -256,39 +262,55 @@ def bench_mesh(base, meshes) -> dict:
         b0 = tr.build_s
         r = run_optimise(prob, sim=sim, intervals=n)
         build = t_mx + tr.build_s - b0
-        log(f"  mesh {n} cold: " + (r.get("error") or f"solve {r['solve_s']:.1f} s, TA NLP "
-            f"{r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"))
+        log(f"  {rpm:g}/{p0_MPa:g} mesh {n} cold: " + (r.get("error") or f"solve {r['solve_s']:.1f}"
+            f" s, TA NLP {r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"))
         if prev is None:
             c = {k: r[k] for k in ("solve_s", "iterations", "valid", "failed", "ta_nlp", "ta_sim",
                                    "ta_agreement") if k in r} if "error" not in r else dict(r)
             c["_res"] = r["_opt"].result if "error" not in r else None
         else:
             c = continued(prob, sim, n, prev)
-        log(f"  mesh {n} continued: " + (c.get("error") or f"solve {c['solve_s']:.1f} s, TA NLP "
-            f"{c['ta_nlp']:.4f} exact {c['ta_sim']:.4f}, valid {c['valid']}"))
+        log(f"  {rpm:g}/{p0_MPa:g} mesh {n} continued: " + (c.get("error") or f"solve "
+            f"{c['solve_s']:.1f} s, TA NLP {c['ta_nlp']:.4f} exact {c['ta_sim']:.4f}, valid "
+            f"{c['valid']}"))
         if c.get("_res") is not None:
             prev = c["_res"]
         rows.append(dict(intervals=n, variables=tr.n_w, constraints=tr.n_g, build_s=build,
                          **public(r), continued=public(c)))
-    coarsest = None
     finest = max(meshes)
-    # the reference: the best validated exact TA of the two finest meshes (cold or continued).
-    # On 400 intervals Ipopt can stop at an 'acceptable' point far from any optimum (TA/TA_cam
-    # 0.55-0.69 from the 200-interval optimum, measured), so one solve there is no reference
-    fine = [x for r in rows if r["intervals"] in sorted(meshes)[-2:] for x in (r, r["continued"])
+    fine = [x for r in rows if r["intervals"] == finest for x in (r, r["continued"])
             if "error" not in x and x["valid"]]
     ref = max(fine, key=lambda x: x["ta_sim"]) if fine else None
-    if ref is not None:
-        for r in rows:
-            c = r["continued"]
-            c["ta_sim_vs_finest"] = c["ta_sim"] / ref["ta_sim"] - 1 if "error" not in c else None
-            r["ta_sim_vs_finest"] = r["ta_sim"] / ref["ta_sim"] - 1 if "error" not in r else None
-        ok = [r["intervals"] for r in rows if "error" not in r["continued"]
-              and r["continued"]["valid"] and abs(r["continued"]["ta_sim_vs_finest"]) <= MESH_TA_TOL]
-        coarsest = min(ok) if ok else None
-    return dict(rows=rows, finest=finest, reference_ta_sim=None if ref is None else ref["ta_sim"],
-                coarsest_within_tol=coarsest, tol=MESH_TA_TOL,
-                default_intervals=int(prob.ocp["intervals"]))
+    for r in rows:
+        for x in (r, r["continued"]):
+            x["ta_sim_vs_finest"] = (x["ta_sim"] / ref["ta_sim"] - 1
+                                     if ref is not None and "error" not in x else None)
+    return dict(rpm=rpm, p_0_Pa=p0_MPa * 1e6, rows=rows, finest=finest,
+                reference_ta_sim=None if ref is None else ref["ta_sim"])
+
+
+def within_tol(x: dict) -> bool:
+    """A mesh study entry that is valid and within MESH_TA_TOL of its point's reference."""
+    return ("error" not in x and bool(x.get("valid")) and x.get("ta_sim_vs_finest") is not None
+            and abs(x["ta_sim_vs_finest"]) <= MESH_TA_TOL)
+
+
+def bench_mesh(base, meshes, points=MESH_POINTS) -> dict:
+    """The mesh study at every point of ``points``. The default-mesh target is judged on the
+    cold column (what ``camless optimise`` gives a user): the coarsest mesh that is valid and
+    within 0.5 % of the finest mesh's validated TA at every point; the continued column is
+    reported beside it (the same rule applied to it: ``coarsest_continued``)."""
+    studies = [bench_mesh_point(base, rpm, p0, meshes) for rpm, p0 in points]
+
+    def coarsest(col):
+        ok = [n for n in sorted(meshes)
+              if all(within_tol(col(r)) for st in studies for r in st["rows"] if r["intervals"] == n)]
+        return min(ok) if ok and all(st["reference_ta_sim"] is not None for st in studies) else None
+
+    return dict(points=studies, finest=max(meshes), tol=MESH_TA_TOL,
+                coarsest_within_tol=coarsest(lambda r: r),
+                coarsest_continued=coarsest(lambda r: r["continued"]),
+                default_intervals=int(base.ocp["intervals"]))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,7 +321,8 @@ def fmt(v, spec=".2f", unit=""):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
-                    help="2 cold repeats, 5 sweep speeds, meshes 25/50/100, 2 min shooting cap")
+                    help="2 cold repeats, 5 sweep speeds, meshes 25/50/60/100 at 3000 rpm / 6 MPa "
+                    "only, 2 min shooting cap")
     ap.add_argument("--out", default=str(HERE.parent / "results" / "benchmark" / "results.json"),
                     help="JSON of every figure; the table goes beside it as .txt")
     ap.add_argument("--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS))
@@ -334,7 +357,8 @@ def main() -> None:
         res["sweep"] = bench_sweep(base, range(1000, 7001, 1500 if q else 500))
     if "mesh" in only:
         log("mesh convergence ...")
-        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 40, 50, 60, 100, 200, 400))
+        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 40, 50, 60, 100, 200, 400),
+                                 MESH_POINTS[:1] if q else MESH_POINTS)
     if "shooting" in only and optimum is not None:
         from single_shooting import single_shooting
 
@@ -388,7 +412,7 @@ def targets(res: dict) -> dict:
     t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
     m = res.get("mesh")
     if m and m["coarsest_within_tol"] is not None:
-        t["default intervals = coarsest within 0.5 % of the finest meshes"] = dict(
+        t[f"default intervals = coarsest within 0.5 % of {m['finest']} intervals"] = dict(
             value=m["coarsest_within_tol"], met=m["coarsest_within_tol"] == m["default_intervals"])
     return t
 
@@ -439,19 +463,24 @@ def report(res: dict) -> str:
                      f"{sum(bool(r.get('cold_fallback')) for r in s['warm'])}"))
     if "mesh" in res:
         m = res["mesh"]
-        for r in m["rows"]:
-            c = r["continued"]
-            cold = _short(r.get("error")) or (f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA "
-                                      f"{r['ta_nlp']:.4f} / {r['ta_sim']:.4f} (NLP / exact, "
-                                      f"{r['ta_agreement']*100:+.2f} %), valid {r['valid']}")
-            cont = _short(c.get("error")) or (f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / "
-                                      f"{c['ta_sim']:.4f} ({c['ta_agreement']*100:+.2f} %), vs "
-                                      f"reference {fmt(c.get('ta_sim_vs_finest'), '+.2%')}, "
-                                      f"valid {c['valid']}")
-            rows.append((f"mesh {r['intervals']} ({r['variables']} var)", cold, cont))
+        for st in m["points"]:
+            pt = f"{st['rpm']:g}/{st['p_0_Pa'] / 1e6:g}"
+            for r in st["rows"]:
+                c = r["continued"]
+                cold = _short(r.get("error")) or (
+                    f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA {r['ta_nlp']:.4f} / "
+                    f"{r['ta_sim']:.4f} (NLP / exact, {r['ta_agreement']*100:+.2f} %), vs ref "
+                    f"{fmt(r.get('ta_sim_vs_finest'), '+.2%')}, valid {r['valid']}")
+                cont = _short(c.get("error")) or (
+                    f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / {c['ta_sim']:.4f} "
+                    f"({c['ta_agreement']*100:+.2f} %), vs ref "
+                    f"{fmt(c.get('ta_sim_vs_finest'), '+.2%')}, valid {c['valid']}")
+                rows.append((f"mesh {pt} {r['intervals']} ({r['variables']} var)", cold, cont))
+            rows.append((f"mesh {pt} reference", fmt(st["reference_ta_sim"], ".4f"),
+                         f"best validated TA/TA_cam on {st['finest']} intervals (cold or continued)"))
         rows.append(("mesh: coarsest within 0.5 %", fmt(m["coarsest_within_tol"], "d"),
-                     f"of the reference TA/TA_cam {fmt(m['reference_ta_sim'], '.4f')} (best "
-                     f"validated of the two finest meshes), continued column; default [ocp] "
+                     f"valid and within 0.5 % of the reference at every point, cold column "
+                     f"(continued column: {fmt(m['coarsest_continued'], 'd')}); default [ocp] "
                      f"intervals = {m['default_intervals']}"))
     if "single_shooting" in res:
         s = res["single_shooting"]

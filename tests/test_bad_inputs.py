@@ -84,6 +84,7 @@ PROBLEM_CASES: dict[str, list[str]] = {
     "gas_lengths_differ": ["[scenario.gas]", "same length", "[0.02, 0.0]"],
     "flow_force_choice": ["[drive] flow_force", "'jet'", "metering"],
     "ocp_fractional_intervals": ["[ocp] intervals", "whole number", "60.5"],
+    "ocp_stroke_share_above_limit": ["[ocp] stroke_share", "0..0.9", "got 1"],
     "ocp_unknown_key": ["[ocp]", "unknown key 'intervls'", "did you mean 'intervals'"],
     "ocp_homotopy_factor": ["[ocp] homotopy_factor = 2", "< 1"],
     "name_with_path": ["'name' = '../../intake'", "path separator"],

@@ -7,6 +7,8 @@ them. No test depends on timing.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -198,6 +200,68 @@ def test_refined_mesh_resolves_the_oil_column_mode(problem):
         assert n_ref == n and n_ref % 50 == 0 and n_ref >= 120
         T = prob.scenario.window_deg / (6 * rpm)
         assert T / n_ref <= ocp.hydraulic_period(prob) / ocp.REFINE_PER_PERIOD
+
+
+def test_flight_mesh_grading_keeps_the_stroke_zones_in_absolute_time(problem):
+    assert np.allclose(ocp.flight_fractions(60, 0, 0.04, 3e-3), 1 / 60)
+    n, n_s, zone = 60, 22, 3.4e-3
+    for T in (0.0138, 0.0276, 0.0413):
+        h = T * ocp.flight_fractions(n, n_s, T, zone)
+        assert h.sum() == pytest.approx(T) and h.size == n
+        assert np.allclose(h[:n_s], zone / n_s) and np.allclose(h[-n_s:], zone / n_s)
+        assert np.allclose(h[n_s:-n_s], h[n_s]) and h[n_s] >= h[0]  # the dwell never finer
+    # a short window: the zones would get longer intervals than the dwell, so the mesh is uniform
+    assert np.allclose(ocp.flight_fractions(n, n_s, 6e-3, zone), 1 / n)
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    graded = dataclasses.replace(prob, ocp=dict(prob.ocp, stroke_share=0.75))
+    mesh = ocp.Mesh.of(graded)
+    assert mesh.n_stroke == 22 and ocp.Mesh.of(prob).n_stroke == 0
+    # y_max / v_max at 10 MPa: 8 mm / 3.52 m/s
+    assert ocp.stroke_zone(graded) == pytest.approx(1.5 * 2.272e-3, rel=1e-3)
+    t = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0).times(graded)
+    assert np.all(np.diff(t) >= -1e-15) and t[0] == pytest.approx(-prob.scenario.t_pre)
+
+
+def test_refined_graded_mesh_resolves_the_oil_column_mode_in_the_stroke_zones(problem):
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    graded = dataclasses.replace(prob, ocp=dict(prob.ocp, stroke_share=0.75))
+    n_ref = ocp.refined_intervals(graded, 60)
+    # a uniform mesh needs 400 at this speed (test above); here twice the default is enough
+    assert n_ref == 150
+    T = prob.scenario.window_deg / (6 * 1000)
+    h = T * ocp.flight_fractions(n_ref, ocp.Mesh.of(graded, n_ref).n_stroke, T,
+                                 ocp.stroke_zone(graded))
+    assert h[0] <= ocp.hydraulic_period(prob) / ocp.REFINE_PER_PERIOD < h[n_ref // 2]
+    # a longer stroke zone needs more intervals
+    long = dataclasses.replace(graded, ocp=dict(graded.ocp, stroke_zone=4.0))
+    assert ocp.refined_intervals(long, 60) == 250  # 6 x 9.09 ms / 0.63 ms = 87 per zone
+
+
+def test_fine_meshes_scale_the_objective_except_a_polish(problem):
+    """Ipopt's tolerances are absolute and the objective gradient per variable falls as
+    1/intervals: finer meshes than OBJ_REF_INTERVALS get the objective scaled up; a polish on the
+    refined mesh keeps the default mesh's scale."""
+    def scale(n, **kw):
+        tr = ocp.transcription(ocp.Mesh.of(problem, n), problem.flow_force,
+                               problem.drive["A_port"] > 0)
+        s = tr.solver(50, **kw)
+        return dict(next(k for k, v in tr._solvers.items() if v is s))["obj_scaling_factor"]
+
+    assert scale(120) == pytest.approx(120 / ocp.OBJ_REF_INTERVALS)
+    assert scale(120, polish=True) == 1.0
+    assert scale(60) == 1.0 and scale(40) == 1.0
+
+
+def test_graded_mesh_validates_at_low_speed_without_the_refined_mesh(problem):
+    """1000 rpm / 10 MPa: the uniform default mesh fails validation and needs the 400-interval
+    refinement (docs, section 6); with the stroke zones (stroke_share 0.75) the default mesh
+    validates by itself, at a higher TA (measured 1.772 against 1.748)."""
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    graded = dataclasses.replace(prob, ocp=dict(prob.ocp, stroke_share=0.75))
+    opt = optimise(graded)
+    assert opt.valid, opt.validation.failed()
+    assert all(s["intervals"] <= graded.ocp["intervals"] for s in opt.solves)
+    assert opt.validation.sim.figures["ta_ratio"] > 1.76
 
 
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):

@@ -49,6 +49,10 @@ WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_
 # solution moves little, so start closer to the boundary (half the iterations of WARM_OPTS)
 HOMOTOPY_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-8,
                  "warm_start_mult_bound_push": 1e-8}
+# objective gradient per variable ~ 1 / intervals: on meshes finer than this, Ipopt's objective
+# is scaled by intervals / OBJ_REF_INTERVALS so that its tolerances mean the same as on the
+# default mesh (unscaled, 400 intervals stopped at 'acceptable' points far from the optimum)
+OBJ_REF_INTERVALS = 60
 SEAT_APPROACH = 0.3  # the NLP seats with v(T) in [-margin, -SEAT_APPROACH * margin] * v_seat_max
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
@@ -58,31 +62,63 @@ RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step
 
 @dataclass(frozen=True)
 class Mesh:
-    """Interval counts of the three phases and the collocation degree."""
+    """Interval counts of the three phases, the collocation degree, and the share of the flight
+    intervals that the stroke zones get (0: a uniform flight mesh)."""
 
     n_pre: int
     n_flight: int
     n_post: int
     degree: int
+    stroke_share: float = 0.0
 
     @property
     def K(self) -> int:
         return self.n_pre + self.n_flight + self.n_post
 
-    def fractions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def n_stroke(self) -> int:
+        """Flight intervals of each stroke zone (opening and closing)."""
+        return min(int(round(self.n_flight * self.stroke_share / 2)), (self.n_flight - 1) // 2)
+
+    def fractions(self, T: float, t_zone: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Interval lengths as fractions of each phase. Pre-lift is graded geometrically
         (ratio PRE_GRADING) so that the intervals before lift-off are short: the lift-off time
-        is only as sharp as the last pre-lift interval. Post-seat is graded the other way."""
+        is only as sharp as the last pre-lift interval. Post-seat is graded the other way.
+        Flight: see flight_fractions (window T [s], stroke zone t_zone [s])."""
         g = PRE_GRADING ** np.arange(self.n_pre)
         q = PRE_GRADING ** np.arange(self.n_post)[::-1]
-        return (g / g.sum(), np.full(self.n_flight, 1.0 / self.n_flight), q / q.sum())
+        return (g / g.sum(), flight_fractions(self.n_flight, self.n_stroke, T, t_zone),
+                q / q.sum())
 
     @staticmethod
     def of(prob: Problem, intervals: int | None = None) -> "Mesh":
         o = prob.ocp
         n = int(intervals or o["intervals"])
         n_pre = int(o["pre_intervals"])
-        return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]))
+        return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]), float(o["stroke_share"]))
+
+
+def flight_fractions(n: int, n_stroke: int, T: float, t_zone: float) -> np.ndarray:
+    """Flight interval lengths as fractions of the window T [s]: ``n_stroke`` equal intervals
+    over the first and over the last ``t_zone`` [s] (the opening and the closing stroke, which
+    last about the same absolute time at every speed), the others equal over the dwell between.
+    The zones never get longer intervals than the dwell: where T is short the mesh is uniform.
+    Because the zones keep their absolute length, interval k covers the same part of a stroke
+    at neighbouring speeds, and a neighbour's solution is a good start interval by interval."""
+    if n_stroke <= 0:
+        return np.full(n, 1.0 / n)
+    n_dwell = n - 2 * n_stroke
+    zone = min(t_zone, T * n_stroke / n)
+    h_s, h_d = zone / n_stroke, (T - 2 * zone) / n_dwell
+    h = np.concatenate([np.full(n_stroke, h_s), np.full(n_dwell, h_d), np.full(n_stroke, h_s)])
+    return h / h.sum()
+
+
+def stroke_zone(prob: Problem) -> float:
+    """Length [s] of each stroke zone of the flight mesh: ``[ocp] stroke_zone`` times the
+    flow-limited full-stroke time y_max / v_max at the supply pressure."""
+    d = prob.drive
+    return prob.ocp["stroke_zone"] * d["y_max"] / max_piston_speed(d, prob.scenario.p_0)
 
 
 def _scales(x_max, y_max, i_max):
@@ -99,13 +135,21 @@ def hydraulic_period(prob: Problem) -> float:
 
 
 def refined_intervals(prob: Problem, n: int) -> int:
-    """Flight intervals of the refined mesh: at least REFINE_PER_PERIOD per hydraulic period
-    (the default mesh leaves the ~1.6 kHz oil-column mode under-resolved, and Radau damps it
-    numerically where the exact run rings) and at least twice ``n``, rounded up to a multiple
-    of 50 so that neighbouring speeds share one transcription."""
+    """Flight intervals of the refined mesh: at least twice ``n``, and enough that the intervals
+    where the valve moves fast (the whole window on a uniform mesh, the stroke zones on a graded
+    one) are no longer than 1/REFINE_PER_PERIOD of the hydraulic period (the default mesh leaves
+    the ~1.6 kHz oil-column mode under-resolved, and Radau damps it numerically where the exact
+    run rings); a multiple of 50, so that neighbouring speeds share one transcription."""
     T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
-    need = max(2 * n, math.ceil(T * REFINE_PER_PERIOD / hydraulic_period(prob)))
-    return int(50 * math.ceil(need / 50))
+    h_max = hydraulic_period(prob) / REFINE_PER_PERIOD
+    mesh = Mesh.of(prob, n)
+    m = int(50 * math.ceil(2 * n / 50))
+    while True:
+        trial = Mesh(mesh.n_pre, m, mesh.n_post, mesh.degree, mesh.stroke_share)
+        fr = flight_fractions(m, trial.n_stroke, T, stroke_zone(prob))
+        if T * fr[0] <= h_max * (1 + 1e-9):
+            return m
+        m += 50
 
 
 def variable_scale(prob: Problem) -> np.ndarray:
@@ -176,18 +220,21 @@ class Transcription:
         Zall = ca.reshape(w[:nw_z], NZ, (d + 1) * K)
         U = w[nw_z:].T
         n_pc = K * d
-        p_ocp = ca.MX.sym("p", npar + 3 + 4 + 2 + 4 + n_pc)
+        # parameters: drive, T, t_pre, t_post, eps, reg, F_t scale, landing limits, the gas
+        # pressure at every collocation point and the flight interval lengths (fractions of T)
+        p_ocp = ca.MX.sym("p", npar + 3 + 4 + 2 + 4 + n_pc + mesh.n_flight)
         parv = p_ocp[:npar]
         T, t_pre, t_post = p_ocp[npar], p_ocp[npar + 1], p_ocp[npar + 2]
         epsv = p_ocp[npar + 3:npar + 7]
         reg, F_t_scale = p_ocp[npar + 7], p_ocp[npar + 8]
         v_seat, v_buf, a_env, f_margin = (p_ocp[npar + 9 + k] for k in range(4))
-        pcv = ca.reshape(p_ocp[npar + 13:], 1, n_pc)
+        pcv = ca.reshape(p_ocp[npar + 13:npar + 13 + n_pc], 1, n_pc)
+        fr_fl = p_ocp[npar + 13 + n_pc:].T
         pn = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
         Sv = ca.vertcat(*_scales(pn["x_max"], pn["y_max"], pn["i_max"]))
         u_sc = pn["di_dt_max"] / pn["i_max"]  # NLP rate U -> rate over i_max [1/s]
-        fr_pre, fr_fl, fr_post = mesh.fractions()
-        h = ca.horzcat(t_pre * ca.DM(fr_pre).T, T * ca.DM(fr_fl).T, t_post * ca.DM(fr_post).T)
+        fr_pre, _, fr_post = mesh.fractions(1.0, 1.0)
+        h = ca.horzcat(t_pre * ca.DM(fr_pre).T, T * fr_fl, t_post * ca.DM(fr_post).T)
         Zk_all = ca.horzsplit(Zall, (d + 1))
         Zcat = ca.horzcat(*Zk_all)  # same as Zall; per-interval blocks for map
         res_all, ta_all, Fn_all = imap(Zcat, U * u_sc, h, pcv, ca.repmat(parv, 1, K),
@@ -256,11 +303,14 @@ class Transcription:
         self.build_s = 0.0  # time spent building Ipopt instances [s]
 
     # -------------------------------------------------------------------------------------------
-    def solver(self, max_iter: int, extra: dict | None = None):
+    def solver(self, max_iter: int, extra: dict | None = None, polish: bool = False):
         """The Ipopt instance for these options, built once per option set and cached. The NLP
         is expanded to SX once; its derivative functions (gradient, constraint Jacobian, Hessian
-        of the Lagrangian) are generated by the first instance and shared by the others."""
-        opts = dict(IPOPT_OPTS, max_iter=max_iter)
+        of the Lagrangian) are generated by the first instance and shared by the others.
+        The objective is scaled by intervals / OBJ_REF_INTERVALS on finer meshes, except for a
+        ``polish`` (see solve)."""
+        scale = 1.0 if polish else max(1.0, self.mesh.n_flight / OBJ_REF_INTERVALS)
+        opts = dict(IPOPT_OPTS, max_iter=max_iter, obj_scaling_factor=scale)
         opts.update(extra or {})
         key = tuple(sorted(opts.items()))
         if key not in self._solvers:
@@ -282,11 +332,13 @@ class Transcription:
             self.build_s += time.perf_counter() - t0
         return self._solvers[key]
 
-    def times(self, T: float, t_pre: float, t_post: float) -> np.ndarray:
+    def times(self, prob: Problem) -> np.ndarray:
         """Time [s] of every variable column (K*(d+1)), interval starts included."""
-        m = self.mesh
+        m, sc = self.mesh, prob.scenario
+        T, t_pre, t_post = window_time(sc.window_deg, sc.rpm), sc.t_pre, sc.t_post
         starts, hs = [], []
-        for fr, dur, t0 in zip(m.fractions(), (t_pre, T, t_post), (-t_pre, 0.0, T)):
+        for fr, dur, t0 in zip(m.fractions(T, stroke_zone(prob)), (t_pre, T, t_post),
+                               (-t_pre, 0.0, T)):
             edges = t0 + dur * np.concatenate([[0.0], np.cumsum(fr)])
             starts.extend(edges[:-1])
             hs.extend(np.diff(edges))
@@ -330,7 +382,7 @@ def _param(tr: Transcription, prob: Problem, eps: np.ndarray) -> np.ndarray:
     """NLP parameter vector at smoothing widths ``eps``."""
     sc, d = prob.scenario, prob.drive
     T = window_time(sc.window_deg, sc.rpm)
-    tc = tr.times(T, sc.t_pre, sc.t_post).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
+    tc = tr.times(prob).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
     pc = sc.gas(6.0 * sc.rpm * np.clip(tc, 0.0, None))
     par = model.param_vector(prob)
     F_scale = d["A"] * sc.p_0
@@ -338,7 +390,8 @@ def _param(tr: Transcription, prob: Problem, eps: np.ndarray) -> np.ndarray:
     m = o["landing_margin"]
     return np.concatenate([par, [T, sc.t_pre, sc.t_post], eps,
                            [o["reg_weight"], F_scale, m * sc.v_seat_max, m * sc.v_buffer_max,
-                            o["landing_decel"], o["seat_force_margin"]], pc])
+                            o["landing_decel"], o["seat_force_margin"]], pc,
+                           tr.mesh.fractions(T, stroke_zone(prob))[1]])
 
 
 def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
@@ -386,7 +439,7 @@ def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=N
     the spool following the velocity and pressures from the hold state."""
     d, sc = prob.drive, prob.scenario
     T = window_time(sc.window_deg, sc.rpm)
-    t = tr.times(T, sc.t_pre, sc.t_post)
+    t = tr.times(prob)
     S = variable_scale(prob)
     inside = (t >= 0) & (t <= T)
     if guess is not None:
@@ -446,13 +499,19 @@ def _pressure_for_window(prob: Problem, T: float) -> float:
 
 
 def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
-          level: int = 0, guess=None) -> OcpResult:
+          level: int = 0, guess=None, polish: bool = False) -> OcpResult:
     """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
     cold from ``guess`` (a simulated run or a solution on another mesh, see _initial_guess).
 
     Retry strategy on an Ipopt failure: (1) continue from the last iterate with more iterations,
     (2) restart from the cold guess with the smoothing one level coarser, then this level again.
     Raises InfeasibleError (with the figure behind it) or SolverError.
+
+    ``polish``: a refined-mesh solve started from ``warm`` that keeps the default mesh's
+    tolerances (objective unscaled): it corrects the warm solution where the finer mesh resolves
+    it differently and stops there. Fully converged instead (the scaled objective), the 400
+    intervals at 1000 rpm / 6 MPa took 211 iterations to an optimum that failed validation
+    (seat 0.08, buffer 0.10 m/s), against 40 iterations to a valid one (docs, section 6).
     """
     feasibility_precheck(prob)
     mesh = Mesh.of(prob, intervals)
@@ -467,7 +526,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     wall0 = time.perf_counter()
 
     def run(x0, lam_x=None, lam_g=None, it=max_iter, pvec=p, extra=None):
-        solver = tr.solver(it, extra)
+        solver = tr.solver(it, extra, polish)
         args = dict(x0=x0, p=pvec, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
         if lam_x is not None:
             args.update(lam_x0=lam_x, lam_g0=lam_g)
@@ -524,8 +583,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                           "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
     w = np.array(sol["x"]).ravel()
     Z, U = tr.unpack(w, S, rate_scale(prob))
-    t = tr.times(window_time(prob.scenario.window_deg, prob.scenario.rpm),
-                 prob.scenario.t_pre, prob.scenario.t_post)
+    t = tr.times(prob)
     # interval starts and ends coincide (continuity); keep unique times for the table
     f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1
     v_land = float(Z[f1, IX["v"]])

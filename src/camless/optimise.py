@@ -184,7 +184,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
             progress(f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} "
                      "intervals")
         try:
-            fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level)
+            fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level, polish=True)
         except (SolverError, InfeasibleError):
             fine = None  # the coarse result stands, with its failed validation
         if fine is not None:

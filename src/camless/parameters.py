@@ -122,6 +122,10 @@ OCP: dict[str, tuple[str, str, str | None]] = {
                      "default mesh's (0: start the default mesh from the step command)", "nonneg"),
     "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t",
                           "nonneg"),
+    "stroke_share": ("", "share of the flight intervals in the two stroke zones (0: uniform "
+                     "flight mesh)", "nonneg"),
+    "stroke_zone": ("", "length of each stroke zone, in flow-limited full-stroke times "
+                    "y_max / v_max", "pos"),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -141,6 +145,8 @@ OCP_DEFAULTS: dict[str, float] = {
     "landing_decel": 6000.0,
     "coarse_start": 40,
     "seat_force_margin": 1.0,
+    "stroke_share": 0.0,
+    "stroke_zone": 1.5,
 }
 _INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter",
                 "coarse_start"}
@@ -527,6 +533,10 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
         ocp[k] = int(ocp[k])
     if not 1 <= ocp["degree"] <= 9:
         raise InputError(f"degree must be 1..9, got {ocp['degree']}", f"{path}: [ocp] degree")
+    if not ocp["stroke_share"] <= 0.9:
+        raise InputError(f"the stroke zones' share of the flight intervals must be 0..0.9 (the "
+                         f"dwell between keeps the rest), got {ocp['stroke_share']:g}",
+                         f"{path}: [ocp] stroke_share", "e.g. 0.75, or 0 for a uniform mesh")
 
     name = data.get("name", Path(path).stem)
     if not isinstance(name, str) or not name.strip():

@@ -229,7 +229,10 @@ class Transcription:
         reg, F_t_scale = p_ocp[npar + 7], p_ocp[npar + 8]
         v_seat, v_buf, a_env, f_margin = (p_ocp[npar + 9 + k] for k in range(4))
         pcv = ca.reshape(p_ocp[npar + 13:npar + 13 + n_pc], 1, n_pc)
-        fr_fl = p_ocp[npar + 13 + n_pc:].T
+        # graded: the flight interval lengths are parameters; uniform: constants (as before the
+        # stroke zones existed, so the default mesh's arithmetic - and Ipopt's path - is unchanged)
+        fr_fl = (p_ocp[npar + 13 + n_pc:].T if mesh.n_stroke > 0
+                 else ca.DM(np.full(mesh.n_flight, 1.0 / mesh.n_flight)).T)
         pn = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
         Sv = ca.vertcat(*_scales(pn["x_max"], pn["y_max"], pn["i_max"]))
         u_sc = pn["di_dt_max"] / pn["i_max"]  # NLP rate U -> rate over i_max [1/s]

@@ -26,9 +26,11 @@ mesh            25, 40, 50, 60 (the default), 100, 200, 400 flight intervals at 
                 1500 rpm / 10 MPa and 4000 rpm / 10 MPa: each cold (as ``camless optimise
                 --intervals N``) and continued from the next coarser mesh's optimum (one local
                 optimum followed through the meshes: the discretisation error). Reference: the
-                best validated TA on 400 intervals. The default-mesh target is judged on the
+                best validated TA on 400 intervals (on 200 where both 400-interval solves
+                fail, as at 4000 rpm / 10 MPa). The default-mesh target is judged on the
                 cold column, at every point (one point alone does not set a default: 40
                 intervals are within 0.5 % at 3000 rpm / 6 MPa, not at 4000 rpm / 10 MPa).
+                Each Ipopt call of the study is capped at MESH_SOLVE_CAP_S of wall time.
 single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
                 simulator, 16-knot spline, capped at 10 min).
 """
@@ -243,6 +245,7 @@ def continued(prob, sim, n: int, guess) -> dict:
 
 
 MESH_POINTS = ((3000, 6), (1500, 10), (4000, 10))  # (rpm, MPa) of the mesh study
+MESH_SOLVE_CAP_S = 100.0  # Ipopt wall-time cap per call in the mesh study
 
 
 def bench_mesh_point(base, rpm: float, p0_MPa: float, meshes) -> dict:
@@ -250,7 +253,7 @@ def bench_mesh_point(base, rpm: float, p0_MPa: float, meshes) -> dict:
     --intervals N``), and continued: started from the next coarser mesh's continued optimum,
     so that the column follows one local optimum across meshes (the discretisation error), not
     whichever optimum a cold start finds. Reference: the best validated exact TA of the finest
-    mesh (cold or continued)."""
+    mesh that has one (cold or continued)."""
     prob = base.with_operating_point(rpm=rpm, p_0=p0_MPa * 1e6)
     sim = Simulator(prob)
     rows, prev = [], None
@@ -277,10 +280,15 @@ def bench_mesh_point(base, rpm: float, p0_MPa: float, meshes) -> dict:
             prev = c["_res"]
         rows.append(dict(intervals=n, variables=tr.n_w, constraints=tr.n_g, build_s=build,
                          **public(r), continued=public(c)))
-    finest = max(meshes)
-    fine = [x for r in rows if r["intervals"] == finest for x in (r, r["continued"])
-            if "error" not in x and x["valid"]]
-    ref = max(fine, key=lambda x: x["ta_sim"]) if fine else None
+    # the reference: the best validated TA on the finest mesh that has one (400 intervals; if
+    # both its solves fail, the next finer, and the table says which)
+    finest, ref = max(meshes), None
+    for n in sorted(meshes, reverse=True):
+        fine = [x for r in rows if r["intervals"] == n for x in (r, r["continued"])
+                if "error" not in x and x["valid"]]
+        if fine:
+            finest, ref = n, max(fine, key=lambda x: x["ta_sim"])
+            break
     for r in rows:
         for x in (r, r["continued"]):
             x["ta_sim_vs_finest"] = (x["ta_sim"] / ref["ta_sim"] - 1
@@ -300,14 +308,23 @@ def bench_mesh(base, meshes, points=MESH_POINTS) -> dict:
     cold column (what ``camless optimise`` gives a user): the coarsest mesh that is valid and
     within 0.5 % of the finest mesh's validated TA at every point; the continued column is
     reported beside it (the same rule applied to it: ``coarsest_continued``)."""
-    studies = [bench_mesh_point(base, rpm, p0, meshes) for rpm, p0 in points]
+    # one Ipopt call may take at most MESH_SOLVE_CAP_S (400 intervals cost ~150 ms per
+    # iteration; a solve that runs into the iteration limit and its retries took over 20 min)
+    saved = dict(ocp.IPOPT_OPTS)
+    ocp.IPOPT_OPTS["max_wall_time"] = MESH_SOLVE_CAP_S
+    try:
+        studies = [bench_mesh_point(base, rpm, p0, meshes) for rpm, p0 in points]
+    finally:
+        ocp.IPOPT_OPTS.clear()
+        ocp.IPOPT_OPTS.update(saved)
 
     def coarsest(col):
         ok = [n for n in sorted(meshes)
               if all(within_tol(col(r)) for st in studies for r in st["rows"] if r["intervals"] == n)]
         return min(ok) if ok and all(st["reference_ta_sim"] is not None for st in studies) else None
 
-    return dict(points=studies, finest=max(meshes), tol=MESH_TA_TOL,
+    return dict(points=studies, finest=max(st["finest"] for st in studies), tol=MESH_TA_TOL,
+                solve_cap_s=MESH_SOLVE_CAP_S,
                 coarsest_within_tol=coarsest(lambda r: r),
                 coarsest_continued=coarsest(lambda r: r["continued"]),
                 default_intervals=int(base.ocp["intervals"]))

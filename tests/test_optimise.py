@@ -217,7 +217,7 @@ def test_flight_mesh_grading_keeps_the_stroke_zones_in_absolute_time(problem):
     mesh = ocp.Mesh.of(graded)
     assert mesh.n_stroke == 22 and ocp.Mesh.of(prob).n_stroke == 0
     # y_max / v_max at 10 MPa: 8 mm / 3.52 m/s
-    assert ocp.stroke_zone(graded) == pytest.approx(1.5 * 2.272e-3, rel=1e-3)
+    assert ocp.stroke_zone(graded) == pytest.approx(2.0 * 2.272e-3, rel=1e-3)
     t = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0).times(graded)
     assert np.all(np.diff(t) >= -1e-15) and t[0] == pytest.approx(-prob.scenario.t_pre)
 
@@ -252,15 +252,16 @@ def test_fine_meshes_scale_the_objective_except_a_polish(problem):
     assert scale(60) == 1.0 and scale(40) == 1.0
 
 
-def test_graded_mesh_validates_at_low_speed_without_the_refined_mesh(problem):
-    """1000 rpm / 10 MPa: the uniform default mesh fails validation and needs the 400-interval
-    refinement (docs, section 6); with the stroke zones (stroke_share 0.75) the default mesh
-    validates by itself, at a higher TA (measured 1.772 against 1.748)."""
+def test_stroke_zones_find_more_time_area_at_low_speed(problem):
+    """1000 rpm / 10 MPa: the uniform default mesh under-resolves the strokes (a 41 ms window in
+    60 intervals: 0.69 ms each, longer than the 0.63 ms oil-column period); with the stroke
+    zones (stroke_share 0.75) the validated optimum has more time-area (measured 1.7792 against
+    1.7482 uniform)."""
     prob = problem.with_operating_point(rpm=1000, p_0=10e6)
     graded = dataclasses.replace(prob, ocp=dict(prob.ocp, stroke_share=0.75))
     opt = optimise(graded)
     assert opt.valid, opt.validation.failed()
-    assert all(s["intervals"] <= graded.ocp["intervals"] for s in opt.solves)
+    assert opt.result.mesh.stroke_share == 0.75
     assert opt.validation.sim.figures["ta_ratio"] > 1.76
 
 

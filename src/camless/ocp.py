@@ -103,8 +103,8 @@ def flight_fractions(n: int, n_stroke: int, T: float, t_zone: float) -> np.ndarr
     over the first and over the last ``t_zone`` [s] (the opening and the closing stroke, which
     last about the same absolute time at every speed), the others equal over the dwell between.
     The zones never get longer intervals than the dwell: where T is short the mesh is uniform.
-    Because the zones keep their absolute length, interval k covers the same part of a stroke
-    at neighbouring speeds, and a neighbour's solution is a good start interval by interval."""
+    The zones keep their absolute length, so interval k covers the same part of a stroke at
+    neighbouring speeds (measured: warm starts along a sweep do not get cheaper by it)."""
     if n_stroke <= 0:
         return np.full(n, 1.0 / n)
     n_dwell = n - 2 * n_stroke
@@ -579,7 +579,9 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         status = st["return_status"]
     if status == "Infeasible_Problem_Detected":
         raise InfeasibleError(_diagnose(prob), prob.path,
-                              "raise the supply pressure, lower the speed or relax the landing limits")
+                              "raise the supply pressure, lower the speed or relax the landing "
+                              "limits; Ipopt's verdict is local, so another [ocp] intervals "
+                              "(--intervals) may still find a profile")
     if status not in SUCCESS:
         raise SolverError(f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
                           f"({sum(a['iterations'] for a in attempts)} iterations)", prob.path,
@@ -637,7 +639,8 @@ def _diagnose(prob: Problem) -> str:
     d, sc = prob.drive, prob.scenario
     T = window_time(sc.window_deg, sc.rpm)
     v_max = max_piston_speed(d, sc.p_0)
-    return (f"no current profile meets the limits at {sc.rpm:g} rpm and {sc.p_0/1e6:g} MPa: window "
+    return (f"Ipopt found no current profile that meets the limits (a locally infeasible point) "
+            f"at {sc.rpm:g} rpm and {sc.p_0/1e6:g} MPa: window "
             f"{T*1e3:.2f} ms, flow-limited piston speed {v_max:.2f} m/s (full stroke and back needs "
             f"{2*d['y_max']/v_max*1e3:.2f} ms at that speed), landing limits seat "
             f"{sc.v_seat_max:g} m/s, buffer {sc.v_buffer_max:g} m/s")

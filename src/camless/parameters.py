@@ -146,7 +146,7 @@ OCP_DEFAULTS: dict[str, float] = {
     "coarse_start": 40,
     "seat_force_margin": 1.0,
     "stroke_share": 0.0,
-    "stroke_zone": 1.5,
+    "stroke_zone": 2.0,
 }
 _INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter",
                 "coarse_start"}

@@ -80,15 +80,20 @@ class Mesh:
         """Flight intervals of each stroke zone (opening and closing)."""
         return min(int(round(self.n_flight * self.stroke_share / 2)), (self.n_flight - 1) // 2)
 
-    def fractions(self, T: float, t_zone: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Interval lengths as fractions of each phase. Pre-lift is graded geometrically
-        (ratio PRE_GRADING) so that the intervals before lift-off are short: the lift-off time
-        is only as sharp as the last pre-lift interval. Post-seat is graded the other way.
-        Flight: see flight_fractions (window T [s], stroke zone t_zone [s])."""
+    def held_fractions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Interval lengths as fractions of the pre-lift and the post-seat phase. Pre-lift is
+        graded geometrically (ratio PRE_GRADING) so that the intervals before lift-off are
+        short: the lift-off time is only as sharp as the last pre-lift interval. Post-seat is
+        graded the other way."""
         g = PRE_GRADING ** np.arange(self.n_pre)
         q = PRE_GRADING ** np.arange(self.n_post)[::-1]
-        return (g / g.sum(), flight_fractions(self.n_flight, self.n_stroke, T, t_zone),
-                q / q.sum())
+        return g / g.sum(), q / q.sum()
+
+    def fractions(self, T: float, t_zone: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interval lengths as fractions of each phase (pre-lift, flight, post-seat); flight:
+        see flight_fractions (window T [s], stroke zone t_zone [s])."""
+        pre, post = self.held_fractions()
+        return pre, flight_fractions(self.n_flight, self.n_stroke, T, t_zone), post
 
     @staticmethod
     def of(prob: Problem, intervals: int | None = None) -> "Mesh":
@@ -236,7 +241,7 @@ class Transcription:
         pn = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
         Sv = ca.vertcat(*_scales(pn["x_max"], pn["y_max"], pn["i_max"]))
         u_sc = pn["di_dt_max"] / pn["i_max"]  # NLP rate U -> rate over i_max [1/s]
-        fr_pre, _, fr_post = mesh.fractions(1.0, 1.0)
+        fr_pre, fr_post = mesh.held_fractions()
         h = ca.horzcat(t_pre * ca.DM(fr_pre).T, T * fr_fl, t_post * ca.DM(fr_post).T)
         Zk_all = ca.horzsplit(Zall, (d + 1))
         Zcat = ca.horzcat(*Zk_all)  # same as Zall; per-interval blocks for map

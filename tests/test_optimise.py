@@ -265,6 +265,51 @@ def test_stroke_zones_find_more_time_area_at_low_speed(problem):
     assert opt.validation.sim.figures["ta_ratio"] > 1.76
 
 
+def test_buffer_phase_mesh_spans_the_window_with_short_end_intervals(problem):
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    mesh = ocp.Mesh.of(prob, dwell=True)
+    assert (mesh.n_open, mesh.n_dwell, mesh.n_close) == (24, 12, 24) and mesh.n_stroke == 0
+    assert list(mesh.dwell_intervals()) == list(range(mesh.n_pre + 24, mesh.n_pre + 36))
+    T = prob.scenario.window_deg / (6 * 1000)
+    h_end = ocp.DWELL_END_PERIODS * ocp.hydraulic_period(prob)
+    ratio = ocp.dwell_grading(prob, mesh, (0.1, 0.15))
+    fr = mesh.phase_fractions(0.1, 0.15, ratio)
+    assert fr.sum() == pytest.approx(1.0) and fr.size == 60
+    dw = T * fr[24:36]
+    assert dw[0] == pytest.approx(h_end, rel=1e-6) and dw[-1] == pytest.approx(h_end, rel=1e-6)
+    assert dw[6] > 5 * dw[0]  # coarse in the middle of the buffer phase
+    # a buffer phase shorter than n_dwell end intervals is uniform
+    assert ocp.dwell_grading(prob, mesh, (0.48, 0.48)) == 1.0
+    tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
+    t = tr.times(prob, (0.1, 0.15))
+    assert np.all(np.diff(t) >= -1e-15)
+    k_arrive = (mesh.n_pre + 24) * (mesh.degree + 1) - 1
+    assert t[k_arrive] == pytest.approx(0.1 * T)
+
+
+def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
+    """1000 rpm / 10 MPa: without contact in the NLP the valve hovers below the buffer on
+    balanced pressures and the exact run slips off (validation fails, seat and buffer impact);
+    with the buffer phase the valve is pressed against the buffer and leaves it when the
+    closing force reaches F_t. Measured: valid, TA/TA_cam 1.7803 on the default mesh, against
+    1.7482 from the refined 400-interval mesh without a buffer phase."""
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    opt = optimise(prob)
+    assert opt.valid, opt.validation.failed()
+    res = opt.result
+    assert res.mesh.n_dwell > 0 and res.mesh.n_flight == prob.ocp["intervals"]
+    assert opt.validation.sim.figures["ta_ratio"] > 1.76
+    f = res.figures
+    assert 0 < f["buffer_arrival_s"] < f["buffer_leave_s"] < f["window_s"]
+    on = (res.t > f["buffer_arrival_s"] + 1e-9) & (res.t < f["buffer_leave_s"] - 1e-9)
+    assert np.allclose(res.states[on, IX["y"]], prob.drive["y_max"])
+    assert np.allclose(res.states[on, IX["v"]], 0.0)
+    assert any(s.get("buffer_phase") for s in opt.solves)
+    # the exact run reaches the buffer, and leaves it, inside the window
+    kinds = [e["kind"] for e in opt.validation.sim.events]
+    assert "buffer_impact" in kinds and "leave_buffer" in kinds
+
+
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
     """Every default-mesh result is declared invalid: the pipeline must go on to the refined
     mesh (from the last default-mesh solution) and report that result and its validation."""

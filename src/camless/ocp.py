@@ -39,6 +39,12 @@ NZ = NX + 1  # drive states + current
 IZ_I = NX
 HELD_ROWS = [k for k in range(NZ) if k not in (IX["y"], IX["v"])]
 PRE_GRADING = 0.7
+# dwell meshes: share of the flight intervals resting on the buffer, grading of the buffer
+# phase, bounds of each stroke's share of the window
+DWELL_SHARE = 0.2
+DWELL_END_PERIODS = 0.5
+BUFFER_PUSH = 1.0
+TAU_STROKE = (0.02, 0.49)
 REFINE_PER_PERIOD = 6  # flight intervals per hydraulic period on the refined mesh
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
               "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
@@ -70,6 +76,44 @@ class Mesh:
     n_post: int
     degree: int
     stroke_share: float = 0.0
+    n_dwell: int = 0  # flight intervals resting on the buffer (0: no buffer phase)
+
+    @property
+    def n_open(self) -> int:
+        """Flight intervals of the opening stroke (before the buffer phase; dwell meshes)."""
+        return (self.n_flight - self.n_dwell) // 2
+
+    @property
+    def n_close(self) -> int:
+        """Flight intervals of the closing stroke (after the buffer phase; dwell meshes)."""
+        return self.n_flight - self.n_dwell - self.n_open
+
+    def dwell_intervals(self) -> range:
+        """Indices (over all K intervals) of the intervals resting on the buffer."""
+        k0 = self.n_pre + self.n_open
+        return range(k0, k0 + self.n_dwell)
+
+    def dwell_fractions(self, ratio: float) -> np.ndarray:
+        """Interval lengths of the buffer phase as fractions of it: growing geometrically by
+        ``ratio`` (>= 1) from both ends, where the valve arrives and where the pressures reverse
+        to pull it off the buffer, towards the middle."""
+        k = np.arange(self.n_dwell)
+        g = float(ratio) ** np.minimum(k, self.n_dwell - 1 - k).astype(float)
+        return g / g.sum()
+
+    def dwell_ratio(self, t_dwell: float, h_end: float) -> float:
+        """The grading ratio of dwell_fractions that makes the end intervals of a buffer phase
+        of ``t_dwell`` [s] about ``h_end`` [s] long (1: uniform, where they would be longer)."""
+        if t_dwell <= self.n_dwell * h_end:
+            return 1.0
+        lo, hi = 1.0, 10.0
+        for _ in range(60):
+            r = 0.5 * (lo + hi)
+            if t_dwell * self.dwell_fractions(r)[0] > h_end:
+                lo = r
+            else:
+                hi = r
+        return 0.5 * (lo + hi)
 
     @property
     def K(self) -> int:
@@ -78,6 +122,8 @@ class Mesh:
     @property
     def n_stroke(self) -> int:
         """Flight intervals of each stroke zone (opening and closing)."""
+        if self.n_dwell:
+            return 0
         return min(int(round(self.n_flight * self.stroke_share / 2)), (self.n_flight - 1) // 2)
 
     def held_fractions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -95,11 +141,25 @@ class Mesh:
         pre, post = self.held_fractions()
         return pre, flight_fractions(self.n_flight, self.n_stroke, T, t_zone), post
 
+    def phase_fractions(self, tau_open: float, tau_close: float, ratio: float) -> np.ndarray:
+        """Flight interval lengths as fractions of the window on a dwell mesh: the opening
+        stroke lasts ``tau_open`` and the closing stroke ``tau_close`` of the window (equal
+        intervals each), the buffer phase the rest (graded by ``ratio``, dwell_fractions)."""
+        f_d = max(1.0 - tau_open - tau_close, 0.0)
+        return np.concatenate([np.full(self.n_open, tau_open / self.n_open),
+                               f_d * self.dwell_fractions(ratio),
+                               np.full(self.n_close, tau_close / self.n_close)])
+
     @staticmethod
-    def of(prob: Problem, intervals: int | None = None) -> "Mesh":
+    def of(prob: Problem, intervals: int | None = None, dwell: bool = False) -> "Mesh":
+        """The mesh of ``[ocp]`` (``intervals`` overrides the flight intervals); ``dwell``: with
+        a buffer phase of DWELL_SHARE of the flight intervals (no stroke zones then)."""
         o = prob.ocp
         n = int(intervals or o["intervals"])
         n_pre = int(o["pre_intervals"])
+        if dwell:
+            n_dw = max(4, int(round(DWELL_SHARE * n)))
+            return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]), 0.0, n_dw)
         return Mesh(n_pre, n, max(4, n_pre // 2), int(o["degree"]), float(o["stroke_share"]))
 
 
@@ -221,9 +281,14 @@ class Transcription:
 
         # --- whole NLP ------------------------------------------------------------------------
         nw_z = NZ * (d + 1) * K
-        w = ca.MX.sym("w", nw_z + K)
+        dwell = mesh.n_dwell > 0
+        # dwell meshes: two more variables, the shares of the window that the opening and the
+        # closing stroke take (the buffer phase lasts the rest)
+        w = ca.MX.sym("w", nw_z + K + (2 if dwell else 0))
         Zall = ca.reshape(w[:nw_z], NZ, (d + 1) * K)
-        U = w[nw_z:].T
+        U = w[nw_z:nw_z + K].T
+        # gas pressure at every collocation point (on dwell meshes at the times of the start
+        # point's stroke shares: a parameter, not a function of the variables)
         n_pc = K * d
         # parameters: drive, T, t_pre, t_post, eps, reg, F_t scale, landing limits, the gas
         # pressure at every collocation point and the flight interval lengths (fractions of T)
@@ -236,8 +301,18 @@ class Transcription:
         pcv = ca.reshape(p_ocp[npar + 13:npar + 13 + n_pc], 1, n_pc)
         # graded: the flight interval lengths are parameters; uniform: constants (as before the
         # stroke zones existed, so the default mesh's arithmetic - and Ipopt's path - is unchanged)
-        fr_fl = (p_ocp[npar + 13 + n_pc:].T if mesh.n_stroke > 0
-                 else ca.DM(np.full(mesh.n_flight, 1.0 / mesh.n_flight)).T)
+        if dwell:
+            tau_o, tau_c = w[nw_z + K], w[nw_z + K + 1]
+            # the buffer phase's grading (its intervals as fractions of it) is a parameter,
+            # set from the start point's buffer phase (dwell_grading)
+            fr_dw = p_ocp[npar + 13 + n_pc:npar + 13 + n_pc + mesh.n_dwell].T
+            fr_fl = ca.horzcat(ca.repmat(tau_o / mesh.n_open, 1, mesh.n_open),
+                               (1 - tau_o - tau_c) * fr_dw,
+                               ca.repmat(tau_c / mesh.n_close, 1, mesh.n_close))
+        elif mesh.n_stroke > 0:
+            fr_fl = p_ocp[npar + 13 + n_pc:].T
+        else:
+            fr_fl = ca.DM(np.full(mesh.n_flight, 1.0 / mesh.n_flight)).T
         pn = {n: parv[k] for k, n in enumerate(PARAM_NAMES)}
         Sv = ca.vertcat(*_scales(pn["x_max"], pn["y_max"], pn["i_max"]))
         u_sc = pn["di_dt_max"] / pn["i_max"]  # NLP rate U -> rate over i_max [1/s]
@@ -248,6 +323,8 @@ class Transcription:
         res_all, ta_all, Fn_all = imap(Zcat, U * u_sc, h, pcv, ca.repmat(parv, 1, K),
                                        ca.repmat(epsv, 1, K), ca.repmat(Sv, 1, K))
         flight = range(mesh.n_pre, mesh.n_pre + mesh.n_flight)
+        on_buffer = mesh.dwell_intervals()
+        moving = [k for k in flight if k not in on_buffer]
         # held on the seat: every pre-lift interval but the last (where the force rises through
         # F_t to lift off) and every post-seat interval
         held = [k for k in range(K) if k not in flight and k != mesh.n_pre - 1]
@@ -262,11 +339,13 @@ class Transcription:
 
         for k in range(K):
             blk = res_all[:, k * d:(k + 1) * d]
-            add(blk if k in flight else blk[HELD_ROWS, :], 0.0, 0.0, "collocation")
+            add(blk if k in moving else blk[HELD_ROWS, :], 0.0, 0.0, "collocation")
             if k + 1 < K:
                 end = Zall[:, k * (d + 1) + d]
                 nxt = Zall[:, (k + 1) * (d + 1)]
-                rows = list(range(NZ)) if (k in flight and k + 1 in flight) else HELD_ROWS
+                # the valve's position and speed jump only at contacts (their bounds fix them);
+                # arriving on the buffer is a plastic impact, as on the seat
+                rows = list(range(NZ)) if (k in moving and k + 1 in moving) else HELD_ROWS
                 add(end[rows] - nxt[rows], 0.0, 0.0, "continuity")
         # opening force while held on the seat (pre-lift, post-seat): <= F_t
         F_t = parv[PARAM_NAMES.index("F_t")]
@@ -281,6 +360,28 @@ class Transcription:
         z0 = Zall[:, k0 * (d + 1)]
         _, aux0 = mf.f(z0[:NX] * Sv[:NX], z0[IZ_I] * Sv[IZ_I], pcv[0, k0 * d], parv, epsv)
         add((aux0[model.AUX_NAMES.index("F_net")] - F_t) / F_t_scale, 0.0, np.inf, "liftoff")
+        if dwell:
+            # on the buffer the closing force stays below (1 - margin) F_t (every buffer
+            # interval but the last, where it falls through -F_t); the valve leaves the buffer
+            # when the closing force reaches F_t (the exact run's leave condition)
+            # on the buffer the closing force stays below (1 - margin) F_t at every point but
+            # the last (the leaving point); there it has reached F_t, and no more than
+            # 2 F_t, so that the exact run's force passes F_t (and the valve leaves) inside the
+            # last, short, buffer interval (without the cap it fell through F_t one interval
+            # early: the exact valve left 0.6 ms before the NLP's at 1000 rpm / 10 MPa)
+            k_last = on_buffer[-1]
+            Fn_buf = ca.horzcat(*[Fn_all[:, k * d:(k + 1) * d] for k in on_buffer[:-2]])
+            Fn_end = ca.horzcat(Fn_all[:, (k_last - 1) * d:k_last * d],
+                                Fn_all[:, k_last * d:(k_last + 1) * d - 1])
+            # before the last two buffer intervals the valve is pressed against the buffer
+            # with at least BUFFER_PUSH F_t: a hold on balanced pressures (a spool near its
+            # centre, where the chamber pressures follow micrometres of spool travel) is not
+            # one the exact run keeps (measured: it left the buffer mid-dwell)
+            add((Fn_buf - BUFFER_PUSH * F_t) / F_t_scale, 0.0, np.inf, "buffer_hold")
+            add((Fn_end + F_t * (1 - f_margin)) / F_t_scale, 0.0, np.inf, "buffer_hold_end")
+            Fn_leave = Fn_all[:, (k_last + 1) * d - 1]
+            add((Fn_leave + F_t) / F_t_scale, -np.inf, 0.0, "buffer_leave")
+            add((Fn_leave + 2 * F_t) / F_t_scale, 0.0, np.inf, "buffer_leave_cap")
         # landing envelopes at every flight point: |v| <= sqrt(v_lim^2 + 2 a_env * distance)
         # towards the seat and the buffer, so that the exact run lands softly even when its
         # timing differs slightly from the NLP's
@@ -300,7 +401,7 @@ class Transcription:
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
         self.kinds = kinds
-        self.n_w, self.nw_z, self.n_p = w.numel(), nw_z, p_ocp.numel()
+        self.n_w, self.nw_z, self.n_p, self.n_pc = w.numel(), nw_z, p_ocp.numel(), n_pc
         gg = ca.vertcat(*g)
         self.n_g = gg.numel()
         self._ta_fun = ca.Function("ta", [w, p_ocp], [ta])
@@ -340,13 +441,18 @@ class Transcription:
             self.build_s += time.perf_counter() - t0
         return self._solvers[key]
 
-    def times(self, prob: Problem) -> np.ndarray:
-        """Time [s] of every variable column (K*(d+1)), interval starts included."""
+    def times(self, prob: Problem, phases=None, ratio: float | None = None) -> np.ndarray:
+        """Time [s] of every variable column (K*(d+1)), interval starts included. Dwell
+        meshes: ``phases`` = (tau_open, tau_close), the strokes' shares of the window, and the
+        buffer phase's grading ``ratio`` (default: dwell_grading of ``phases``)."""
         m, sc = self.mesh, prob.scenario
         T, t_pre, t_post = window_time(sc.window_deg, sc.rpm), sc.t_pre, sc.t_post
         starts, hs = [], []
-        for fr, dur, t0 in zip(m.fractions(T, stroke_zone(prob)), (t_pre, T, t_post),
-                               (-t_pre, 0.0, T)):
+        pre, fl, post = m.fractions(T, stroke_zone(prob))
+        if m.n_dwell:
+            fl = m.phase_fractions(*phases, dwell_grading(prob, m, phases) if ratio is None
+                                   else ratio)
+        for fr, dur, t0 in zip((pre, fl, post), (t_pre, T, t_post), (-t_pre, 0.0, T)):
             edges = t0 + dur * np.concatenate([[0.0], np.cumsum(fr)])
             starts.extend(edges[:-1])
             hs.extend(np.diff(edges))
@@ -355,7 +461,13 @@ class Transcription:
     def unpack(self, w: np.ndarray, S: np.ndarray, u_scale: float) -> tuple[np.ndarray, np.ndarray]:
         """(Z in SI as (K*(d+1), NZ), U in A/s as (K,)); ``u_scale``: rate_scale(prob)."""
         Z = np.asarray(w[:self.nw_z]).reshape(((self.mesh.degree + 1) * self.mesh.K, NZ))
-        return Z * S, np.asarray(w[self.nw_z:]) * u_scale
+        return Z * S, np.asarray(w[self.nw_z:self.nw_z + self.mesh.K]) * u_scale
+
+    def phases(self, w: np.ndarray):
+        """(tau_open, tau_close) of a dwell mesh's variable vector ``w``; None otherwise."""
+        if not self.mesh.n_dwell:
+            return None
+        return float(w[self.nw_z + self.mesh.K]), float(w[self.nw_z + self.mesh.K + 1])
 
 
 @lru_cache(maxsize=8)
@@ -386,20 +498,33 @@ def smoothing_widths(prob: Problem, level: int) -> np.ndarray:
     return np.array([o["eps_v"], o["eps_xd"], o["eps_p"], o["eps_x"]]) * o["homotopy_factor"] ** level
 
 
-def _param(tr: Transcription, prob: Problem, eps: np.ndarray) -> np.ndarray:
-    """NLP parameter vector at smoothing widths ``eps``."""
+def _param(tr: Transcription, prob: Problem, eps: np.ndarray, phases=None) -> np.ndarray:
+    """NLP parameter vector at smoothing widths ``eps``; dwell meshes: the gas pressure at the
+    collocation times of the stroke shares ``phases`` (see Transcription.times)."""
     sc, d = prob.scenario, prob.drive
     T = window_time(sc.window_deg, sc.rpm)
-    tc = tr.times(prob).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
+    tc = tr.times(prob, phases).reshape(tr.mesh.K, tr.mesh.degree + 1)[:, 1:].ravel()
     pc = sc.gas(6.0 * sc.rpm * np.clip(tc, 0.0, None))
     par = model.param_vector(prob)
     F_scale = d["A"] * sc.p_0
     o = prob.ocp
     m = o["landing_margin"]
+    fr = tr.mesh.fractions(T, stroke_zone(prob))[1]
+    if tr.mesh.n_dwell:
+        fr = np.zeros(tr.mesh.n_flight)
+        fr[:tr.mesh.n_dwell] = tr.mesh.dwell_fractions(dwell_grading(prob, tr.mesh, phases))
     return np.concatenate([par, [T, sc.t_pre, sc.t_post], eps,
                            [o["reg_weight"], F_scale, m * sc.v_seat_max, m * sc.v_buffer_max,
-                            o["landing_decel"], o["seat_force_margin"]], pc,
-                           tr.mesh.fractions(T, stroke_zone(prob))[1]])
+                            o["landing_decel"], o["seat_force_margin"]], pc, fr])
+
+
+def dwell_grading(prob: Problem, mesh: Mesh, phases) -> float:
+    """Grading ratio of the buffer phase for the stroke shares ``phases``: end intervals of
+    DWELL_END_PERIODS hydraulic periods (the leave, where the force falls through -F_t inside
+    the last buffer interval, is as sharp as that interval)."""
+    T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
+    t_dwell = T * max(1.0 - phases[0] - phases[1], 0.0)
+    return mesh.dwell_ratio(t_dwell, DWELL_END_PERIODS * hydraulic_period(prob))
 
 
 def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
@@ -436,9 +561,37 @@ def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
     lo[-1, IZ_I] = hi[-1, IZ_I] = sc.i_hold / d["i_max"]
     hi[-1, IX["x"]] = 0.0
     ub_u = d["di_dt_max"] / rate_scale(prob)  # = 1
-    lbx = np.concatenate([lo.ravel(), np.full(m.K, -ub_u)])
-    ubx = np.concatenate([hi.ravel(), np.full(m.K, ub_u)])
-    return lbx, ubx
+    lbx = [lo.ravel(), np.full(m.K, -ub_u)]
+    ubx = [hi.ravel(), np.full(m.K, ub_u)]
+    if m.n_dwell:
+        # on the buffer: y = y_max, v = 0; the opening stroke ends on the buffer (arriving no
+        # faster than the buffer envelope allows), the closing stroke starts there at rest
+        k0, k1 = m.dwell_intervals()[0], m.dwell_intervals()[-1]
+        rows = slice(k0 * (dg + 1), (k1 + 1) * (dg + 1))
+        lo[rows, IX["y"]] = hi[rows, IX["y"]] = 1.0
+        lo[rows, IX["v"]] = hi[rows, IX["v"]] = 0.0
+        arrive, leave = k0 * (dg + 1) - 1, (k1 + 1) * (dg + 1)
+        lo[arrive, IX["y"]] = hi[arrive, IX["y"]] = 1.0
+        lo[arrive, IX["v"]] = 0.0
+        lo[leave, IX["y"]] = hi[leave, IX["y"]] = 1.0
+        lo[leave, IX["v"]] = hi[leave, IX["v"]] = 0.0
+        lbx = [lo.ravel(), lbx[1], np.full(2, TAU_STROKE[0])]
+        ubx = [hi.ravel(), ubx[1], np.full(2, TAU_STROKE[1])]
+    return np.concatenate(lbx), np.concatenate(ubx)
+
+
+def guess_phases(prob: Problem, run) -> tuple[float, float]:
+    """(tau_open, tau_close) of a run (.t, .states): the shares of the window before the lift
+    first comes within 0.1 % of y_max and after it last leaves there (TAU_STROKE-bounded;
+    0.3 each if it never gets there)."""
+    T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
+    y = run.states[:, IX["y"]]
+    near = np.where((y >= prob.drive["y_max"] * (1 - 1e-3)) & (run.t >= 0) & (run.t <= T))[0]
+    if near.size == 0:
+        return 0.3, 0.3
+    lo, hi = TAU_STROKE
+    return (float(np.clip(run.t[near[0]] / T, lo, hi)),
+            float(np.clip(1.0 - run.t[near[-1]] / T, lo, hi)))
 
 
 def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=None) -> np.ndarray:
@@ -447,7 +600,9 @@ def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=N
     the spool following the velocity and pressures from the hold state."""
     d, sc = prob.drive, prob.scenario
     T = window_time(sc.window_deg, sc.rpm)
-    t = tr.times(prob)
+    m = tr.mesh
+    phases = guess_phases(prob, guess) if (m.n_dwell and guess is not None) else (0.3, 0.3)
+    t = tr.times(prob, phases)
     S = variable_scale(prob)
     inside = (t >= 0) & (t <= T)
     if guess is not None:
@@ -474,7 +629,12 @@ def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=N
     ik = Z[:, IZ_I].reshape(tr.mesh.K, n1)
     i_end = np.append(ik[1:, 0], ik[-1, -1])
     U = np.clip((i_end - ik[:, 0]) / (tk[:, -1] - tk[:, 0]), -d["di_dt_max"], d["di_dt_max"])
-    return np.concatenate([(Z / S).ravel(), U / rate_scale(prob)])
+    if not m.n_dwell:
+        return np.concatenate([(Z / S).ravel(), U / rate_scale(prob)])
+    k0, k1 = m.dwell_intervals()[0], m.dwell_intervals()[-1]
+    rows = slice(k0 * n1 - 1, (k1 + 1) * n1 + 1)  # from the arrival to the leaving point
+    Z[rows, IX["y"]], Z[rows, IX["v"]] = d["y_max"], 0.0
+    return np.concatenate([(Z / S).ravel(), U / rate_scale(prob), phases])
 
 
 def feasibility_precheck(prob: Problem) -> None:
@@ -507,7 +667,8 @@ def _pressure_for_window(prob: Problem, T: float) -> float:
 
 
 def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
-          level: int = 0, guess=None, polish: bool = False) -> OcpResult:
+          level: int = 0, guess=None, polish: bool = False, dwell: bool = False,
+          retry: bool = True, max_iter: int | None = None) -> OcpResult:
     """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
     cold from ``guess`` (a simulated run or a solution on another mesh, see _initial_guess).
 
@@ -522,14 +683,21 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     (seat 0.08, buffer 0.10 m/s), against 40 iterations to a valid one (docs, section 6).
     """
     feasibility_precheck(prob)
-    mesh = Mesh.of(prob, intervals)
+    mesh = Mesh.of(prob, intervals, dwell)
     tr = transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
     s_hold = model.hold_state(prob)
     lbx, ubx = _bounds(tr, prob, s_hold)
     S = variable_scale(prob)
     eps = smoothing_widths(prob, level)
-    p = _param(tr, prob, eps)
-    max_iter = int(prob.ocp["max_iter"])
+    same = warm is not None and warm.mesh == mesh and warm.warm
+    if warm is not None and not same and guess is None:
+        guess = warm  # a solution on another mesh: its trajectory, sampled on this grid
+    phases = None
+    if mesh.n_dwell:
+        phases = tr.phases(warm.warm["x"]) if same else (
+            guess_phases(prob, guess) if guess is not None else (0.3, 0.3))
+    p = _param(tr, prob, eps, phases)
+    max_iter = int(max_iter or prob.ocp["max_iter"])
     attempts = []
     wall0 = time.perf_counter()
 
@@ -545,9 +713,6 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                              wall_s=time.perf_counter() - t0))
         return sol, st
 
-    same = warm is not None and warm.mesh == mesh and warm.warm
-    if warm is not None and not same and guess is None:
-        guess = warm  # a solution on another mesh: its trajectory, sampled on this grid
     if same and warm.prob.scenario == prob.scenario:
         # the homotopy (same operating point, finer smoothing) or a repeat
         x0 = np.clip(warm.warm["x"], lbx, ubx)
@@ -558,24 +723,25 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # then wanders for 100-300 iterations), so start from its primal point alone at the
         # coarsest smoothing, then follow the homotopy to `level` as a cold start does
         x0 = np.clip(warm.warm["x"], lbx, ubx)
-        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0)))
+        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0), phases))
         for lv in range(1, level + 1):
             if st["return_status"] not in SUCCESS:
                 break
             sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx),
                           np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel(),
-                          pvec=_param(tr, prob, smoothing_widths(prob, lv)), extra=HOMOTOPY_OPTS)
+                          pvec=_param(tr, prob, smoothing_widths(prob, lv), phases),
+                          extra=HOMOTOPY_OPTS)
     else:
         # cold start from the guess, on the problem as posed (a relaxation path of widened
         # landing limits reached the same optima in more iterations; docs/optimisation.md)
         sol, st = run(_initial_guess(tr, prob, s_hold, guess))
     status = st["return_status"]
-    if status not in SUCCESS and status in RETRYABLE:
+    if status not in SUCCESS and status in RETRYABLE and retry:
         sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx), it=3 * max_iter)
         status = st["return_status"]
-    if status not in SUCCESS and status != "Infeasible_Problem_Detected":
+    if status not in SUCCESS and status != "Infeasible_Problem_Detected" and retry:
         # coarser smoothing from the cold guess, then back to this level
-        p_coarse = _param(tr, prob, smoothing_widths(prob, level - 1))
+        p_coarse = _param(tr, prob, smoothing_widths(prob, level - 1), phases)
         sol, st = run(_initial_guess(tr, prob, s_hold, guess), pvec=p_coarse)
         if st["return_status"] in SUCCESS:
             sol, st = run(np.array(sol["x"]).ravel(), np.array(sol["lam_x"]).ravel(),
@@ -593,7 +759,9 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                           "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
     w = np.array(sol["x"]).ravel()
     Z, U = tr.unpack(w, S, rate_scale(prob))
-    t = tr.times(prob)
+    # the buffer phase's grading is the start point's (a parameter of this solve)
+    ratio = dwell_grading(prob, mesh, phases) if mesh.n_dwell else None
+    t = tr.times(prob, tr.phases(w), ratio)
     # interval starts and ends coincide (continuity); keep unique times for the table
     f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1
     v_land = float(Z[f1, IX["v"]])
@@ -604,11 +772,15 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     Z[:, IZ_I] = np.clip(Z[:, IZ_I], -i_max, i_max)
     table = CurrentTable(tt, Z[:, IZ_I])
     figs = _figures(prob, tr, w, p, tt, Z, v_land)
+    ph = tr.phases(w)
+    if ph is not None:
+        T = figs["window_s"]
+        figs.update(buffer_arrival_s=ph[0] * T, buffer_leave_s=(1.0 - ph[1]) * T)
     stats = dict(status=status, iterations=sum(a["iterations"] for a in attempts),
                  attempts=attempts, wall_s=time.perf_counter() - wall0,
                  n_variables=tr.n_w, n_constraints=tr.n_g, warm_started=warm is not None,
                  mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
-                           degree=mesh.degree, scheme="radau"))
+                           degree=mesh.degree, scheme="radau", buffer_phase=mesh.n_dwell))
     smoothing = dict(level=level, eps_v_mps=eps[0], eps_xd_mps=eps[1], eps_p_Pa=eps[2],
                      eps_x_m=eps[3], reg_weight=prob.ocp["reg_weight"])
     warm_data = dict(x=w, lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel())

@@ -9,10 +9,13 @@
    a few microseconds (``landing.trim``, exact simulations only) and validate that.
 4. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
    (with the re-timing).
-5. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
+5. If it still fails and the valve reaches the buffer, solve with a buffer phase (the valve
+   rests on the buffer between the strokes, ``ocp.Mesh.n_dwell``), started from that solution,
+   and validate that; a warm start from a neighbour's buffer-phase optimum starts there.
+6. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
    oil-column mode resolved), started from that solution, and validate that (a warm start
    from a neighbour skips this step and falls back to a cold start, which takes it).
-6. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
+7. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
    infeasible.
 """
 
@@ -30,6 +33,8 @@ from .simulate import Simulator
 from .validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
+DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)
+DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
 
@@ -64,7 +69,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     res, val, solves, table, phasing = None, None, [], None, None
     try:
         res, val, solves, step, table, phasing = _solve_and_validate(
-            prob, warm, sim, intervals, progress, step, sample, refine=warm is None)
+            prob, warm, sim, intervals, progress, step, sample, refine=warm is None,
+            dwell=warm is not None and warm.mesh.n_dwell > 0)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -104,7 +110,8 @@ def _record(res: OcpResult, level: int) -> dict:
     """One solve of the pipeline: level, Ipopt status, iterations, wall time [s], and whether it
     started from another solution (``warm``: a neighbour, the coarse-start optimum or the
     previous homotopy level)."""
-    return dict(level=level, intervals=res.mesh.n_flight, warm=bool(res.stats["warm_started"]),
+    return dict(level=level, intervals=res.mesh.n_flight, buffer_phase=res.mesh.n_dwell > 0,
+                warm=bool(res.stats["warm_started"]),
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
 
@@ -123,10 +130,23 @@ def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None
     return verdict(res, ph.run), ph.table, ph
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
+def hovers_at_buffer(res: OcpResult) -> bool:
+    """Whether the optimum's lift stays within 0.1 % of the buffer (y_max) for at least
+    DWELL_MIN_SHARE of the window (low speeds; where it only touches the buffer, as at 3000 rpm,
+    a buffer phase gained nothing in the measurements and costs a solve)."""
+    if res.figures["max_lift_m"] < res.prob.drive["y_max"] * (1 - 1e-3):
+        return False
+    tau_open, tau_close = ocp.guess_phases(res.prob, res)
+    return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
+
+
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True,
+                        dwell=False):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
-    with up to EXTRA_LEVELS further reductions. Returns (result, validation, solves, step,
-    table, phasing)."""
+    with up to EXTRA_LEVELS further reductions, then the buffer phase and the refined mesh if
+    the validation still fails. ``dwell``: solve with the buffer phase from the start (a warm
+    start from a buffer-phase optimum). Returns (result, validation, solves, step, table,
+    phasing)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
@@ -148,7 +168,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         except (SolverError, InfeasibleError):
             res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
-    same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
+    same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals, dwell)
     start = min(warm.smoothing["level"], steps) if same_mesh else 0
     level = start
     for level in range(start, steps + 1):
@@ -157,7 +177,8 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
         try:
             res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
-                            guess=None if (step is None or from_coarse) else step.sim)
+                            guess=None if (step is None or from_coarse) else step.sim,
+                            dwell=dwell)
         except (SolverError, InfeasibleError):
             if not from_coarse:
                 raise
@@ -173,9 +194,25 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         level += 1
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
-        res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
+        res = ocp.solve(prob, warm=res, intervals=intervals, level=level, dwell=dwell)
         solves.append(_record(res, level))
         val, table, phasing = validated_table(res, sim, sample, progress)
+    if not val.valid and not dwell and hovers_at_buffer(res):
+        # without contact in the NLP the valve hovers just below the buffer on balanced
+        # pressures (an open-loop equilibrium the exact run slips off): let it rest on the
+        # buffer instead, from this solution
+        if progress:
+            progress(f"validation failed ({val.failed()[0]['name']}); buffer phase")
+        try:
+            rested = ocp.solve(prob, warm=res, intervals=intervals, level=0, dwell=True,
+                               retry=False, max_iter=DWELL_MAX_ITER)
+        except (SolverError, InfeasibleError):
+            rested = None
+        if rested is not None:
+            solves.append(_record(rested, 0))
+            r_val, r_table, r_phasing = validated_table(rested, sim, sample, progress)
+            if r_val.valid:
+                return rested, r_val, solves, step, r_table, r_phasing
     if not val.valid and refine:
         # the default mesh under-resolves the oil-column mode that the exact run rings with:
         # solve once more on a mesh that resolves it, started from this solution

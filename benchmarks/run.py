@@ -194,7 +194,7 @@ def bench_sweep(base, speeds) -> dict:
     t0 = time.perf_counter()
     for rpm in speeds:
         prob = base.with_operating_point(rpm=rpm, p_0=10e6)
-        r = run_optimise(prob, warm=None if prev is None else prev.result)
+        r = run_optimise(prob, warm=None if prev is None else prev.seed)
         if "error" not in r and r["valid"]:
             prev = r["_opt"]  # as camless sweep: the chain goes on from the last valid speed
         log(f"  warm chain {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "

@@ -44,6 +44,7 @@ PRE_GRADING = 0.7
 DWELL_SHARE = 0.2
 DWELL_END_PERIODS = 0.5
 BUFFER_PUSH = 1.0
+BUFFER_SPOOL = 0.05  # spool opening towards A [x_max] on the buffer (but its last two intervals)
 TAU_STROKE = (0.02, 0.49)
 REFINE_PER_PERIOD = 6  # flight intervals per hydraulic period on the refined mesh
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
@@ -570,6 +571,12 @@ def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
         rows = slice(k0 * (dg + 1), (k1 + 1) * (dg + 1))
         lo[rows, IX["y"]] = hi[rows, IX["y"]] = 1.0
         lo[rows, IX["v"]] = hi[rows, IX["v"]] = 0.0
+        # before the last two buffer intervals the spool stays open towards A, so that the
+        # chambers sit at supply and return pressure: with the push alone (BUFFER_PUSH) the NLP
+        # held the valve with the spool within a micrometre of its centre, where the smoothed
+        # flow switch (eps_x 2 um) differs from the exact one, and the exact valve left the
+        # buffer mid-dwell at 1500 and 2000 rpm / 10 MPa (valid with 0.05; 0.2 did not converge)
+        lo[k0 * (dg + 1):(k1 - 1) * (dg + 1), IX["x"]] = BUFFER_SPOOL
         arrive, leave = k0 * (dg + 1) - 1, (k1 + 1) * (dg + 1)
         lo[arrive, IX["y"]] = hi[arrive, IX["y"]] = 1.0
         lo[arrive, IX["v"]] = 0.0
@@ -668,7 +675,8 @@ def _pressure_for_window(prob: Problem, T: float) -> float:
 
 def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
           level: int = 0, guess=None, polish: bool = False, dwell: bool = False,
-          retry: bool = True, max_iter: int | None = None) -> OcpResult:
+          retry: bool = True, max_iter: int | None = None,
+          max_wall: float | None = None) -> OcpResult:
     """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
     cold from ``guess`` (a simulated run or a solution on another mesh, see _initial_guess).
 
@@ -702,6 +710,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     wall0 = time.perf_counter()
 
     def run(x0, lam_x=None, lam_g=None, it=max_iter, pvec=p, extra=None):
+        if max_wall is not None:
+            extra = dict(extra or {}, max_wall_time=float(max_wall))
         solver = tr.solver(it, extra, polish)
         args = dict(x0=x0, p=pvec, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
         if lam_x is not None:

@@ -7,11 +7,13 @@
    warm-started from the previous one.
 3. Validate by exact simulation. If only landing checks fail, re-time the closing stroke by
    a few microseconds (``landing.trim``, exact simulations only) and validate that.
-4. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
+4. If the valve hovers at the buffer (low speeds, ``hovers_at_buffer``), solve with a buffer
+   phase (the valve rests on the buffer between the strokes, ``ocp.Mesh.n_dwell``) started
+   from that solution, validate it, and take it if it is valid and has at least the uniform
+   optimum's validated time-area (neighbours warm-start from the uniform-mesh solution,
+   ``Optimum.seed``).
+5. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
    (with the re-timing).
-5. If it still fails and the valve reaches the buffer, solve with a buffer phase (the valve
-   rests on the buffer between the strokes, ``ocp.Mesh.n_dwell``), started from that solution,
-   and validate that; a warm start from a neighbour's buffer-phase optimum starts there.
 6. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
    oil-column mode resolved), started from that solution, and validate that (a warm start
    from a neighbour skips this step and falls back to a cold start, which takes it).
@@ -21,7 +23,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from . import landing, ocp
 from .baseline import StepBaseline, step_baseline
@@ -35,6 +37,7 @@ from .validate import Validation, ta_agreement, validate, verdict
 EXTRA_LEVELS = 1
 DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)
 DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
+DWELL_MAX_WALL_S = 10.0  # Ipopt wall time of the buffer-phase attempt [s]
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
 
@@ -48,6 +51,14 @@ class Optimum:
     step: StepBaseline | None
     table: CurrentTable  # the current on the controller's sample grid (what was validated)
     phasing: landing.Phasing | None = None  # the landing re-timing, if the table needed one
+    # the uniform-mesh solution a buffer-phase result was started from (None otherwise)
+    uniform: OcpResult | None = field(default=None, repr=False)
+
+    @property
+    def seed(self) -> OcpResult:
+        """The solution that neighbouring operating points warm-start from: the result, or for
+        a buffer-phase result the uniform-mesh solution it started from."""
+        return self.uniform if self.uniform is not None else self.result
 
     @property
     def valid(self) -> bool:
@@ -66,11 +77,10 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     """
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)
-    res, val, solves, table, phasing = None, None, [], None, None
+    res, val, solves, table, phasing, seed = None, None, [], None, None, None
     try:
-        res, val, solves, step, table, phasing = _solve_and_validate(
-            prob, warm, sim, intervals, progress, step, sample, refine=warm is None,
-            dwell=warm is not None and warm.mesh.n_dwell > 0)
+        res, val, solves, step, table, phasing, seed = _solve_and_validate(
+            prob, warm, sim, intervals, progress, step, sample, refine=warm is None)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -81,7 +91,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         # from the step command instead (the chain continues from whichever result is returned)
         if progress:
             progress("warm start did not validate; cold start from the step command")
-        res, val, cold_solves, step, table, phasing = _solve_and_validate(
+        res, val, cold_solves, step, table, phasing, seed = _solve_and_validate(
             prob, None, sim, intervals, progress, None, sample)
         solves = solves + cold_solves
     lift = res.figures["max_lift_m"]
@@ -103,7 +113,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
             f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
             prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
-    return Optimum(res, val, solves, step, table, phasing)
+    return Optimum(res, val, solves, step, table, phasing, seed)
 
 
 def _record(res: OcpResult, level: int) -> dict:
@@ -130,6 +140,23 @@ def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None
     return verdict(res, ph.run), ph.table, ph
 
 
+def _buffer_phase(prob, res, sim, intervals, sample, progress, solves):
+    """Solve with the buffer phase from the uniform-mesh optimum ``res`` (at most
+    DWELL_MAX_ITER iterations and DWELL_MAX_WALL_S, no retries: the step is optional) and
+    validate it. Returns (result, validation, table, phasing) if it validates, else None; its
+    solve is appended to ``solves`` either way."""
+    if progress:
+        progress("buffer phase (the valve rests on the buffer)")
+    try:
+        rested = ocp.solve(prob, warm=res, intervals=intervals, level=0, dwell=True,
+                           retry=False, max_iter=DWELL_MAX_ITER, max_wall=DWELL_MAX_WALL_S)
+    except (SolverError, InfeasibleError):
+        return None
+    solves.append(_record(rested, 0))
+    val, table, phasing = validated_table(rested, sim, sample, progress)
+    return (rested, val, table, phasing) if val.valid else None
+
+
 def hovers_at_buffer(res: OcpResult) -> bool:
     """Whether the optimum's lift stays within 0.1 % of the buffer (y_max) for at least
     DWELL_MIN_SHARE of the window (low speeds; where it only touches the buffer, as at 3000 rpm,
@@ -140,13 +167,11 @@ def hovers_at_buffer(res: OcpResult) -> bool:
     return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True,
-                        dwell=False):
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     with up to EXTRA_LEVELS further reductions, then the buffer phase and the refined mesh if
-    the validation still fails. ``dwell``: solve with the buffer phase from the start (a warm
-    start from a buffer-phase optimum). Returns (result, validation, solves, step, table,
-    phasing)."""
+    the validation still fails. Returns (result, validation, solves, step, table, phasing,
+    the uniform-mesh solution a buffer-phase result started from or None)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
@@ -168,7 +193,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         except (SolverError, InfeasibleError):
             res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
-    same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals, dwell)
+    same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
     start = min(warm.smoothing["level"], steps) if same_mesh else 0
     level = start
     for level in range(start, steps + 1):
@@ -177,8 +202,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
         try:
             res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
-                            guess=None if (step is None or from_coarse) else step.sim,
-                            dwell=dwell)
+                            guess=None if (step is None or from_coarse) else step.sim)
         except (SolverError, InfeasibleError):
             if not from_coarse:
                 raise
@@ -188,31 +212,26 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
     if progress:
         progress("validating by exact simulation")
     val, table, phasing = validated_table(res, sim, sample, progress)
+    if hovers_at_buffer(res):
+        # without contact in the NLP the valve hovers just below the buffer on balanced
+        # pressures (an open-loop equilibrium the exact run may slip off): let it rest on the
+        # buffer instead, from this solution, and keep whichever validated optimum is better
+        rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
+        if rested is not None and (not val.valid or rested[1].sim.figures["ta_ratio"]
+                                   >= val.sim.figures["ta_ratio"]):
+            # neighbours warm-start from the uniform-mesh solution (measured: from the buffer
+            # phase, the 10 MPa sweep's 1500-2500 rpm took 230-400 iterations each)
+            b_res, b_val, b_table, b_phasing = rested
+            return b_res, b_val, solves, step, b_table, b_phasing, res
     for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
         level += 1
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
-        res = ocp.solve(prob, warm=res, intervals=intervals, level=level, dwell=dwell)
+        res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
         solves.append(_record(res, level))
         val, table, phasing = validated_table(res, sim, sample, progress)
-    if not val.valid and not dwell and hovers_at_buffer(res):
-        # without contact in the NLP the valve hovers just below the buffer on balanced
-        # pressures (an open-loop equilibrium the exact run slips off): let it rest on the
-        # buffer instead, from this solution
-        if progress:
-            progress(f"validation failed ({val.failed()[0]['name']}); buffer phase")
-        try:
-            rested = ocp.solve(prob, warm=res, intervals=intervals, level=0, dwell=True,
-                               retry=False, max_iter=DWELL_MAX_ITER)
-        except (SolverError, InfeasibleError):
-            rested = None
-        if rested is not None:
-            solves.append(_record(rested, 0))
-            r_val, r_table, r_phasing = validated_table(rested, sim, sample, progress)
-            if r_val.valid:
-                return rested, r_val, solves, step, r_table, r_phasing
     if not val.valid and refine:
         # the default mesh under-resolves the oil-column mode that the exact run rings with:
         # solve once more on a mesh that resolves it, started from this solution
@@ -228,4 +247,4 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
             solves.append(_record(fine, level))
             res = fine
             val, table, phasing = validated_table(res, sim, sample, progress)
-    return res, val, solves, step, table, phasing
+    return res, val, solves, step, table, phasing, None

@@ -132,7 +132,7 @@ class OptimumEvaluator:
             return False
         ratio = opt.validation.sim.figures["ta_ratio"]
         if opt.valid:
-            self.solved.append((p, opt.result))
+            self.solved.append((p, opt.seed))
             self.optima[p] = opt
         return bool(opt.valid and ratio >= self.target)
 

@@ -237,7 +237,7 @@ def solve_speed(spec: ChainSpec, rpm: float, warm):
     rec["wall_s"] = time.perf_counter() - t0
     files[RECORD] = json.dumps(export.json_safe(rec), indent=2, allow_nan=False) + "\n"
     if val.valid:
-        files[WARM] = pickle.dumps(opt.result, protocol=pickle.HIGHEST_PROTOCOL)
+        files[WARM] = pickle.dumps(opt.seed, protocol=pickle.HIGHEST_PROTOCOL)
     target = speed_dir(out, rpm, failed=not val.valid)
     export.write_result_dir(target, files)
     if val.valid:
@@ -246,7 +246,7 @@ def solve_speed(spec: ChainSpec, rpm: float, warm):
             import shutil
 
             shutil.rmtree(stale, ignore_errors=True)
-    return rec, (opt.result if val.valid else None)
+    return rec, (opt.seed if val.valid else None)
 
 
 def run_chain(spec: ChainSpec) -> list[dict]:

@@ -362,22 +362,18 @@ class Transcription:
         _, aux0 = mf.f(z0[:NX] * Sv[:NX], z0[IZ_I] * Sv[IZ_I], pcv[0, k0 * d], parv, epsv)
         add((aux0[model.AUX_NAMES.index("F_net")] - F_t) / F_t_scale, 0.0, np.inf, "liftoff")
         if dwell:
-            # on the buffer the closing force stays below (1 - margin) F_t (every buffer
-            # interval but the last, where it falls through -F_t); the valve leaves the buffer
-            # when the closing force reaches F_t (the exact run's leave condition)
-            # on the buffer the closing force stays below (1 - margin) F_t at every point but
-            # the last (the leaving point); there it has reached F_t, and no more than
-            # 2 F_t, so that the exact run's force passes F_t (and the valve leaves) inside the
-            # last, short, buffer interval (without the cap it fell through F_t one interval
+            # on the buffer: pressed against it with at least BUFFER_PUSH F_t before the last two
+            # buffer intervals (a hold on balanced pressures, the spool near its centre where
+            # the chamber pressures follow micrometres of spool travel, is not one the exact run
+            # keeps: it left the buffer mid-dwell), then the closing force below (1 - margin)
+            # F_t at every point but the leaving one; there it has reached F_t (the exact run's
+            # leave condition) and no more than 2 F_t, so that the exact force passes F_t inside
+            # the last, short, buffer interval (without the cap it fell through F_t one interval
             # early: the exact valve left 0.6 ms before the NLP's at 1000 rpm / 10 MPa)
             k_last = on_buffer[-1]
             Fn_buf = ca.horzcat(*[Fn_all[:, k * d:(k + 1) * d] for k in on_buffer[:-2]])
             Fn_end = ca.horzcat(Fn_all[:, (k_last - 1) * d:k_last * d],
                                 Fn_all[:, k_last * d:(k_last + 1) * d - 1])
-            # before the last two buffer intervals the valve is pressed against the buffer
-            # with at least BUFFER_PUSH F_t: a hold on balanced pressures (a spool near its
-            # centre, where the chamber pressures follow micrometres of spool travel) is not
-            # one the exact run keeps (measured: it left the buffer mid-dwell)
             add((Fn_buf - BUFFER_PUSH * F_t) / F_t_scale, 0.0, np.inf, "buffer_hold")
             add((Fn_end + F_t * (1 - f_margin)) / F_t_scale, 0.0, np.inf, "buffer_hold_end")
             Fn_leave = Fn_all[:, (k_last + 1) * d - 1]
@@ -402,7 +398,7 @@ class Transcription:
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
         self.kinds = kinds
-        self.n_w, self.nw_z, self.n_p, self.n_pc = w.numel(), nw_z, p_ocp.numel(), n_pc
+        self.n_w, self.nw_z, self.n_p = w.numel(), nw_z, p_ocp.numel()
         gg = ca.vertcat(*g)
         self.n_g = gg.numel()
         self._ta_fun = ca.Function("ta", [w, p_ocp], [ta])
@@ -689,6 +685,10 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     it differently and stops there. Fully converged instead (the scaled objective), the 400
     intervals at 1000 rpm / 6 MPa took 211 iterations to an optimum that failed validation
     (seat 0.08, buffer 0.10 m/s), against 40 iterations to a valid one (docs, section 6).
+
+    ``dwell``: on the mesh with a buffer phase (Mesh.of(..., dwell=True)). ``retry`` False:
+    no retries after a failure; ``max_iter`` / ``max_wall`` [s]: Ipopt's iteration and wall-time
+    limits for this call (default: ``[ocp] max_iter``, no wall limit).
     """
     feasibility_precheck(prob)
     mesh = Mesh.of(prob, intervals, dwell)

@@ -23,6 +23,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 from . import landing, ocp
@@ -144,13 +145,18 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves):
     """Solve with the buffer phase from the uniform-mesh optimum ``res`` (at most
     DWELL_MAX_ITER iterations and DWELL_MAX_WALL_S, no retries: the step is optional) and
     validate it. Returns (result, validation, table, phasing) if it validates, else None; its
-    solve is appended to ``solves`` either way."""
+    solve is appended to ``solves`` either way (a failed one with its wall time, status
+    ``failed: <error>`` and 0 iterations: the error does not carry Ipopt's count)."""
     if progress:
         progress("buffer phase (the valve rests on the buffer)")
+    t0 = time.perf_counter()
     try:
         rested = ocp.solve(prob, warm=res, intervals=intervals, level=0, dwell=True,
                            retry=False, max_iter=DWELL_MAX_ITER, max_wall=DWELL_MAX_WALL_S)
-    except (SolverError, InfeasibleError):
+    except (SolverError, InfeasibleError) as exc:
+        solves.append(dict(level=0, intervals=res.mesh.n_flight, buffer_phase=True, warm=True,
+                           status=f"failed: {type(exc).__name__}", iterations=0,
+                           wall_s=time.perf_counter() - t0))
         return None
     solves.append(_record(rested, 0))
     val, table, phasing = validated_table(rested, sim, sample, progress)
@@ -169,9 +175,10 @@ def hovers_at_buffer(res: OcpResult) -> bool:
 
 def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
-    with up to EXTRA_LEVELS further reductions, then the buffer phase and the refined mesh if
-    the validation still fails. Returns (result, validation, solves, step, table, phasing,
-    the uniform-mesh solution a buffer-phase result started from or None)."""
+    and the buffer phase where the valve hovers at the buffer, then up to EXTRA_LEVELS further
+    reductions and the refined mesh while the validation fails. Returns (result, validation,
+    solves, step, table, phasing, the uniform-mesh solution a buffer-phase result started from
+    or None)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")

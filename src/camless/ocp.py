@@ -506,10 +506,11 @@ def _param(tr: Transcription, prob: Problem, eps: np.ndarray, phases=None) -> np
     F_scale = d["A"] * sc.p_0
     o = prob.ocp
     m = o["landing_margin"]
-    fr = tr.mesh.fractions(T, stroke_zone(prob))[1]
-    if tr.mesh.n_dwell:
+    if tr.mesh.n_dwell:  # the slot's first n_dwell entries: the buffer phase's grading
         fr = np.zeros(tr.mesh.n_flight)
         fr[:tr.mesh.n_dwell] = tr.mesh.dwell_fractions(dwell_grading(prob, tr.mesh, phases))
+    else:
+        fr = tr.mesh.fractions(T, stroke_zone(prob))[1]
     return np.concatenate([par, [T, sc.t_pre, sc.t_post], eps,
                            [o["reg_weight"], F_scale, m * sc.v_seat_max, m * sc.v_buffer_max,
                             o["landing_decel"], o["seat_force_margin"]], pc, fr])
@@ -771,7 +772,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     Z, U = tr.unpack(w, S, rate_scale(prob))
     # the buffer phase's grading is the start point's (a parameter of this solve)
     ratio = dwell_grading(prob, mesh, phases) if mesh.n_dwell else None
-    t = tr.times(prob, tr.phases(w), ratio)
+    ph = tr.phases(w)
+    t = tr.times(prob, ph, ratio)
     # interval starts and ends coincide (continuity); keep unique times for the table
     f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1
     v_land = float(Z[f1, IX["v"]])
@@ -782,7 +784,6 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     Z[:, IZ_I] = np.clip(Z[:, IZ_I], -i_max, i_max)
     table = CurrentTable(tt, Z[:, IZ_I])
     figs = _figures(prob, tr, w, p, tt, Z, v_land)
-    ph = tr.phases(w)
     if ph is not None:
         T = figs["window_s"]
         figs.update(buffer_arrival_s=ph[0] * T, buffer_leave_s=(1.0 - ph[1]) * T)

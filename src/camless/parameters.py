@@ -120,7 +120,8 @@ OCP: dict[str, tuple[str, str, str | None]] = {
     "landing_decel": ("m/s^2", "deceleration of the landing envelopes towards seat and buffer", "pos"),
     "coarse_start": ("", "flight intervals of the first cold solve, whose optimum starts the "
                      "default mesh's (0: start the default mesh from the step command)", "nonneg"),
-    "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t",
+    "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t (and "
+                          "in the last two buffer intervals the closing force)",
                           "nonneg"),
     "stroke_share": ("", "share of the flight intervals in the two stroke zones (0: uniform "
                      "flight mesh)", "nonneg"),

@@ -252,11 +252,15 @@ def test_fine_meshes_scale_the_objective_except_a_polish(problem):
     assert scale(60) == 1.0 and scale(40) == 1.0
 
 
-def test_stroke_zones_find_more_time_area_at_low_speed(problem):
+def test_stroke_zones_find_more_time_area_at_low_speed(problem, monkeypatch):
     """1000 rpm / 10 MPa: the uniform default mesh under-resolves the strokes (a 41 ms window in
     60 intervals: 0.69 ms each, longer than the 0.63 ms oil-column period); with the stroke
     zones (stroke_share 0.75) the validated optimum has more time-area (measured 1.7792 against
-    1.7482 uniform)."""
+    1.7482 uniform on the refined mesh). The buffer phase, which would follow, is switched off
+    here (with it the pipeline took the buffer-phase optimum)."""
+    import camless.optimise as pipeline
+
+    monkeypatch.setattr(pipeline, "hovers_at_buffer", lambda res: False)
     prob = problem.with_operating_point(rpm=1000, p_0=10e6)
     graded = dataclasses.replace(prob, ocp=dict(prob.ocp, stroke_share=0.75))
     opt = optimise(graded)
@@ -291,15 +295,18 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     """1500 rpm / 10 MPa: without contact in the NLP the valve hovers below the buffer on
     balanced pressures (valid there, TA/TA_cam 1.6605 on the default mesh); with the buffer
     phase it is pressed against the buffer, the spool open towards A, and leaves it when the
-    closing force reaches F_t. Measured: valid, 1.6691 on the default mesh (the uniform mesh
-    needs 400 intervals for 1.6707)."""
+    closing force reaches F_t. Measured: valid, 1.6689 on the default mesh (the uniform mesh
+    needs 400 intervals for 1.6707). 2000 rpm warm-started from it solves the buffer phase
+    straight from it (measured: one solve of 33 iterations, 1.5590; uniform mesh 1.5551)."""
     prob = problem.with_operating_point(rpm=1500, p_0=10e6)
     opt = optimise(prob)
     assert opt.valid, opt.validation.failed()
     assert opt.validation.sim.figures["ta_ratio"] > 1.665
-    assert opt.seed is not opt.result and opt.seed.mesh.n_dwell == 0
+    assert opt.seed is opt.result
     res = opt.result
     assert res.mesh.n_dwell > 0 and res.mesh.n_flight == prob.ocp["intervals"]
+    # the solve at the start point's stroke shares, then once more at its own
+    assert len(res.stats["attempts"]) == 2
     f = res.figures
     assert 0 < f["buffer_arrival_s"] < f["buffer_leave_s"] < f["window_s"]
     on = (res.t > f["buffer_arrival_s"] + 1e-9) & (res.t < f["buffer_leave_s"] - 1e-9)
@@ -309,6 +316,64 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     # the exact run reaches the buffer, and leaves it, inside the window
     kinds = [e["kind"] for e in opt.validation.sim.events]
     assert "buffer_impact" in kinds and "leave_buffer" in kinds
+    # the strokes kept, a faster engine leaves less of its window for the buffer phase
+    share = 1.0 - (f["buffer_arrival_s"] + f["window_s"] - f["buffer_leave_s"]) / f["window_s"]
+    assert pipeline_rest_share(res, prob) == pytest.approx(share)
+    nxt_prob = problem.with_operating_point(rpm=2000, p_0=10e6)
+    assert pipeline_rest_share(res, nxt_prob) < share
+    nxt = optimise(nxt_prob, warm=opt.seed)
+    assert nxt.valid, nxt.validation.failed()
+    assert [(s["buffer_phase"], s["warm"]) for s in nxt.solves] == [(True, True)]
+    assert nxt.result.mesh.n_dwell > 0
+    assert nxt.validation.sim.figures["ta_ratio"] > 1.557
+
+
+def pipeline_rest_share(res, prob):
+    from camless.optimise import _rest_share
+
+    return _rest_share(res, prob)
+
+
+def test_slowest_speed_rests_on_the_buffer_without_the_refined_mesh(problem):
+    """1000 rpm / 10 MPa: the buffer-phase optimum validates on the default mesh (measured:
+    TA/TA_cam 1.7791; before the dwell reward, the arrival bound and the spool cap on the
+    buffer it hovered 2 ms below the buffer, failed, and the 400-interval refined mesh gave
+    1.7482)."""
+    prob = problem.with_operating_point(rpm=1000, p_0=10e6)
+    opt = optimise(prob)
+    assert opt.valid, opt.validation.failed()
+    assert opt.result.mesh.n_dwell > 0
+    assert max(s["intervals"] for s in opt.solves) == prob.ocp["intervals"]
+    assert opt.validation.sim.figures["ta_ratio"] > 1.77
+    # the NLP arrives where the exact valve does (no hover below the buffer before arriving)
+    hit = next(e for e in opt.validation.sim.events if e["kind"] == "buffer_impact")
+    assert hit["t"] == pytest.approx(opt.result.figures["buffer_arrival_s"], abs=0.2e-3)
+
+
+def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run(problem,
+                                                                                monkeypatch):
+    """The first buffer-phase optimum is declared invalid: the pipeline solves the buffer phase
+    once more, started from the exact run of that optimum's table, and takes that one."""
+    import camless.optimise as pipeline
+
+    prob = problem.with_operating_point(rpm=1500, p_0=10e6)
+    real = pipeline.validated_table
+    seen = []
+
+    def validated_table(res, sim, sample, progress=None):
+        val, table, phasing = real(res, sim, sample, progress)
+        if res.mesh.n_dwell and not seen:
+            seen.append(val.sim)
+            val.checks.append(dict(name="forced failure", ok=False, value=1, limit=0, unit="-"))
+            val.valid = False
+        return val, table, phasing
+
+    monkeypatch.setattr(pipeline, "validated_table", validated_table)
+    opt = optimise(prob)
+    assert len(seen) == 1
+    assert opt.valid and opt.result.mesh.n_dwell > 0
+    dwell_solves = [s for s in opt.solves if s["buffer_phase"]]
+    assert len(dwell_solves) == 2 and not opt.result.stats["warm_started"]
 
 
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
@@ -437,7 +502,7 @@ def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatc
                               stats=dict(opt.result.stats, status=status))
     monkeypatch.setattr(pipeline, "_solve_and_validate",
                         lambda *a, **k: (low, opt.validation, opt.solves, opt.step, opt.table,
-                                         None, None))
+                                         None))
     with pytest.raises(getattr(errors, error)) as exc:
         optimise(prob)
     assert "3.10 mm" in str(exc.value)

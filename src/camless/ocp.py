@@ -45,6 +45,11 @@ DWELL_SHARE = 0.2
 DWELL_END_PERIODS = 0.5
 BUFFER_PUSH = 1.0
 BUFFER_SPOOL = 0.05  # spool opening towards A [x_max] on the buffer (but its last two intervals)
+BUFFER_SPOOL_MAX = 0.95  # largest spool opening [x_max] on the buffer
+BUFFER_APPROACH = 0.5  # arrival on the buffer no faster than this share of the envelope's speed
+# objective bonus per share of the window spent on the buffer: a tie-breaker between resting on
+# the buffer and hovering micrometres below it (equal time-area), which the exact run cannot do
+DWELL_REWARD = 0.1
 TAU_STROKE = (0.02, 0.49)
 REFINE_PER_PERIOD = 6  # flight intervals per hydraulic period on the refined mesh
 IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
@@ -395,6 +400,8 @@ class Transcription:
         Tsum = t_pre + T + t_post
         reg_term = reg * ca.sum2(U**2 * h) / Tsum  # U = di/dt / di_dt_max
         obj = -ta / ta_rect + reg_term
+        if dwell:
+            obj = obj - DWELL_REWARD * (1 - tau_o - tau_c)
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
         self.kinds = kinds
@@ -574,9 +581,13 @@ def _bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray):
         # flow switch (eps_x 2 um) differs from the exact one, and the exact valve left the
         # buffer mid-dwell at 1500 and 2000 rpm / 10 MPa (valid with 0.05; 0.2 did not converge)
         lo[k0 * (dg + 1):(k1 - 1) * (dg + 1), IX["x"]] = BUFFER_SPOOL
+        hi[rows, IX["x"]] = BUFFER_SPOOL_MAX
         arrive, leave = k0 * (dg + 1) - 1, (k1 + 1) * (dg + 1)
         lo[arrive, IX["y"]] = hi[arrive, IX["y"]] = 1.0
         lo[arrive, IX["v"]] = 0.0
+        # arrival: plastic, at no more than BUFFER_APPROACH of the envelope's buffer speed
+        v_arrive = BUFFER_APPROACH * prob.ocp["landing_margin"] * sc.v_buffer_max
+        hi[arrive, IX["v"]] = v_arrive / S[IX["v"]]
         lo[leave, IX["y"]] = hi[leave, IX["y"]] = 1.0
         lo[leave, IX["v"]] = hi[leave, IX["v"]] = 0.0
         lbx = [lo.ravel(), lbx[1], np.full(2, TAU_STROKE[0])]
@@ -759,6 +770,17 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                           np.array(sol["lam_g"]).ravel(),
                           extra={"warm_start_init_point": "yes", "mu_init": 1e-4})
         status = st["return_status"]
+    if status in SUCCESS and mesh.n_dwell:
+        # the gas pressure and the buffer phase's grading are parameters taken at the start
+        # point's stroke shares: solve once more with the solution's own (measured: 5-12
+        # iterations; the exhaust at 1000 rpm / 6 MPa hit the buffer at 0.34 m/s without it)
+        w1 = np.array(sol["x"]).ravel()
+        phases1 = tr.phases(w1)
+        p1 = _param(tr, prob, eps, phases1)
+        sol1, st1 = run(np.clip(w1, lbx, ubx), np.array(sol["lam_x"]).ravel(),
+                        np.array(sol["lam_g"]).ravel(), pvec=p1, extra=WARM_OPTS)
+        if st1["return_status"] in SUCCESS:
+            sol, st, status, phases, p = sol1, st1, st1["return_status"], phases1, p1
     if status == "Infeasible_Problem_Detected":
         raise InfeasibleError(_diagnose(prob), prob.path,
                               "raise the supply pressure, lower the speed or relax the landing "

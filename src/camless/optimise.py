@@ -10,8 +10,7 @@
 4. If the valve hovers at the buffer (low speeds, ``hovers_at_buffer``), solve with a buffer
    phase (the valve rests on the buffer between the strokes, ``ocp.Mesh.n_dwell``) started
    from that solution, validate it, and take it if it is valid and has at least the uniform
-   optimum's validated time-area (neighbours warm-start from the uniform-mesh solution,
-   ``Optimum.seed``).
+   optimum's validated time-area.
 5. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
    (with the re-timing).
 6. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
@@ -19,12 +18,19 @@
    from a neighbour skips this step and falls back to a cold start, which takes it).
 7. Check that the lift is worth the name (peak lift >= ``min_lift``), else the request is
    infeasible.
+
+A warm start from a neighbour's buffer-phase optimum whose strokes, kept as they are, leave at
+least DWELL_WARM_MIN_SHARE of this window for the buffer phase first solves the buffer phase
+directly from it (at most DWELL_WARM_MAX_ITER iterations) and takes it if it validates and
+still rests on the buffer for DWELL_MIN_SHARE of the window; otherwise it goes through 1-6 with
+the neighbour's trajectory as the start of the uniform mesh, and falls back to a cold start if
+that does not validate.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from . import landing, ocp
 from .baseline import StepBaseline, step_baseline
@@ -33,12 +39,22 @@ from .errors import InfeasibleError, SolverError
 from .ocp import OcpResult
 from .parameters import Problem
 from .simulate import Simulator
+from .timing import window_time
 from .validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
 DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)
 DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
 DWELL_MAX_WALL_S = 10.0  # Ipopt wall time of the buffer-phase attempt [s]
+# Ipopt iterations of a buffer-phase solve warm-started from a neighbour's buffer-phase optimum
+# (measured, 10 MPa: 30-62 from 500 rpm below where it validates; 3000 rpm from 2500 rpm did
+# not converge in 300)
+DWELL_WARM_MAX_ITER = 120
+# least share of the window left for the buffer phase (the neighbour's strokes kept) for that
+# warm start (measured, 10 MPa: it converged and validated at 0.42-0.6; at 0.32, 3000 rpm from
+# 2500 rpm, it did not converge in 300 iterations)
+DWELL_WARM_MIN_SHARE = 0.4
+DWELL_WARM_MAX_WALL_S = 3.0  # its wall time [s] (a failing one ran into a 10 s limit)
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
 
@@ -52,14 +68,11 @@ class Optimum:
     step: StepBaseline | None
     table: CurrentTable  # the current on the controller's sample grid (what was validated)
     phasing: landing.Phasing | None = None  # the landing re-timing, if the table needed one
-    # the uniform-mesh solution a buffer-phase result was started from (None otherwise)
-    uniform: OcpResult | None = field(default=None, repr=False)
 
     @property
     def seed(self) -> OcpResult:
-        """The solution that neighbouring operating points warm-start from: the result, or for
-        a buffer-phase result the uniform-mesh solution it started from."""
-        return self.uniform if self.uniform is not None else self.result
+        """The solution that neighbouring operating points warm-start from: the result."""
+        return self.result
 
     @property
     def valid(self) -> bool:
@@ -78,10 +91,24 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     """
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)
-    res, val, solves, table, phasing, seed = None, None, [], None, None, None
+    res, val, solves, table, phasing = None, None, [], None, None
+    if warm is not None and warm.mesh.n_dwell and _rest_share(warm, prob) >= DWELL_WARM_MIN_SHARE:
+        # a neighbour resting on the buffer: the buffer phase straight from its optimum
+        rested = _buffer_phase(prob, warm, sim, intervals, sample, progress, solves,
+                               DWELL_WARM_MAX_ITER, DWELL_WARM_MAX_WALL_S)
+        if rested is not None and hovers_at_buffer(rested[0]):
+            b_res, b_val, b_table, b_phasing = rested
+            return _checked(prob, b_res, b_val, solves, step, b_table, b_phasing)
+        if progress:
+            progress("buffer phase from the neighbour did not validate; uniform mesh")
+    # from a neighbour's buffer-phase optimum the uniform mesh starts from its trajectory
+    # (measured, 3000 rpm / 10 MPa from 2500 rpm: 71 iterations; from the uniform-mesh solution
+    # the buffer-phase chain started from, 1000 rpm, 408)
+    first = solves
     try:
-        res, val, solves, step, table, phasing, seed = _solve_and_validate(
+        res, val, solves, step, table, phasing = _solve_and_validate(
             prob, warm, sim, intervals, progress, step, sample, refine=warm is None)
+        solves = first + solves
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -92,9 +119,14 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         # from the step command instead (the chain continues from whichever result is returned)
         if progress:
             progress("warm start did not validate; cold start from the step command")
-        res, val, cold_solves, step, table, phasing, seed = _solve_and_validate(
+        res, val, cold_solves, step, table, phasing = _solve_and_validate(
             prob, None, sim, intervals, progress, None, sample)
         solves = solves + cold_solves
+    return _checked(prob, res, val, solves, step, table, phasing)
+
+
+def _checked(prob, res, val, solves, step, table, phasing) -> Optimum:
+    """The Optimum, once its lift is worth the name (else InfeasibleError / SolverError)."""
     lift = res.figures["max_lift_m"]
     min_lift = prob.scenario.min_lift
     if lift < min_lift * (1 - 1e-3):
@@ -114,7 +146,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
             f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
             prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
-    return Optimum(res, val, solves, step, table, phasing, seed)
+    return Optimum(res, val, solves, step, table, phasing)
 
 
 def _record(res: OcpResult, level: int) -> dict:
@@ -141,26 +173,47 @@ def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None
     return verdict(res, ph.run), ph.table, ph
 
 
-def _buffer_phase(prob, res, sim, intervals, sample, progress, solves):
-    """Solve with the buffer phase from the uniform-mesh optimum ``res`` (at most
-    DWELL_MAX_ITER iterations and DWELL_MAX_WALL_S, no retries: the step is optional) and
-    validate it. Returns (result, validation, table, phasing) if it validates, else None; its
-    solve is appended to ``solves`` either way (a failed one with its wall time, status
-    ``failed: <error>`` and 0 iterations: the error does not carry Ipopt's count)."""
+def _rest_share(res: OcpResult, prob: Problem) -> float:
+    """The share of ``prob``'s window left for the buffer phase if the strokes of the
+    buffer-phase solution ``res`` (another speed) keep their duration [s]."""
+    f = res.figures
+    strokes = f["buffer_arrival_s"] + f["window_s"] - f["buffer_leave_s"]
+    return 1.0 - strokes / window_time(prob.scenario.window_deg, prob.scenario.rpm)
+
+
+def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=DWELL_MAX_ITER,
+                  max_wall=DWELL_MAX_WALL_S):
+    """Solve with the buffer phase from the optimum ``res`` (this point's uniform-mesh optimum
+    or a neighbour's buffer-phase optimum; each solve at most ``max_iter`` iterations and
+    ``max_wall`` [s], no retries: the step is optional) and validate it. If it converges but
+    fails validation, solve once more from the exact run of its table (a trajectory with real
+    contact: measured at 1000 rpm / 10 MPa, the first optimum hovered 2 ms below the buffer
+    before its arrival, the exact valve hit it early at 0.10 m/s; from the exact run, valid).
+    Returns (result, validation, table, phasing) if one validates, else None; every solve is
+    appended to ``solves`` (a failed one with its wall time, status ``failed: <error>`` and 0
+    iterations: the error does not carry Ipopt's count)."""
     if progress:
         progress("buffer phase (the valve rests on the buffer)")
-    t0 = time.perf_counter()
-    try:
-        rested = ocp.solve(prob, warm=res, intervals=intervals, level=0, dwell=True,
-                           retry=False, max_iter=DWELL_MAX_ITER, max_wall=DWELL_MAX_WALL_S)
-    except (SolverError, InfeasibleError) as exc:
-        solves.append(dict(level=0, intervals=res.mesh.n_flight, buffer_phase=True, warm=True,
-                           status=f"failed: {type(exc).__name__}", iterations=0,
-                           wall_s=time.perf_counter() - t0))
-        return None
-    solves.append(_record(rested, 0))
-    val, table, phasing = validated_table(rested, sim, sample, progress)
-    return (rested, val, table, phasing) if val.valid else None
+    start = dict(warm=res)
+    for attempt in range(2):
+        t0 = time.perf_counter()
+        try:
+            rested = ocp.solve(prob, intervals=intervals, level=0, dwell=True, retry=False,
+                               max_iter=max_iter, max_wall=max_wall, **start)
+        except (SolverError, InfeasibleError) as exc:
+            solves.append(dict(level=0, intervals=res.mesh.n_flight, buffer_phase=True,
+                               warm=True, status=f"failed: {type(exc).__name__}", iterations=0,
+                               wall_s=time.perf_counter() - t0))
+            return None
+        solves.append(dict(_record(rested, 0), warm=True))  # from a solution or its run
+        val, table, phasing = validated_table(rested, sim, sample, progress)
+        if val.valid:
+            return rested, val, table, phasing
+        if progress and attempt == 0:
+            progress(f"buffer phase failed validation ({val.failed()[0]['name']}); once more "
+                     "from its exact run")
+        start = dict(guess=val.sim)
+    return None
 
 
 def hovers_at_buffer(res: OcpResult) -> bool:
@@ -177,8 +230,7 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     and the buffer phase where the valve hovers at the buffer, then up to EXTRA_LEVELS further
     reductions and the refined mesh while the validation fails. Returns (result, validation,
-    solves, step, table, phasing, the uniform-mesh solution a buffer-phase result started from
-    or None)."""
+    solves, step, table, phasing)."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
@@ -226,10 +278,8 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
         if rested is not None and (not val.valid or rested[1].sim.figures["ta_ratio"]
                                    >= val.sim.figures["ta_ratio"]):
-            # neighbours warm-start from the uniform-mesh solution (measured: from the buffer
-            # phase, the 10 MPa sweep's 1500-2500 rpm took 230-400 iterations each)
             b_res, b_val, b_table, b_phasing = rested
-            return b_res, b_val, solves, step, b_table, b_phasing, res
+            return b_res, b_val, solves, step, b_table, b_phasing
     for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
@@ -254,4 +304,4 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
             solves.append(_record(fine, level))
             res = fine
             val, table, phasing = validated_table(res, sim, sample, progress)
-    return res, val, solves, step, table, phasing, None
+    return res, val, solves, step, table, phasing

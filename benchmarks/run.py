@@ -191,7 +191,7 @@ def bench_sim(base, optimum) -> dict:
 
 def bench_sweep(base, speeds) -> dict:
     warm_runs, prev = [], None
-    t0 = time.perf_counter()
+    t0, b0 = time.perf_counter(), ocp.instance_build_seconds()
     for rpm in speeds:
         prob = base.with_operating_point(rpm=rpm, p_0=10e6)
         r = run_optimise(prob, warm=None if prev is None else prev.seed)
@@ -200,20 +200,23 @@ def bench_sweep(base, speeds) -> dict:
         log(f"  warm chain {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
             f"{r['iterations']} iterations, valid {r['valid']}, cold fallback {r['cold_fallback']}"))
         warm_runs.append(dict(rpm=rpm, **public(r)))
-    warm_s = time.perf_counter() - t0
+    warm_s, warm_build = time.perf_counter() - t0, ocp.instance_build_seconds() - b0
     cold_runs = []
-    t0 = time.perf_counter()
+    t0, b0 = time.perf_counter(), ocp.instance_build_seconds()
     for rpm in speeds:
         r = run_optimise(base.with_operating_point(rpm=rpm, p_0=10e6))
         log(f"  cold {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
             f"{r['iterations']} iterations, valid {r['valid']}"))
         cold_runs.append(dict(rpm=rpm, **public(r)))
-    cold_s = time.perf_counter() - t0
+    cold_s, cold_build = time.perf_counter() - t0, ocp.instance_build_seconds() - b0
     return dict(p_0_Pa=10e6, speeds=list(speeds), warm_s=warm_s, cold_s=cold_s,
                 warm_valid=sum(bool(r.get("valid")) for r in warm_runs),
                 cold_valid=sum(bool(r.get("valid")) for r in cold_runs),
                 warm_solve_s=sum(r.get("solve_s", 0.0) for r in warm_runs),
                 cold_solve_s=sum(r.get("solve_s", 0.0) for r in cold_runs),
+                # one-time Ipopt instance builds inside those solve times (the warm chain runs
+                # first, so it builds the buffer-phase and other option sets' instances)
+                warm_build_s=warm_build, cold_build_s=cold_build,
                 warm_iterations=sum(r.get("iterations", 0) for r in warm_runs),
                 cold_iterations=sum(r.get("iterations", 0) for r in cold_runs),
                 warm=warm_runs, cold=cold_runs)
@@ -411,8 +414,9 @@ def targets(res: dict) -> dict:
         t["cold solve 3000 rpm median < 1 s"] = dict(value=cold, met=cold < 1.0)
     sw = res.get("sweep")
     if sw and cold is not None:
-        # NLP solve time of the whole warm chain (cold fallbacks included) against one cold
-        # solve's; the wall time of the chain (step commands, validations) is in the table too
+        # NLP solve time of the whole warm chain (cold fallbacks and one-time Ipopt instance
+        # builds included) against one cold solve's; the table gives the builds apart, and the
+        # wall time of the chain (step commands, validations)
         t[f"{len(sw['speeds'])}-speed warm sweep < 5 x cold solve"] = dict(value=sw["warm_solve_s"] / cold,
                                                          met=sw["warm_solve_s"] < 5 * cold)
     sim = res.get("simulation")
@@ -473,7 +477,9 @@ def report(res: dict) -> str:
         s = res["sweep"]
         n = len(s["speeds"])
         rows.append((f"{n}-speed sweep, 10 MPa", f"solve: warm chain {s['warm_solve_s']:.1f} s, "
-                     f"cold {s['cold_solve_s']:.1f} s", f"wall (step commands, validation): "
+                     f"cold {s['cold_solve_s']:.1f} s", f"of which one-time Ipopt builds "
+                     f"{s['warm_build_s']:.1f} s / {s['cold_build_s']:.1f} s; "
+                     f"wall (step commands, validation): "
                      f"{s['warm_s']:.1f} s / {s['cold_s']:.1f} s; valid {s['warm_valid']}/{n} warm, "
                      f"{s['cold_valid']}/{n} cold; iterations {s['warm_iterations']} / "
                      f"{s['cold_iterations']}; cold fallbacks "

@@ -297,7 +297,7 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     phase it is pressed against the buffer, the spool open towards A, and leaves it when the
     closing force reaches F_t. Measured: valid, 1.6689 on the default mesh (the uniform mesh
     needs 400 intervals for 1.6707). 2000 rpm warm-started from it solves the buffer phase
-    straight from it (measured: one solve of 33 iterations, 1.5590; uniform mesh 1.5551)."""
+    straight from it (measured: one solve of 70 iterations, 1.5590; uniform mesh 1.5551)."""
     prob = problem.with_operating_point(rpm=1500, p_0=10e6)
     opt = optimise(prob)
     assert opt.valid, opt.validation.failed()

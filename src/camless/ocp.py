@@ -443,6 +443,7 @@ class Transcription:
                                      "hess_lag": s.get_function("nlp_hess_l")}
             self._solvers[key] = s
             self.build_s += time.perf_counter() - t0
+            _INSTANCE_BUILD_S[0] += time.perf_counter() - t0
         return self._solvers[key]
 
     def times(self, prob: Problem, phases=None, ratio: float | None = None) -> np.ndarray:
@@ -472,6 +473,15 @@ class Transcription:
         if not self.mesh.n_dwell:
             return None
         return float(w[self.nw_z + self.mesh.K]), float(w[self.nw_z + self.mesh.K + 1])
+
+
+_INSTANCE_BUILD_S = [0.0]  # all Ipopt instance builds of this process [s]
+
+
+def instance_build_seconds() -> float:
+    """Wall time this process has spent building Ipopt instances [s] (one-time costs, part of
+    the first solve with each option set: a benchmark reports them apart)."""
+    return _INSTANCE_BUILD_S[0]
 
 
 @lru_cache(maxsize=8)
@@ -713,8 +723,16 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     if warm is not None and not same and guess is None:
         guess = warm  # a solution on another mesh: its trajectory, sampled on this grid
     phases = None
+    w_warm = None if not same else np.array(warm.warm["x"], dtype=float)
+    if mesh.n_dwell and same and warm.prob.scenario != prob.scenario:
+        # another speed: the strokes keep their duration in seconds (their intervals keep their
+        # lengths, so the neighbour's stroke trajectories carry over) and the buffer phase takes
+        # the rest of the window (measured, 10 MPa: 3000 rpm from 2500 rpm in 46 iterations;
+        # with the neighbour's shares of the window kept, no convergence in 300)
+        scale = warm.figures["window_s"] / window_time(prob.scenario.window_deg, prob.scenario.rpm)
+        w_warm[-2:] = np.clip(w_warm[-2:] * scale, *TAU_STROKE)
     if mesh.n_dwell:
-        phases = tr.phases(warm.warm["x"]) if same else (
+        phases = tr.phases(w_warm) if same else (
             guess_phases(prob, guess) if guess is not None else (0.3, 0.3))
     p = _param(tr, prob, eps, phases)
     max_iter = int(max_iter or prob.ocp["max_iter"])
@@ -744,7 +762,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # a neighbouring operating point: its multipliers belong to another active set (Ipopt
         # then wanders for 100-300 iterations), so start from its primal point alone at the
         # coarsest smoothing, then follow the homotopy to `level` as a cold start does
-        x0 = np.clip(warm.warm["x"], lbx, ubx)
+        x0 = np.clip(w_warm, lbx, ubx)
         sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0), phases))
         for lv in range(1, level + 1):
             if st["return_status"] not in SUCCESS:

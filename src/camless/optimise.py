@@ -20,8 +20,8 @@
    infeasible.
 
 A warm start from a neighbour's buffer-phase optimum whose strokes, kept as they are, leave at
-least DWELL_WARM_MIN_SHARE of this window for the buffer phase first solves the buffer phase
-directly from it (at most DWELL_WARM_MAX_ITER iterations) and takes it if it validates and
+least DWELL_MIN_SHARE of this window for the buffer phase first solves the buffer phase
+directly from it (its strokes kept in seconds, ocp.solve) (at most DWELL_WARM_MAX_ITER iterations) and takes it if it validates and
 still rests on the buffer for DWELL_MIN_SHARE of the window; otherwise it goes through 1-6 with
 the neighbour's trajectory as the start of the uniform mesh, and falls back to a cold start if
 that does not validate.
@@ -47,13 +47,8 @@ DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries
 DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
 DWELL_MAX_WALL_S = 10.0  # Ipopt wall time of the buffer-phase attempt [s]
 # Ipopt iterations of a buffer-phase solve warm-started from a neighbour's buffer-phase optimum
-# (measured, 10 MPa: 30-62 from 500 rpm below where it validates; 3000 rpm from 2500 rpm did
-# not converge in 300)
+# (measured, 10 MPa sweep, each from 500 rpm below: 26-70 iterations at 1500-3000 rpm)
 DWELL_WARM_MAX_ITER = 120
-# least share of the window left for the buffer phase (the neighbour's strokes kept) for that
-# warm start (measured, 10 MPa: it converged and validated at 0.42-0.6; at 0.32, 3000 rpm from
-# 2500 rpm, it did not converge in 300 iterations)
-DWELL_WARM_MIN_SHARE = 0.4
 DWELL_WARM_MAX_WALL_S = 3.0  # its wall time [s] (a failing one ran into a 10 s limit)
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
@@ -92,7 +87,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)
     res, val, solves, table, phasing = None, None, [], None, None
-    if warm is not None and warm.mesh.n_dwell and _rest_share(warm, prob) >= DWELL_WARM_MIN_SHARE:
+    if warm is not None and warm.mesh.n_dwell and _rest_share(warm, prob) >= DWELL_MIN_SHARE:
         # a neighbour resting on the buffer: the buffer phase straight from its optimum
         rested = _buffer_phase(prob, warm, sim, intervals, sample, progress, solves,
                                DWELL_WARM_MAX_ITER, DWELL_WARM_MAX_WALL_S)
@@ -103,7 +98,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             progress("buffer phase from the neighbour did not validate; uniform mesh")
     # from a neighbour's buffer-phase optimum the uniform mesh starts from its trajectory
     # (measured, 3000 rpm / 10 MPa from 2500 rpm: 71 iterations; from the uniform-mesh solution
-    # the buffer-phase chain started from, 1000 rpm, 408)
+    # that the chain's buffer phases started from, at 1000 rpm: 408)
     first = solves
     try:
         res, val, solves, step, table, phasing = _solve_and_validate(

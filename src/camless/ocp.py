@@ -728,7 +728,7 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # another speed: the strokes keep their duration in seconds (their intervals keep their
         # lengths, so the neighbour's stroke trajectories carry over) and the buffer phase takes
         # the rest of the window (measured, 10 MPa: 3000 rpm from 2500 rpm in 46 iterations;
-        # with the neighbour's shares of the window kept, no convergence in 300)
+        # with the neighbour's shares of the window kept, no convergence within 120)
         scale = warm.figures["window_s"] / window_time(prob.scenario.window_deg, prob.scenario.rpm)
         w_warm[-2:] = np.clip(w_warm[-2:] * scale, *TAU_STROKE)
     if mesh.n_dwell:

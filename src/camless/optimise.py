@@ -21,10 +21,9 @@
 
 A warm start from a neighbour's buffer-phase optimum whose strokes, kept as they are, leave at
 least DWELL_MIN_SHARE of this window for the buffer phase first solves the buffer phase
-directly from it (its strokes kept in seconds, ocp.solve) (at most DWELL_WARM_MAX_ITER iterations) and takes it if it validates and
-still rests on the buffer for DWELL_MIN_SHARE of the window; otherwise it goes through 1-6 with
-the neighbour's trajectory as the start of the uniform mesh, and falls back to a cold start if
-that does not validate.
+directly from it (its strokes kept in seconds, ocp.solve; at most DWELL_WARM_MAX_ITER
+iterations) and takes it if it validates and still rests on the buffer for DWELL_MIN_SHARE of
+the window; otherwise this point starts cold (1-7 from the step command).
 """
 
 from __future__ import annotations
@@ -95,10 +94,15 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             b_res, b_val, b_table, b_phasing = rested
             return _checked(prob, b_res, b_val, solves, step, b_table, b_phasing)
         if progress:
-            progress("buffer phase from the neighbour did not validate; uniform mesh")
-    # from a neighbour's buffer-phase optimum the uniform mesh starts from its trajectory
-    # (measured, 3000 rpm / 10 MPa from 2500 rpm: 71 iterations; from the uniform-mesh solution
-    # that the chain's buffer phases started from, at 1000 rpm: 408)
+            progress("buffer phase from the neighbour gave no valid optimum")
+    if warm is not None and warm.mesh.n_dwell:
+        # a neighbour resting on the buffer is no start for the uniform mesh: start cold (from
+        # its trajectory, 3000 rpm / 6 MPa found the poorer basin, 1.1608 against the cold
+        # start's 1.2029; from the uniform solution the chain's buffer phases started from, at
+        # 1000 rpm, 3000 rpm / 10 MPa took 408 iterations to an invalid optimum)
+        if progress:
+            progress("cold start from the step command")
+        warm = None
     first = solves
     try:
         res, val, solves, step, table, phasing = _solve_and_validate(
@@ -183,7 +187,7 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     ``max_wall`` [s], no retries: the step is optional) and validate it. If it converges but
     fails validation, solve once more from the exact run of its table (a trajectory with real
     contact: measured at 1000 rpm / 10 MPa, the first optimum hovered 2 ms below the buffer
-    before its arrival, the exact valve hit it early at 0.10 m/s; from the exact run, valid).
+    before its arrival, the exact valve hit it early at 0.102 m/s; from the exact run, valid).
     Returns (result, validation, table, phasing) if one validates, else None; every solve is
     appended to ``solves`` (a failed one with its wall time, status ``failed: <error>`` and 0
     iterations: the error does not carry Ipopt's count)."""

@@ -4,7 +4,8 @@ The speeds are split into ``workers`` contiguous chunks (:func:`chunks`). Each c
 *chain* (:func:`run_chain`): its speeds are solved in ascending order, each warm-started from
 the last speed of the chain whose optimum was valid (the first one cold, from the step
 command). If the warm-started optimum fails validation (or Ipopt fails from it), optimise()
-solves the speed once more from a cold start; ``warm_started`` and ``cold_retry`` in its record
+solves the speed once more from a cold start, and it starts cold where the last speed rested on
+the buffer and this one cannot (optimise.py); ``warm_started`` and ``cold_retry`` in its record
 say which start gave the result. Chains run in this process (one chunk), in spawned processes
 (``concurrent.futures.ProcessPoolExecutor``) or on a dask.distributed cluster; the chain
 function and its argument are plain picklable objects, so the three paths are the same code.

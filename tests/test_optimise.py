@@ -317,21 +317,17 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     kinds = [e["kind"] for e in opt.validation.sim.events]
     assert "buffer_impact" in kinds and "leave_buffer" in kinds
     # the strokes kept, a faster engine leaves less of its window for the buffer phase
+    from camless.optimise import _rest_share
+
     share = 1.0 - (f["buffer_arrival_s"] + f["window_s"] - f["buffer_leave_s"]) / f["window_s"]
-    assert pipeline_rest_share(res, prob) == pytest.approx(share)
+    assert _rest_share(res, prob) == pytest.approx(share)
     nxt_prob = problem.with_operating_point(rpm=2000, p_0=10e6)
-    assert pipeline_rest_share(res, nxt_prob) < share
+    assert _rest_share(res, nxt_prob) < share
     nxt = optimise(nxt_prob, warm=opt.seed)
     assert nxt.valid, nxt.validation.failed()
     assert [(s["buffer_phase"], s["warm"]) for s in nxt.solves] == [(True, True)]
     assert nxt.result.mesh.n_dwell > 0
     assert nxt.validation.sim.figures["ta_ratio"] > 1.557
-
-
-def pipeline_rest_share(res, prob):
-    from camless.optimise import _rest_share
-
-    return _rest_share(res, prob)
 
 
 def test_slowest_speed_rests_on_the_buffer_without_the_refined_mesh(problem):

@@ -730,7 +730,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # the rest of the window (measured, 10 MPa: 3000 rpm from 2500 rpm in 46 iterations;
         # with the neighbour's shares of the window kept, no convergence within 120)
         scale = warm.figures["window_s"] / window_time(prob.scenario.window_deg, prob.scenario.rpm)
-        w_warm[-2:] = np.clip(w_warm[-2:] * scale, *TAU_STROKE)
+        k_tau = slice(tr.nw_z + mesh.K, tr.nw_z + mesh.K + 2)  # tau_open, tau_close (phases)
+        w_warm[k_tau] = np.clip(w_warm[k_tau] * scale, *TAU_STROKE)
     if mesh.n_dwell:
         phases = tr.phases(w_warm) if same else (
             guess_phases(prob, guess) if guess is not None else (0.3, 0.3))

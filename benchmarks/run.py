@@ -134,7 +134,8 @@ def bench_build(base) -> dict:
     tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
     t_mx = time.perf_counter() - t0
     max_iter = int(prob.ocp["max_iter"])
-    opt_sets = {"cold": None, "warm": ocp.WARM_OPTS, "homotopy": ocp.HOMOTOPY_OPTS}
+    opt_sets = {"cold": None, "near": ocp.NEAR_OPTS, "warm": ocp.WARM_OPTS,
+                "homotopy": ocp.HOMOTOPY_OPTS}
     builds = {}
     for name, extra in opt_sets.items():
         t0 = time.perf_counter()

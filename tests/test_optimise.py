@@ -186,7 +186,9 @@ def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(problem,
     neighbour = type(neighbour)(**{**neighbour.__dict__, "prob": moved})
     opt = optimise(prob, warm=neighbour)
     assert calls[0] is True and calls[1] is False  # the warm attempt, then a cold start
-    assert opt.valid and not opt.solves[0]["warm"]
+    failed, cold = opt.solves[0], opt.solves[1]
+    assert failed["status"] == "failed: InfeasibleError" and failed["warm"]  # counted
+    assert opt.valid and not cold["warm"]
     assert opt.validation.sim.figures["ta_ratio"] == pytest.approx(
         o3000.validation.sim.figures["ta_ratio"], rel=1e-3)
 
@@ -372,6 +374,35 @@ def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run
     assert len(dwell_solves) == 2 and not opt.result.stats["warm_started"]
 
 
+def test_a_warm_solve_that_raises_is_counted_before_the_cold_start(optima, monkeypatch):
+    """A neighbour's warm start whose Ipopt call raises (as 3500 rpm from 4000 rpm at 10 MPa:
+    locally infeasible) is recorded with its iterations and wall time before the cold start
+    that replaces it: the sweep's and the benchmark's solve times count what it cost."""
+    import camless.optimise as pipeline
+    from camless.errors import SolverError
+
+    prob, opt = optima["3000rpm_6MPa"]
+    real = pipeline.ocp.solve
+
+    def solve(p, warm=None, **kw):
+        if warm is opt.seed:
+            real(p, warm=warm, **kw)  # the real cost, then a failure that reports it
+            err = SolverError("forced failure")
+            err.attempts = ({"status": "Maximum_Iterations_Exceeded", "iterations": 37,
+                             "wall_s": 0.5},)
+            raise err
+        return real(p, warm=warm, **kw)
+
+    monkeypatch.setattr(pipeline.ocp, "solve", solve)
+    again = optimise(prob, warm=opt.seed)
+    first = again.solves[0]
+    assert first["status"] == "failed: SolverError" and first["warm"]
+    assert first["iterations"] == 37 and first["wall_s"] > 0
+    assert [s["iterations"] for s in again.solves[1:]] == [s["iterations"] for s in opt.solves]
+    assert again.valid and again.validation.sim.figures["ta_ratio"] == pytest.approx(
+        opt.validation.sim.figures["ta_ratio"], rel=1e-6)
+
+
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
     """Every default-mesh result is declared invalid: the pipeline must go on to the refined
     mesh (from the last default-mesh solution) and report that result and its validation."""
@@ -423,7 +454,11 @@ def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(pro
     monkeypatch.setattr(ocp, "solve", solve)
     opt = optimise(prob)
     assert not opt.valid and opt.result.mesh.n_flight == prob.ocp["intervals"]
-    assert all(s["intervals"] == prob.ocp["intervals"] for s in opt.solves)
+    solved = [s for s in opt.solves if not s["status"].startswith("failed")]
+    assert solved and all(s["intervals"] == prob.ocp["intervals"] for s in solved)
+    # the failed ones are recorded: the coarse start (forced to fail too) and the refined mesh
+    failed = [s["intervals"] for s in opt.solves if s["status"].startswith("failed")]
+    assert failed == [prob.ocp["coarse_start"], ocp.refined_intervals(prob, prob.ocp["intervals"])]
 
 
 # --- landing re-timing ---------------------------------------------------------------------------

@@ -16,6 +16,8 @@ class CamlessError(Exception):
     """Base class: `str(err)` is the whole message shown to the user."""
 
     exit_code = 1
+    # the Ipopt calls behind a solver's verdict (status, iterations, wall_s), when known
+    attempts: tuple = ()
 
     def __init__(self, what: str, where: str | None = None, hint: str | None = None):
         self.what, self.where, self.hint = what, where, hint

@@ -57,6 +57,14 @@ IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e
               "nlp_scaling_method": "none", "mumps_pivtol": 1e-4}
 WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
              "warm_start_mult_bound_push": 1e-6}
+# a solve from a nearby solution without its multipliers (the uniform mesh's coarse-to-fine
+# step of a cold start, a neighbour's optimum on either mesh): Ipopt's adaptive barrier keeps
+# its free mode. With the default globalization (kkt-error) it fell back to the monotone mode
+# ~12 iterations in, next to the optimum, reset mu from 1e-9 to 3e-4 and wandered for ~35
+# iterations (3000 rpm / 6 MPa: 59 -> 27 iterations; docs/optimisation.md, section 6). Not
+# for every solve: as Ipopt's default it made the 150-interval polish at 1000 rpm / 10 MPa
+# fail (5053 iterations) and several cold and buffer-phase solves longer.
+NEAR_OPTS = {"adaptive_mu_globalization": "never-monotone-mode"}
 # warm start from the same operating point at a coarser smoothing level (the homotopy): the
 # solution moves little, so start closer to the boundary (half the iterations of WARM_OPTS)
 HOMOTOPY_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-8,
@@ -764,7 +772,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
         # then wanders for 100-300 iterations), so start from its primal point alone at the
         # coarsest smoothing, then follow the homotopy to `level` as a cold start does
         x0 = np.clip(w_warm, lbx, ubx)
-        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0), phases))
+        sol, st = run(x0, pvec=_param(tr, prob, smoothing_widths(prob, 0), phases),
+                      extra=NEAR_OPTS)
         for lv in range(1, level + 1):
             if st["return_status"] not in SUCCESS:
                 break
@@ -775,7 +784,8 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     else:
         # cold start from the guess, on the problem as posed (a relaxation path of widened
         # landing limits reached the same optima in more iterations; docs/optimisation.md)
-        sol, st = run(_initial_guess(tr, prob, s_hold, guess))
+        near = isinstance(guess, OcpResult) and not mesh.n_dwell and not polish  # coarse-to-fine
+        sol, st = run(_initial_guess(tr, prob, s_hold, guess), extra=NEAR_OPTS if near else None)
     status = st["return_status"]
     if status not in SUCCESS and status in RETRYABLE and retry:
         sol, st = run(np.clip(np.array(sol["x"]).ravel(), lbx, ubx), it=3 * max_iter)
@@ -800,15 +810,19 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
                         np.array(sol["lam_g"]).ravel(), pvec=p1, extra=WARM_OPTS)
         if st1["return_status"] in SUCCESS:
             sol, st, status, phases, p = sol1, st1, st1["return_status"], phases1, p1
+    err = None
     if status == "Infeasible_Problem_Detected":
-        raise InfeasibleError(_diagnose(prob), prob.path,
+        err = InfeasibleError(_diagnose(prob), prob.path,
                               "raise the supply pressure, lower the speed or relax the landing "
                               "limits; Ipopt's verdict is local, so another [ocp] intervals "
                               "(--intervals) may still find a profile")
-    if status not in SUCCESS:
-        raise SolverError(f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
+    elif status not in SUCCESS:
+        err = SolverError(f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
                           f"({sum(a['iterations'] for a in attempts)} iterations)", prob.path,
                           "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
+    if err is not None:
+        err.attempts = tuple(attempts)  # what the failure cost (the pipeline records it)
+        raise err
     w = np.array(sol["x"]).ravel()
     Z, U = tr.unpack(w, S, rate_scale(prob))
     # the buffer phase's grading is the start point's (a parameter of this solve)

@@ -103,11 +103,10 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         if progress:
             progress("cold start from the step command")
         warm = None
-    first = solves
     try:
-        res, val, solves, step, table, phasing = _solve_and_validate(
-            prob, warm, sim, intervals, progress, step, sample, refine=warm is None)
-        solves = first + solves
+        res, val, _, step, table, phasing = _solve_and_validate(
+            prob, warm, sim, intervals, progress, step, sample, refine=warm is None,
+            solves=solves)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -118,9 +117,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         # from the step command instead (the chain continues from whichever result is returned)
         if progress:
             progress("warm start did not validate; cold start from the step command")
-        res, val, cold_solves, step, table, phasing = _solve_and_validate(
-            prob, None, sim, intervals, progress, None, sample)
-        solves = solves + cold_solves
+        res, val, _, step, table, phasing = _solve_and_validate(
+            prob, None, sim, intervals, progress, None, sample, solves=solves)
     return _checked(prob, res, val, solves, step, table, phasing)
 
 
@@ -157,6 +155,15 @@ def _record(res: OcpResult, level: int) -> dict:
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
 
+def _failed(exc, intervals: int, level: int, buffer_phase: bool, warm: bool,
+            wall_s: float) -> dict:
+    """The record of a solve that raised: status ``failed: <error>``, the iterations of its
+    Ipopt attempts (``exc.attempts``; 0 where the error carries none) and its wall time [s]."""
+    return dict(level=level, intervals=intervals, buffer_phase=buffer_phase, warm=warm,
+                status=f"failed: {type(exc).__name__}",
+                iterations=int(sum(a["iterations"] for a in exc.attempts)), wall_s=wall_s)
+
+
 def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None):
     """Validate the optimum's table on the sample grid; if only landing checks fail, try the
     landing re-timing. Returns (validation, table, phasing or None)."""
@@ -189,8 +196,7 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     contact: measured at 1000 rpm / 10 MPa, the first optimum hovered 2 ms below the buffer
     before its arrival, the exact valve hit it early at 0.102 m/s; from the exact run, valid).
     Returns (result, validation, table, phasing) if one validates, else None; every solve is
-    appended to ``solves`` (a failed one with its wall time, status ``failed: <error>`` and 0
-    iterations: the error does not carry Ipopt's count)."""
+    appended to ``solves`` (a failed one as ``_failed`` records it)."""
     if progress:
         progress("buffer phase (the valve rests on the buffer)")
     start = dict(warm=res)
@@ -200,9 +206,8 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
             rested = ocp.solve(prob, intervals=intervals, level=0, dwell=True, retry=False,
                                max_iter=max_iter, max_wall=max_wall, **start)
         except (SolverError, InfeasibleError) as exc:
-            solves.append(dict(level=0, intervals=res.mesh.n_flight, buffer_phase=True,
-                               warm=True, status=f"failed: {type(exc).__name__}", iterations=0,
-                               wall_s=time.perf_counter() - t0))
+            solves.append(_failed(exc, res.mesh.n_flight, 0, True, True,
+                                  time.perf_counter() - t0))
             return None
         solves.append(dict(_record(rested, 0), warm=True))  # from a solution or its run
         val, table, phasing = validated_table(rested, sim, sample, progress)
@@ -225,17 +230,20 @@ def hovers_at_buffer(res: OcpResult) -> bool:
     return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True):
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True,
+                        solves=None):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     and the buffer phase where the valve hovers at the buffer, then up to EXTRA_LEVELS further
     reductions and the refined mesh while the validation fails. Returns (result, validation,
-    solves, step, table, phasing)."""
+    solves, step, table, phasing). Every solve is appended to ``solves`` (a new list if None)
+    as it ends, a failed one too (``_failed``), so that a caller that catches the error still
+    counts what it cost."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
         step = step_baseline(prob, sim)
     steps = int(prob.ocp["homotopy_steps"])
-    solves = []
+    solves = [] if solves is None else solves
     res = warm
     n_mesh = ocp.Mesh.of(prob, intervals).n_flight
     coarse = int(prob.ocp["coarse_start"])
@@ -244,11 +252,13 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         # (3000 rpm / 6 MPa: 1.203 against 1.161) and a cheaper one overall (docs, section 6)
         if progress:
             progress(f"solving on the coarse mesh, {coarse} intervals")
+        t0 = time.perf_counter()
         try:
             res = ocp.solve(prob, intervals=coarse, level=0,
                             guess=None if step is None else step.sim)
             solves.append(_record(res, 0))
-        except (SolverError, InfeasibleError):
+        except (SolverError, InfeasibleError) as exc:
+            solves.append(_failed(exc, coarse, 0, False, False, time.perf_counter() - t0))
             res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
     same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
@@ -258,10 +268,13 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         if progress:
             progress(f"solving, smoothing level {level}")
         from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
+        t0 = time.perf_counter()
         try:
             res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
                             guess=None if (step is None or from_coarse) else step.sim)
-        except (SolverError, InfeasibleError):
+        except (SolverError, InfeasibleError) as exc:
+            solves.append(_failed(exc, n_mesh, level, False, res is not None,
+                                  time.perf_counter() - t0))
             if not from_coarse:
                 raise
             # from the coarse solution Ipopt can fail where the step command succeeds
@@ -285,7 +298,12 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         level += 1
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
-        res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
+        t0 = time.perf_counter()
+        try:
+            res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
+        except (SolverError, InfeasibleError) as exc:
+            solves.append(_failed(exc, n_mesh, level, False, True, time.perf_counter() - t0))
+            raise
         solves.append(_record(res, level))
         val, table, phasing = validated_table(res, sim, sample, progress)
     if not val.valid and refine:
@@ -295,9 +313,11 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} "
                      "intervals")
+        t0 = time.perf_counter()
         try:
             fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level, polish=True)
-        except (SolverError, InfeasibleError):
+        except (SolverError, InfeasibleError) as exc:
+            solves.append(_failed(exc, n_ref, level, False, True, time.perf_counter() - t0))
             fine = None  # the coarse result stands, with its failed validation
         if fine is not None:
             solves.append(_record(fine, level))

@@ -532,8 +532,7 @@ def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatc
     low = dataclasses.replace(opt.result, figures=dict(opt.result.figures, max_lift_m=3.1e-3),
                               stats=dict(opt.result.stats, status=status))
     monkeypatch.setattr(pipeline, "_solve_and_validate",
-                        lambda *a, **k: (low, opt.validation, opt.solves, opt.step, opt.table,
-                                         None))
+                        lambda *a, **k: (low, opt.validation, opt.step, opt.table, None))
     with pytest.raises(getattr(errors, error)) as exc:
         optimise(prob)
     assert "3.10 mm" in str(exc.value)

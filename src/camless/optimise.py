@@ -104,9 +104,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
             progress("cold start from the step command")
         warm = None
     try:
-        res, val, _, step, table, phasing = _solve_and_validate(
-            prob, warm, sim, intervals, progress, step, sample, refine=warm is None,
-            solves=solves)
+        res, val, step, table, phasing = _solve_and_validate(
+            prob, warm, sim, intervals, progress, step, sample, solves, refine=warm is None)
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -117,8 +116,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         # from the step command instead (the chain continues from whichever result is returned)
         if progress:
             progress("warm start did not validate; cold start from the step command")
-        res, val, _, step, table, phasing = _solve_and_validate(
-            prob, None, sim, intervals, progress, None, sample, solves=solves)
+        res, val, step, table, phasing = _solve_and_validate(
+            prob, None, sim, intervals, progress, None, sample, solves)
     return _checked(prob, res, val, solves, step, table, phasing)
 
 
@@ -155,13 +154,31 @@ def _record(res: OcpResult, level: int) -> dict:
                 **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
 
 
-def _failed(exc, intervals: int, level: int, buffer_phase: bool, warm: bool,
-            wall_s: float) -> dict:
-    """The record of a solve that raised: status ``failed: <error>``, the iterations of its
-    Ipopt attempts (``exc.attempts``; 0 where the error carries none) and its wall time [s]."""
-    return dict(level=level, intervals=intervals, buffer_phase=buffer_phase, warm=warm,
-                status=f"failed: {type(exc).__name__}",
-                iterations=int(sum(a["iterations"] for a in exc.attempts)), wall_s=wall_s)
+def _solve(solves: list, prob: Problem, level: int, from_solution: bool | None = None,
+           **kw) -> OcpResult:
+    """``ocp.solve(prob, level=level, **kw)``, recorded in ``solves`` as it ends (``_record``).
+    A solve that raises is recorded too - status ``failed: <error>``, the iterations of its
+    Ipopt attempts (``exc.attempts``; 0 where the error carries none), its wall time [s] - and
+    the error re-raised, so that a caller that falls back still counts what it cost.
+    ``from_solution`` overrides the record's ``warm`` flag (a buffer phase started from an exact
+    run is no cold start)."""
+    t0 = time.perf_counter()
+    try:
+        res = ocp.solve(prob, level=level, **kw)
+    except (SolverError, InfeasibleError) as exc:
+        mesh = ocp.Mesh.of(prob, kw.get("intervals"), kw.get("dwell", False))
+        solves.append(dict(
+            level=level, intervals=mesh.n_flight, buffer_phase=mesh.n_dwell > 0,
+            warm=kw.get("warm") is not None if from_solution is None else from_solution,
+            status=f"failed: {type(exc).__name__}",
+            iterations=int(sum(a["iterations"] for a in exc.attempts)),
+            wall_s=time.perf_counter() - t0))
+        raise
+    rec = _record(res, level)
+    if from_solution is not None:
+        rec["warm"] = from_solution
+    solves.append(rec)
+    return res
 
 
 def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None):
@@ -196,20 +213,17 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     contact: measured at 1000 rpm / 10 MPa, the first optimum hovered 2 ms below the buffer
     before its arrival, the exact valve hit it early at 0.102 m/s; from the exact run, valid).
     Returns (result, validation, table, phasing) if one validates, else None; every solve is
-    appended to ``solves`` (a failed one as ``_failed`` records it)."""
+    appended to ``solves`` (``_solve``)."""
     if progress:
         progress("buffer phase (the valve rests on the buffer)")
     start = dict(warm=res)
     for attempt in range(2):
-        t0 = time.perf_counter()
-        try:
-            rested = ocp.solve(prob, intervals=intervals, level=0, dwell=True, retry=False,
-                               max_iter=max_iter, max_wall=max_wall, **start)
-        except (SolverError, InfeasibleError) as exc:
-            solves.append(_failed(exc, res.mesh.n_flight, 0, True, True,
-                                  time.perf_counter() - t0))
+        try:  # from a solution or its exact run: no cold start
+            rested = _solve(solves, prob, 0, from_solution=True, intervals=intervals,
+                            dwell=True, retry=False, max_iter=max_iter, max_wall=max_wall,
+                            **start)
+        except (SolverError, InfeasibleError):
             return None
-        solves.append(dict(_record(rested, 0), warm=True))  # from a solution or its run
         val, table, phasing = validated_table(rested, sim, sample, progress)
         if val.valid:
             return rested, val, table, phasing
@@ -230,20 +244,18 @@ def hovers_at_buffer(res: OcpResult) -> bool:
     return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refine=True,
-                        solves=None):
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solves,
+                        refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     and the buffer phase where the valve hovers at the buffer, then up to EXTRA_LEVELS further
     reductions and the refined mesh while the validation fails. Returns (result, validation,
-    solves, step, table, phasing). Every solve is appended to ``solves`` (a new list if None)
-    as it ends, a failed one too (``_failed``), so that a caller that catches the error still
-    counts what it cost."""
+    step, table, phasing); every solve is appended to ``solves`` as it ends (``_solve``), so
+    that a caller that catches the error still counts what it cost."""
     if warm is None and step is None:
         if progress:
             progress("step command (initial guess)")
         step = step_baseline(prob, sim)
     steps = int(prob.ocp["homotopy_steps"])
-    solves = [] if solves is None else solves
     res = warm
     n_mesh = ocp.Mesh.of(prob, intervals).n_flight
     coarse = int(prob.ocp["coarse_start"])
@@ -252,13 +264,10 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         # (3000 rpm / 6 MPa: 1.203 against 1.161) and a cheaper one overall (docs, section 6)
         if progress:
             progress(f"solving on the coarse mesh, {coarse} intervals")
-        t0 = time.perf_counter()
         try:
-            res = ocp.solve(prob, intervals=coarse, level=0,
-                            guess=None if step is None else step.sim)
-            solves.append(_record(res, 0))
-        except (SolverError, InfeasibleError) as exc:
-            solves.append(_failed(exc, coarse, 0, False, False, time.perf_counter() - t0))
+            res = _solve(solves, prob, 0, intervals=coarse,
+                         guess=None if step is None else step.sim)
+        except (SolverError, InfeasibleError):
             res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
     same_mesh = warm is not None and warm.mesh == ocp.Mesh.of(prob, intervals)
@@ -268,18 +277,14 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         if progress:
             progress(f"solving, smoothing level {level}")
         from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
-        t0 = time.perf_counter()
         try:
-            res = ocp.solve(prob, warm=res, intervals=intervals, level=level,
-                            guess=None if (step is None or from_coarse) else step.sim)
-        except (SolverError, InfeasibleError) as exc:
-            solves.append(_failed(exc, n_mesh, level, False, res is not None,
-                                  time.perf_counter() - t0))
+            res = _solve(solves, prob, level, warm=res, intervals=intervals,
+                         guess=None if (step is None or from_coarse) else step.sim)
+        except (SolverError, InfeasibleError):
             if not from_coarse:
                 raise
             # from the coarse solution Ipopt can fail where the step command succeeds
-            res = ocp.solve(prob, intervals=intervals, level=level, guess=step.sim)
-        solves.append(_record(res, level))
+            res = _solve(solves, prob, level, intervals=intervals, guess=step.sim)
     if progress:
         progress("validating by exact simulation")
     val, table, phasing = validated_table(res, sim, sample, progress)
@@ -291,20 +296,14 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         if rested is not None and (not val.valid or rested[1].sim.figures["ta_ratio"]
                                    >= val.sim.figures["ta_ratio"]):
             b_res, b_val, b_table, b_phasing = rested
-            return b_res, b_val, solves, step, b_table, b_phasing
+            return b_res, b_val, step, b_table, b_phasing
     for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
         level += 1
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); smoothing level {level}")
-        t0 = time.perf_counter()
-        try:
-            res = ocp.solve(prob, warm=res, intervals=intervals, level=level)
-        except (SolverError, InfeasibleError) as exc:
-            solves.append(_failed(exc, n_mesh, level, False, True, time.perf_counter() - t0))
-            raise
-        solves.append(_record(res, level))
+        res = _solve(solves, prob, level, warm=res, intervals=intervals)
         val, table, phasing = validated_table(res, sim, sample, progress)
     if not val.valid and refine:
         # the default mesh under-resolves the oil-column mode that the exact run rings with:
@@ -313,14 +312,11 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, refi
         if progress:
             progress(f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} "
                      "intervals")
-        t0 = time.perf_counter()
         try:
-            fine = ocp.solve(prob, warm=res, intervals=n_ref, level=level, polish=True)
-        except (SolverError, InfeasibleError) as exc:
-            solves.append(_failed(exc, n_ref, level, False, True, time.perf_counter() - t0))
+            fine = _solve(solves, prob, level, warm=res, intervals=n_ref, polish=True)
+        except (SolverError, InfeasibleError):
             fine = None  # the coarse result stands, with its failed validation
         if fine is not None:
-            solves.append(_record(fine, level))
             res = fine
             val, table, phasing = validated_table(res, sim, sample, progress)
-    return res, val, solves, step, table, phasing
+    return res, val, step, table, phasing

@@ -226,3 +226,53 @@ def test_step_bound(problem, step):
     tab = CurrentTable(np.array([t0, 0.0, 30e-6, 31e-6, t1]), np.array([0.0, 0.0, 0.01, 0.0, 0.0]))
     assert sim.step_bound(tab, t0, t1) == pytest.approx(30e-6)
     assert Simulator(problem, min_feature=0.0).step_bound(tab, t0, t1) == pytest.approx(1e-6)
+
+
+# -- checkpoints (the landing re-timing's prefix) -----------------------------------------------
+def _phased(table, a, delta):
+    """``table`` with everything after the knot ``a`` [s] delayed by ``delta`` [s] over 0.3 ms."""
+    from camless import landing
+
+    return landing.phase(table, (a, a + 0.3e-3), delta)
+
+
+def test_a_continued_checkpoint_equals_the_full_run(problem, step):
+    """A run continued from a checkpoint at a knot mid-stroke gives the full run's figures and
+    trajectory (the integrator restarts at the knot: agreement to its tolerance); a second
+    continuation re-uses the stored head of the output grid and equals the first exactly."""
+    sim = Simulator(problem)
+    table = step.table.resampled(10e-6)
+    T = step.sim.figures["window_s"]
+    leave = next(e["t"] for e in step.sim.events if e["kind"] == "leave_buffer")
+    a = float(table.t[np.searchsorted(table.t, leave + 0.5e-3)])  # closing stroke under way
+    cp = sim.checkpoint(table, a)
+    assert cp.t == a and cp.events[0]["kind"] == "liftoff" and cp.mode.valve == "down"
+    for delta in (0.0, 5e-6):
+        tab = _phased(table, a, delta)
+        full, cont = sim.run(tab), sim.run(tab, resume=cp)
+        again = sim.run(tab, resume=cp)
+        for key in ("ta_m2s", "seat_velocity_mps", "buffer_velocity_mps", "max_lift_m"):
+            assert cont.figures[key] == pytest.approx(full.figures[key], rel=1e-5), (delta, key)
+        for key in ("liftoff_s", "seating_s"):
+            assert abs(cont.figures[key] - full.figures[key]) < 1e-6 * T, (delta, key)
+        assert [e["kind"] for e in cont.events] == [e["kind"] for e in full.events]
+        y_full = np.interp(cont.t, full.t, full.states[:, IX["y"]])
+        assert np.max(np.abs(cont.states[:, IX["y"]] - y_full)) < 1e-3 * problem.drive["y_max"]
+        assert np.array_equal(again.t, cont.t) and np.array_equal(again.states, cont.states)
+    # the checkpoint itself is left as it was: its events are the prefix's alone
+    assert all(e["t"] <= a for e in cp.events)
+    assert 0.6 < sim.run(_phased(table, a, 0.0), resume=cp).figures["seating_s"] / T < 1.2
+
+
+def test_a_checkpoint_refuses_a_table_that_differs_before_it(problem, step):
+    """Continuing a checkpoint with a table that differs before the checkpoint time, or taking
+    one between knots, is a ValueError (a wrong prefix would pass silently otherwise)."""
+    sim = Simulator(problem)
+    table = step.table.resampled(10e-6)
+    a = float(table.t[np.searchsorted(table.t, step.t_off + 1e-3)])
+    cp = sim.checkpoint(table, a)
+    early = float(table.t[np.searchsorted(table.t, step.t_off)])
+    with pytest.raises(ValueError, match="differs"):
+        sim.run(_phased(table, early, 5e-6), resume=cp)
+    with pytest.raises(ValueError, match="no inner knot"):
+        sim.checkpoint(table, a + 3e-6)

@@ -28,6 +28,7 @@ PHASE_MAX = 20e-6  # s, largest re-timing tried
 PHASE_STEPS = (1e-6, 2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
 QUIET_SLEW = 0.02  # the stretch: current slopes below this fraction of di_dt_max (nearly flat)
 MIN_STRETCH = 0.2e-3  # s, shortest stretch the re-timing is spread over
+FULL_RUN_CANDIDATES = 3  # passing re-timings re-simulated from the table start, at most
 LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
                   "buffer impact velocity", "stays seated after seating")
 
@@ -117,16 +118,21 @@ def _merit(prob, T: float, checks: list[dict], extra: bool) -> float:
 def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -> Phasing | None:
     """Search the re-timing of the closing stroke that passes every check of the exact run
     (``extra_ok(run)`` for checks outside :func:`validate.check_run`, e.g. the TA agreement).
-    Returns the best passing re-timing, or None if none within +-PHASE_MAX passes."""
+    Every trial continues one :meth:`Simulator.checkpoint` of the table at the stretch (the
+    tables agree before it); the kept re-timing's run is a whole one. Returns the best passing
+    re-timing, or None if none within +-PHASE_MAX passes."""
     T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
     stretch = quiet_stretch(table, T, prob.drive["di_dt_max"])
     back = return_stretch(table, T, prob.drive["di_dt_max"])
     seen: dict[float, tuple[float, SimResult, list[dict]]] = {}
+    # every trial agrees with the table up to the stretch: simulate that prefix once
+    k = int(np.searchsorted(table.t, stretch[0], side="right")) - 1
+    prefix = sim.checkpoint(table, float(table.t[k])) if k >= 1 else None
 
     def evaluate(delta: float) -> float:
         key = round(delta * 1e9) / 1e9
         if key not in seen:
-            run = sim.run(phase(table, stretch, key, back))
+            run = sim.run(phase(table, stretch, key, back), resume=prefix)
             checks = check_run(prob, run)
             seen[key] = (_merit(prob, T, checks, extra_ok(run)), run, checks)
         return seen[key][0]
@@ -142,10 +148,20 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
         minimize_scalar(evaluate, bounds=(lo, hi), method="bounded",
                         options={"xatol": 0.25e-6, "maxiter": 8})
     passing = [d for d, (m, _, c) in seen.items() if m <= 1.0 and all(x["ok"] for x in c)]
-    if not passing:
+    # the kept table's run is a whole run from the table's start, as anyone re-simulating the
+    # exported table gets it (a continued run differs from it at the integrator's tolerance:
+    # 6e-5 relative in the buffer impact speed at 3000 rpm / 6 MPa); by margin, the first
+    # candidate whose whole run passes too
+    ranked = sorted(passing, key=lambda d: seen[d][0])
+    for best in ranked[:FULL_RUN_CANDIDATES]:
+        final = phase(table, stretch, best, back)
+        run = sim.run(final)
+        checks = check_run(prob, run)
+        if _merit(prob, T, checks, extra_ok(run)) <= 1.0 and all(x["ok"] for x in checks):
+            break
+    else:
         return None
-    best = min(passing, key=lambda d: seen[d][0])
-    # the contiguous run of passing deltas around the best one: the timing margin
+    # the contiguous run of passing deltas around the kept one: the timing margin
     grid = sorted(seen)
     j = grid.index(best)
     a = b = j
@@ -153,5 +169,5 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
         a -= 1
     while b + 1 < len(grid) and grid[b + 1] in passing:
         b += 1
-    return Phasing(phase(table, stretch, best, back), seen[best][1], best, stretch, back,
-                   (grid[a], grid[b]), len(seen))
+    return Phasing(final, run, best, stretch, back, (grid[a], grid[b]),
+                   len(seen) + 1 + ranked.index(best))

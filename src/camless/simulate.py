@@ -157,6 +157,34 @@ class _Mode:
 
 
 @dataclass
+class Checkpoint:
+    """A run in progress: time [s], state, mode, events and integrated segments so far, the
+    step bound of the whole run; ``knots`` the table's (t, i) up to ``t`` for a checkpoint."""
+
+    t: float
+    s: np.ndarray
+    mode: _Mode
+    events: list[dict]
+    segs: list
+    h_max: float
+    knots: tuple | None = None
+    # states on the output grid up to t, per n_out: the same for every continuation
+    head: dict = field(default_factory=dict, repr=False)
+    since: float | None = None  # a continuation: the checkpoint's time [s]
+
+    def continued(self, table: CurrentTable) -> Checkpoint:
+        """A copy to continue with ``table``, which must agree with the checkpoint's up to t."""
+        kt, ki = self.knots
+        n = len(kt)
+        if not (len(table.t) > n and np.array_equal(table.t[:n], kt)
+                and np.array_equal(table.i[:n], ki)):
+            raise ValueError("the table differs from the checkpoint's before the checkpoint time")
+        return Checkpoint(self.t, self.s.copy(), _Mode(self.mode.spool, self.mode.valve),
+                          list(self.events), list(self.segs), self.h_max, head=self.head,
+                          since=self.t)
+
+
+@dataclass
 class Simulator:
     """Exact simulator of one problem: ``run(table)`` integrates the drive for a current input."""
 
@@ -208,44 +236,81 @@ class Simulator:
 
     def run(self, table: CurrentTable, t0: float | None = None, t1: float | None = None,
             s0: np.ndarray | None = None, stop_after_liftoff: bool = False,
-            n_out: int = 4000) -> SimResult:
+            n_out: int = 4000, resume: Checkpoint | None = None) -> SimResult:
         """Integrate from t0 (default: table start) to t1 (default: table end) [s].
 
         ``s0`` defaults to the holding steady state at the table's first current.
         ``stop_after_liftoff`` ends the run at lift-off (used to tune switching times).
+        ``resume``: continue a :meth:`checkpoint` of a table that agrees with ``table`` up to the
+        checkpoint's time (t0 and s0 are the checkpoint's; ValueError otherwise).
         """
         wall = time.perf_counter()
+        t1 = table.t_end if t1 is None else t1
+        if resume is None:
+            run = self._start(table, t0, t1, s0, stop_after_liftoff)
+            if stop_after_liftoff and run.events:  # lifted off at t0 already
+                t1 = run.t + MIN_SPAN
+        else:
+            run = resume.continued(table)
+        self._integrate(run, table, t1, stop_after_liftoff)
+        grid, states = _output_grid(run.segs, n_out, run.head.get(n_out), run.since)
+        if run.since is not None and n_out not in run.head:
+            m = int(np.searchsorted(grid, run.since, side="right"))
+            run.head[n_out] = (grid[:m].copy(), states[:m].copy())
+        cur = table(grid)
+        pc = self.p_cyl(grid)
+        aux = _aux_on_grid(self._funcs[3], states, cur, pc, self._par)
+        figs = self._figures(grid, states, cur, run.events, float(run.s[NX]))
+        return SimResult(grid, states[:, :NX], cur, aux, pc, run.events, figs,
+                         time.perf_counter() - wall)
+
+    def checkpoint(self, table: CurrentTable, t_c: float) -> Checkpoint:
+        """The run of ``table`` from its start up to ``t_c`` [s] (a knot of the table), to be
+        continued by ``run(other, resume=...)`` for tables that differ only after ``t_c``: the
+        landing re-timing simulates one prefix instead of one per trial (docs/simulator.md)."""
+        k = int(np.searchsorted(table.t, t_c, side="right"))
+        if not (k >= 1 and table.t[k - 1] == t_c and table.t_start < t_c < table.t_end):
+            raise ValueError(f"checkpoint time {t_c!r} s is no inner knot of the table")
+        run = self._start(table, None, table.t_end, None, False)
+        self._integrate(run, table, t_c, False)
+        run.knots = (table.t[:k].copy(), table.i[:k].copy())
+        return run
+
+    def _start(self, table: CurrentTable, t0, t1: float, s0, stop_after_liftoff: bool):
+        """A run's initial state at t0 (default: table start) for a run up to t1 [s]."""
         d = self.prob.drive
         t0 = table.t_start if t0 is None else t0
-        t1 = table.t_end if t1 is None else t1
         if not t1 - t0 >= MIN_SPAN:
             raise InputError(f"the simulated span {t0:g} .. {t1:g} s is shorter than "
                              f"{MIN_SPAN:g} s", self.prob.path,
                              "give a current table that covers the window")
         s = np.zeros(_NS)
         s[:NX] = self._hold_state(float(table(t0))) if s0 is None else s0
-        mode = _Mode()
-        num = _Numeric(self._funcs, self._par, table, *self._gas, 6.0 * self._rpm)
-        events: list[dict] = []
-        segs = []  # (t, y, dense output) per integration segment
-        t = t0
-        y_max = d["y_max"]
-        h_max = self.step_bound(table, t0, t1)
+        run = Checkpoint(t0, s, _Mode(), [], [], self.step_bound(table, t0, t1))
         # the start state may already break the stiction of a held spool or seated valve
+        num = self._numeric(table)
         F_net, F_sp = num.forces(t0, s)[:2]
         if abs(F_sp) > d["F_ts"]:
-            self._switch(mode, "spool_slip", t0, s, num, events, y_max)
+            self._switch(run.mode, "spool_slip", t0, s, num, run.events, d["y_max"])
         if F_net > d["F_t"]:
-            self._switch(mode, "liftoff", t0, s, num, events, y_max)
-            if stop_after_liftoff:
-                t1 = t0 + MIN_SPAN
+            self._switch(run.mode, "liftoff", t0, s, num, run.events, d["y_max"])
+        return run
 
+    def _numeric(self, table: CurrentTable) -> _Numeric:
+        return _Numeric(self._funcs, self._par, table, *self._gas, 6.0 * self._rpm)
+
+    def _integrate(self, run: Checkpoint, table: CurrentTable, t1: float,
+                   stop_after_liftoff: bool) -> None:
+        """Integrate ``run`` in place from its time to t1 [s], mode by mode (events switch)."""
+        num = self._numeric(table)
+        y_max = self.prob.drive["y_max"]
+        mode, s, t = run.mode, run.s, run.t
         while t < t1 - 1e-12:
             num.set_mode(mode.w())
             evs, kinds = self._events(mode, num)
             try:
                 sol = solve_ivp(num.rhs, (t, t1), s, method=self.method, jac=num.jac, events=evs,
-                                rtol=self.rtol, atol=self._atol, max_step=h_max,
+                                rtol=self.rtol, atol=self._atol, max_step=run.h_max,
                                 dense_output=True)
             except (ValueError, ArithmeticError) as exc:
                 raise SolverError(f"exact simulation failed at t = {t*1e3:.3f} ms ({exc})",
@@ -254,7 +319,7 @@ class Simulator:
                 raise SolverError(f"exact simulation failed at t = {sol.t[-1]*1e3:.3f} ms "
                                   f"({sol.message})", self.prob.path,
                                   "check the current table and the parameters")
-            segs.append((sol.t, sol.y.T, sol.sol))
+            run.segs.append((sol.t, sol.y.T, sol.sol))
             t = float(sol.t[-1])
             s = sol.y[:, -1].copy()
             if sol.status == 0:
@@ -262,16 +327,10 @@ class Simulator:
             # which event ended the segment
             hit = [k for k, te in enumerate(sol.t_events) if len(te)]
             kind = kinds[hit[0]]
-            stop = self._switch(mode, kind, t, s, num, events, y_max)
+            stop = self._switch(mode, kind, t, s, num, run.events, y_max)
             if stop and stop_after_liftoff:
                 break
-        grid, states = _output_grid(segs, n_out)
-        cur = table(grid)
-        pc = self.p_cyl(grid)
-        aux = _aux_on_grid(self._funcs[3], states, cur, pc, self._par)
-        figs = self._figures(grid, states, cur, events, float(s[NX]))
-        return SimResult(grid, states[:, :NX], cur, aux, pc, events, figs,
-                         time.perf_counter() - wall)
+        run.t, run.s = t, s
 
     # -- hybrid logic ---------------------------------------------------------------------------
     def _events(self, mode: _Mode, num: _Numeric):
@@ -376,11 +435,13 @@ class Simulator:
         )
 
 
-def _output_grid(segs, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+def _output_grid(segs, n_out: int, head=None, since: float | None = None):
     """Uniform grid of n_out points plus the integrator's own points, and the states on it.
 
     States at the integrator's points are its values; between them the segment's dense output
     (the integrator's own interpolant) fills in. At an event time the pre-event state is kept.
+    ``head`` = (grid, states) up to ``since`` [s], from an earlier continuation of the same
+    checkpoint (the grid there is the same), is taken as it is.
     """
     t_all = np.concatenate([g[0] for g in segs])
     s_all = np.concatenate([g[1] for g in segs])
@@ -389,6 +450,11 @@ def _output_grid(segs, n_out: int) -> tuple[np.ndarray, np.ndarray]:
     grid = np.union1d(np.linspace(t_all[0], t_all[-1], n_out), t_all)
     states = np.empty((len(grid), _NS))
     todo = np.ones(len(grid), dtype=bool)
+    if head is not None:
+        m = int(np.searchsorted(grid, since, side="right"))
+        if m == len(head[0]) and np.array_equal(grid[:m], head[0]):
+            states[:m] = head[1]
+            todo[:m] = False
     for ts, _, dense in segs:
         if dense is None or len(ts) < 2:
             continue

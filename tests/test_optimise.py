@@ -358,8 +358,8 @@ def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run
     real = pipeline.validated_table
     seen = []
 
-    def validated_table(res, sim, sample, progress=None):
-        val, table, phasing = real(res, sim, sample, progress)
+    def validated_table(res, sim, sample, progress=None, retime=True):
+        val, table, phasing = real(res, sim, sample, progress, retime)
         if res.mesh.n_dwell and not seen:
             seen.append(val.sim)
             val.checks.append(dict(name="forced failure", ok=False, value=1, limit=0, unit="-"))
@@ -515,6 +515,48 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     assert not np.array_equal(table.i, spoiled.resampled(10e-6).i)
     assert validate(bad, sim, table).valid
     assert table.i[-1] == spoiled.resampled(10e-6).i[-1]  # the end is not re-timed
+
+
+def test_the_retiming_changes_the_time_area_within_its_bound(optima):
+    """retime_ta_bound bounds what a re-timing does to TA/TA_cam: the 3000 rpm optimum's
+    re-timed run against its table's run without it, and the largest re-timings tried. The
+    bound takes the full flow area; here the valve is nearly closed during the stretch."""
+    from camless import landing
+    from camless.optimise import retime_ta_bound
+
+    prob, opt = optima["3000rpm_6MPa"]
+    assert opt.phasing is not None
+    sim = Simulator(prob)
+    plain = sim.run(opt.result.table.resampled(10e-6)).figures["ta_ratio"]
+    bound = retime_ta_bound(prob)
+    assert abs(opt.validation.sim.figures["ta_ratio"] - plain) <= bound
+    T = opt.validation.sim.figures["window_s"]
+    table = opt.result.table.resampled(10e-6)
+    stretch = landing.quiet_stretch(table, T, prob.drive["di_dt_max"])
+    back = landing.return_stretch(table, T, prob.drive["di_dt_max"])
+    for delta in (-landing.PHASE_MAX, landing.PHASE_MAX):
+        moved = sim.run(landing.phase(table, stretch, delta, back)).figures["ta_ratio"]
+        assert 0 < abs(moved - plain) <= bound  # measured: 3.8e-4 against 5.8e-3 (cautious)
+
+
+def test_a_uniform_optimum_beaten_by_its_buffer_phase_is_not_re_timed(problem, monkeypatch):
+    """At 1500 rpm / 10 MPa the buffer-phase optimum beats the uniform one by more than any
+    re-timing could change it: only the buffer phase's table is re-timed (one trim, not two),
+    and the buffer-phase optimum is taken, valid."""
+    import camless.optimise as pipeline
+    from camless import landing
+
+    calls = []
+    real = landing.trim
+
+    def trim(prob, sim, table, extra_ok=lambda run: True):
+        calls.append(table.t_end)
+        return real(prob, sim, table, extra_ok)
+
+    monkeypatch.setattr(landing, "trim", trim)
+    opt = pipeline.optimise(problem.with_operating_point(rpm=1500, p_0=10e6))
+    assert opt.valid and opt.result.mesh.n_dwell > 0
+    assert len(calls) == 1 and opt.phasing is not None
 
 
 @pytest.mark.parametrize("status, error", [("Solved_To_Acceptable_Level", "SolverError"),

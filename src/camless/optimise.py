@@ -10,7 +10,9 @@
 4. If the valve hovers at the buffer (low speeds, ``hovers_at_buffer``), solve with a buffer
    phase (the valve rests on the buffer between the strokes, ``ocp.Mesh.n_dwell``) started
    from that solution, validate it, and take it if it is valid and has at least the uniform
-   optimum's validated time-area.
+   optimum's validated time-area. Here the uniform optimum's re-timing (3) waits: it is done
+   only if the buffer phase does not beat it by more than a re-timing can change
+   (``retime_ta_bound``).
 5. If it still fails, shrink once more (at most ``EXTRA_LEVELS`` times) and validate again
    (with the re-timing).
 6. If it still fails, solve once more on the refined mesh (``ocp.refined_intervals``: the
@@ -38,7 +40,7 @@ from .errors import InfeasibleError, SolverError
 from .ocp import OcpResult
 from .parameters import Problem
 from .simulate import Simulator
-from .timing import window_time
+from .timing import cam_time_area, curtain_area, window_time
 from .validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
@@ -181,11 +183,20 @@ def _solve(solves: list, prob: Problem, level: int, from_solution: bool | None =
     return res
 
 
-def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None):
+def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None,
+                    retime: bool = True):
     """Validate the optimum's table on the sample grid; if only landing checks fail, try the
-    landing re-timing. Returns (validation, table, phasing or None)."""
+    landing re-timing (not with ``retime`` False: see :func:`retimed`). Returns (validation,
+    table, phasing or None)."""
     table = res.table.resampled(sample)
     val = validate(res, sim, table)
+    return retimed(res, sim, table, val, progress) if retime else (val, table, None)
+
+
+def retimed(res: OcpResult, sim: Simulator, table, val: Validation, progress=None):
+    """(val, table, None) if ``val`` passes or fails a check other than the landing; else the
+    landing re-timing of ``table``: (its validation, its table, the Phasing), or the failed
+    ``val`` if no re-timing passes."""
     if val.valid or any(c["name"] not in landing.LANDING_CHECKS for c in val.failed()):
         return val, table, None
     if progress:
@@ -232,6 +243,16 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
                      "from its exact run")
         start = dict(guess=val.sim)
     return None
+
+
+def retime_ta_bound(prob: Problem) -> float:
+    """Largest change of TA/TA_cam that a landing re-timing can make: the lift after the quiet
+    stretch moves by at most PHASE_MAX, in and out, at no more than the full flow area (twice
+    PHASE_MAX times that area, over the cam's time-area)."""
+    d, sc = prob.drive, prob.scenario
+    T = window_time(sc.window_deg, sc.rpm)
+    area = curtain_area(d["y_max"], d["d_v"], d["A_port"])
+    return 2.0 * landing.PHASE_MAX * area / cam_time_area(T, d["y_max"], d["d_v"], d["A_port"])
 
 
 def hovers_at_buffer(res: OcpResult) -> bool:
@@ -287,12 +308,19 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
             res = _solve(solves, prob, level, intervals=intervals, guess=step.sim)
     if progress:
         progress("validating by exact simulation")
-    val, table, phasing = validated_table(res, sim, sample, progress)
-    if hovers_at_buffer(res):
+    hovers = hovers_at_buffer(res)
+    val, table, phasing = validated_table(res, sim, sample, progress, retime=not hovers)
+    if hovers:
         # without contact in the NLP the valve hovers just below the buffer on balanced
         # pressures (an open-loop equilibrium the exact run may slip off): let it rest on the
         # buffer instead, from this solution, and keep whichever validated optimum is better
         rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
+        ta = val.sim.figures["ta_ratio"]
+        if rested is not None and rested[1].sim.figures["ta_ratio"] >= ta + retime_ta_bound(prob):
+            # better than this optimum whatever its re-timing: no need to re-time it
+            b_res, b_val, b_table, b_phasing = rested
+            return b_res, b_val, step, b_table, b_phasing
+        val, table, phasing = retimed(res, sim, table, val, progress)
         if rested is not None and (not val.valid or rested[1].sim.figures["ta_ratio"]
                                    >= val.sim.figures["ta_ratio"]):
             b_res, b_val, b_table, b_phasing = rested

@@ -485,6 +485,15 @@ def report(res: dict) -> str:
                      f"{s['cold_valid']}/{n} cold; iterations {s['warm_iterations']} / "
                      f"{s['cold_iterations']}; cold fallbacks "
                      f"{sum(bool(r.get('cold_fallback')) for r in s['warm'])}"))
+        c3 = (res.get("cold", {}).get("3000rpm_6MPa", {}).get("solve_s") or {}).get("median")
+        if c3:
+            # other readings of the sweep figure, for context (the target is the row below)
+            rows.append((f"{n}-speed sweep, other ratios",
+                         f"{(s['warm_solve_s'] - s['warm_build_s']) / c3:.1f} x cold solve",
+                         f"without the one-time builds (as the cold median); warm chain / mean "
+                         f"cold solve of the same speeds {s['warm_solve_s'] * n / s['cold_solve_s']:.1f}; "
+                         f"iterations {s['warm_iterations'] / res['cold']['3000rpm_6MPa']['iterations']['median']:.1f} "
+                         f"x the cold solve's"))
     if "mesh" in res:
         m = res["mesh"]
         for st in m["points"]:

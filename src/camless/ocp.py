@@ -420,6 +420,7 @@ class Transcription:
         self.nlp = {"x": w, "p": p_ocp, "f": obj, "g": gg}
         self._solvers: dict = {}  # Ipopt instance per option set
         self._nlp_sx = None  # the NLP expanded to SX (built with the first instance)
+        self._nlp_calls = None  # the same as calls of SX functions (the other instances)
         self._derivatives: dict = {}  # derivative functions shared by the instances
         self.build_s = 0.0  # time spent building Ipopt instances [s]
 
@@ -442,9 +443,9 @@ class Transcription:
                 xs, ps = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
                 f, g = F(xs, ps)
                 self._nlp_sx = {"x": xs, "p": ps, "f": f, "g": g}
-            nopts = {"print_time": False, "ipopt": opts}
+            nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
             nopts.update(self._derivatives)
-            s = ca.nlpsol("camless", "ipopt", self._nlp_sx, nopts)
+            s = ca.nlpsol("camless", "ipopt", self._oracle(), nopts)
             if not self._derivatives:
                 self._derivatives = {"grad_f": s.get_function("nlp_grad_f"),
                                      "jac_g": s.get_function("nlp_jac_g"),
@@ -453,6 +454,21 @@ class Transcription:
             self.build_s += time.perf_counter() - t0
             _INSTANCE_BUILD_S[0] += time.perf_counter() - t0
         return self._solvers[key]
+
+    def _oracle(self) -> dict:
+        """The NLP for an Ipopt instance: the SX expressions for the first instance (its
+        derivative functions are generated from them), then calls of SX functions of the
+        objective and the constraints, one each, in an MX graph: an instance built on that
+        skips CasADi's re-initialisation of the whole SX graph (0.2 s a build; docs, section 6)."""
+        if not self._derivatives:
+            return self._nlp_sx
+        if self._nlp_calls is None:
+            nx = self._nlp_sx
+            Ff = ca.Function("nlp_f", [nx["x"], nx["p"]], [nx["f"]])
+            Fg = ca.Function("nlp_g", [nx["x"], nx["p"]], [nx["g"]])
+            xm, pm = ca.MX.sym("x", self.n_w), ca.MX.sym("p", self.n_p)
+            self._nlp_calls = {"x": xm, "p": pm, "f": Ff(xm, pm), "g": Fg(xm, pm)}
+        return self._nlp_calls
 
     def times(self, prob: Problem, phases=None, ratio: float | None = None) -> np.ndarray:
         """Time [s] of every variable column (K*(d+1)), interval starts included. Dwell

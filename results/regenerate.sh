@@ -24,7 +24,7 @@ run() {
   echo | tee -a "$LOG"
 }
 
-# Order: most important first. One process at a time; about 12 minutes on a shared 2-core machine.
+# Order: most important first. One process at a time; about 3-6 minutes on a shared 2-core machine.
 # the paper's Fig. 7 (3000 rpm, 6 MPa) and Fig. 8 (6000 rpm, 10 MPa): cam, step, optimum
 run lift-figure $I --rpm 3000 --supply-pressure 6MPa --out $RI/fig7_3000rpm_6MPa
 run lift-figure $I --rpm 6000 --supply-pressure 10MPa --out $RI/fig8_6000rpm_10MPa

@@ -18,6 +18,10 @@ valve gives eigenvalues near -2e6 1/s). Integrator: scipy ``LSODA`` (Adams/BDF w
 stiffness switching) with the analytic Jacobian from CasADi; ``Radau`` and ``BDF`` are options
 (``Simulator(prob, method=...)``), compared in docs/simulator.md. The CasADi functions are
 evaluated through FunctionBuffers on numpy arrays, without DM conversion.
+
+``Simulator.checkpoint(table, t_c)`` keeps a run up to a knot t_c (state, mode, events,
+segments); ``run(other, resume=checkpoint)`` continues it with a table that agrees up to t_c
+(the landing re-timing's trials: docs/simulator.md, "Checkpoints").
 """
 
 from __future__ import annotations
@@ -241,8 +245,9 @@ class Simulator:
 
         ``s0`` defaults to the holding steady state at the table's first current.
         ``stop_after_liftoff`` ends the run at lift-off (used to tune switching times).
-        ``resume``: continue a :meth:`checkpoint` of a table that agrees with ``table`` up to the
-        checkpoint's time (t0 and s0 are the checkpoint's; ValueError otherwise).
+        ``resume``: continue a :meth:`checkpoint` instead of starting at t0 (t0 and s0 are then
+        not used); ``table`` must agree with the checkpoint's table up to its time, else
+        ValueError.
         """
         wall = time.perf_counter()
         t1 = table.t_end if t1 is None else t1

@@ -315,14 +315,11 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
         # pressures (an open-loop equilibrium the exact run may slip off): let it rest on the
         # buffer instead, from this solution, and keep whichever validated optimum is better
         rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
-        ta = val.sim.figures["ta_ratio"]
-        if rested is not None and rested[1].sim.figures["ta_ratio"] >= ta + retime_ta_bound(prob):
-            # better than this optimum whatever its re-timing: no need to re-time it
-            b_res, b_val, b_table, b_phasing = rested
-            return b_res, b_val, step, b_table, b_phasing
-        val, table, phasing = retimed(res, sim, table, val, progress)
-        if rested is not None and (not val.valid or rested[1].sim.figures["ta_ratio"]
-                                   >= val.sim.figures["ta_ratio"]):
+        r_ta = None if rested is None else rested[1].sim.figures["ta_ratio"]
+        if r_ta is None or r_ta < val.sim.figures["ta_ratio"] + retime_ta_bound(prob):
+            # this optimum may still be the better one: re-time it if its landing needs that
+            val, table, phasing = retimed(res, sim, table, val, progress)
+        if rested is not None and (not val.valid or r_ta >= val.sim.figures["ta_ratio"]):
             b_res, b_val, b_table, b_phasing = rested
             return b_res, b_val, step, b_table, b_phasing
     for _ in range(EXTRA_LEVELS):

@@ -252,7 +252,7 @@ class Simulator:
         wall = time.perf_counter()
         t1 = table.t_end if t1 is None else t1
         if resume is None:
-            run = self._start(table, t0, t1, s0, stop_after_liftoff)
+            run = self._start(table, t0, t1, s0)
             if stop_after_liftoff and run.events:  # lifted off at t0 already
                 t1 = run.t + MIN_SPAN
         else:
@@ -276,12 +276,12 @@ class Simulator:
         k = int(np.searchsorted(table.t, t_c, side="right"))
         if not (k >= 1 and table.t[k - 1] == t_c and table.t_start < t_c < table.t_end):
             raise ValueError(f"checkpoint time {t_c!r} s is no inner knot of the table")
-        run = self._start(table, None, table.t_end, None, False)
+        run = self._start(table, None, table.t_end, None)
         self._integrate(run, table, t_c, False)
         run.knots = (table.t[:k].copy(), table.i[:k].copy())
         return run
 
-    def _start(self, table: CurrentTable, t0, t1: float, s0, stop_after_liftoff: bool):
+    def _start(self, table: CurrentTable, t0, t1: float, s0) -> Checkpoint:
         """A run's initial state at t0 (default: table start) for a run up to t1 [s]."""
         d = self.prob.drive
         t0 = table.t_start if t0 is None else t0

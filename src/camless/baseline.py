@@ -8,6 +8,7 @@ window start (t = 0) and seats at its end (t = T).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 from scipy.optimize import brentq
 
@@ -38,6 +39,8 @@ def step_baseline(prob: Problem, sim: Simulator | None = None, xtol: float = 1e-
     def table(t_on, t_off):
         return step_command(d["i_max"], sc.i_hold, d["di_dt_max"], t_on, t_off, t0, t1)
 
+    # memoised: the bracket checks and brentq's first two calls evaluate the same ends
+    @lru_cache(maxsize=None)
     def liftoff(t_on):
         r = sim.run(table(t_on, T + sc.t_post), stop_after_liftoff=True, n_out=10)
         lo = r.figures["liftoff_s"]
@@ -51,6 +54,7 @@ def step_baseline(prob: Problem, sim: Simulator | None = None, xtol: float = 1e-
             prob.path, "raise t_pre or the supply pressure")
     t_on = brentq(liftoff, lo_lo, lo_hi, xtol=xtol)
 
+    @lru_cache(maxsize=None)
     def seating(t_off):
         r = sim.run(table(t_on, t_off), n_out=10)
         st = r.figures["seating_s"]

@@ -205,6 +205,23 @@ def test_step_command_reproduces_the_paper(problem, step):
                                                     "seat_impact"]
 
 
+def test_step_command_tuning_simulates_each_table_once(problem, step):
+    """The root finding on the switching times runs no table twice (its bracket checks and
+    brentq's first calls evaluate the same ends; the final run of the tuned table asks for the
+    full output grid), and ends at the fixture's switching times."""
+    sim = Simulator(problem)
+    seen, run = [], sim.run
+
+    def counting(table, **kw):
+        seen.append((tuple(table.t), tuple(table.i), tuple(sorted(kw.items()))))
+        return run(table, **kw)
+
+    sim.run = counting
+    again = step_baseline(problem, sim)
+    assert len(seen) == len(set(seen)) > 5
+    assert (again.t_on, again.t_off) == (step.t_on, step.t_off)
+
+
 def test_integrators_agree_on_the_step_command(problem, step):
     """LSODA (default), Radau and BDF give the same figures to 1e-5 (times: of the window)."""
     T = step.sim.figures["window_s"]

@@ -11,7 +11,8 @@ second pass has every Ipopt instance built, so its solve times hold no build. Th
 is solved once more, started from *its own* optimum, on its own mesh and smoothing level:
 
 primal      from its primal point alone, with the options of a start from a neighbour
-            (``ocp.NEAR_OPTS``) - the best a neighbour's start can do without multipliers;
+            (``ocp.NEAR_OPTS``): what a start without multipliers costs when it is the answer
+            itself (a measured floor, not a theorem: a start can happen to take fewer);
 primal-dual from its primal point and multipliers (``ocp.WARM_OPTS``).
 
 The cold solve at 3000 rpm / 6 MPa (NLP solves of a cold ``optimise``, median of 3, instances

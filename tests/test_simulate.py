@@ -115,9 +115,13 @@ def test_zero_current_centred_spool_equal_pressures_stays_at_rest(problem):
 def test_chamber_mass_balance(problem, step, window):
     """(b) Continuity of each chamber (model.py, eq. 6) integrated over the step-command run:
     int Q_A = A (y_end - y_0) + int Q_p + int V_A/E_c dp_A and
-    int Q_B = -A (y_end - y_0) - int Q_p + int V_B/E_c dp_B, to 1e-3 of the largest term.
-    Up to the buffer impact the piston displacement dominates; over the whole run (y back at 0)
-    leakage and compressibility are the terms that must balance."""
+    int Q_B = -A (y_end - y_0) - int Q_p + int V_B/E_c dp_B.
+
+    The residual is a roundoff of everything that flowed through the chamber, so it is held to
+    1e-5 of the gross volume int |Q| dt (in and out), not to the net terms: over the whole run
+    (y back at 0) the net terms are leakage and compressibility, three orders below the gross
+    flow. Up to the buffer impact the piston displacement dominates; over the whole run the
+    leakage and compressibility terms are well above that tolerance, so they are what balances."""
     d = problem.drive
     r = Simulator(problem).run(step.table, n_out=20000)
     t, y = r.t, r.column("y")
@@ -136,14 +140,16 @@ def test_chamber_mass_balance(problem, step, window):
     comp_B = float(np.sum(0.5 * (V_B[1:] + V_B[:-1]) / d["E_c"] * np.diff(pB)))
     in_A = _trap(r.column("Q_A")[:k], t)
     in_B = _trap(r.column("Q_B")[:k], t)
+    gross = max(_trap(np.abs(r.column(q)[:k]), t) for q in ("Q_A", "Q_B"))
+    tol = 1e-5 * gross
     for inflow, rhs_terms in ((in_A, (disp, leak, comp_A)), (in_B, (-disp, -leak, comp_B))):
-        largest = max(abs(inflow), *map(abs, rhs_terms))
-        assert abs(inflow - sum(rhs_terms)) <= 1e-3 * largest, (inflow, rhs_terms)
+        assert abs(inflow - sum(rhs_terms)) <= tol, (inflow, rhs_terms, tol)
     if window == "to_buffer":
         # the displacement term dominates
         assert abs(disp) > 0.9 * max(abs(leak), abs(comp_A), abs(in_A))
     else:
-        assert abs(disp) < 1e-15 and abs(leak) > 0 and abs(comp_A) > 0
+        assert y[-1] == 0.0, "the run ends seated"
+        assert abs(leak) > 10 * tol and abs(comp_A) > 10 * tol and abs(comp_B) > 10 * tol
 
 
 def _free_flight_problem(problem, p_A, p_B, p_hold):

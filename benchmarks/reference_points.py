@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 from camless.errors import InfeasibleError, SolverError
-from camless.optimise import optimise
-from camless.parameters import load_problem
+from camless.optimisation.pipeline import optimise
+from camless.problem.parameters import load_problem
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "intake_4ws2em10.toml"
 POINTS = ([(r, 6) for r in (1000, 2000, 3000, 3100, 4000, 5000)]

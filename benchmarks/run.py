@@ -11,7 +11,7 @@ time of one process (CPU time is recorded as well).
 
 Definitions
 -----------
-cold solve      the NLP solves of one cold ``camless.optimise.optimise(prob)`` (level 0 from the
+cold solve      the NLP solves of one cold ``camless.optimisation.pipeline.optimise(prob)`` (level 0 from the
                 step command, then the smoothing homotopy, and any extra level the validation
                 asks for): the sum of ``Optimum.solves[*]["wall_s"]``, what ``camless optimise``
                 prints as "solve time". No Ipopt warm start is reused; the transcription and its
@@ -53,10 +53,10 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
 from camless import ocp  # noqa: E402
-from camless.export import json_safe  # noqa: E402
-from camless.optimise import optimise, validated_table  # noqa: E402
-from camless.parameters import load_problem  # noqa: E402
-from camless.simulate import Simulator  # noqa: E402
+from camless.io.results import json_safe  # noqa: E402
+from camless.optimisation.pipeline import optimise, validated_table  # noqa: E402
+from camless.problem.parameters import load_problem  # noqa: E402
+from camless.simulation.simulator import Simulator  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
 SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
@@ -73,8 +73,8 @@ def peak_mb() -> float:
 
 ONE_SOLVE = """
 import sys
-from camless.optimise import optimise
-from camless.parameters import load_problem
+from camless.optimisation.pipeline import optimise
+from camless.problem.parameters import load_problem
 o = optimise(load_problem(sys.argv[1]).with_operating_point(rpm=3000, p_0=6e6))
 # VmHWM: peak resident set of this process image (ru_maxrss survives exec from the parent)
 hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")]
@@ -143,7 +143,7 @@ def bench_build(base) -> dict:
         builds[name] = time.perf_counter() - t0
     jac = solver.get_function("nlp_jac_g").sparsity_out(1).nnz()
     hess = solver.get_function("nlp_hess_l").sparsity_out(0).nnz()
-    lbx, ubx = ocp._bounds(tr, prob, __import__("camless.model", fromlist=["x"]).hold_state(prob))
+    lbx, ubx = ocp._bounds(tr, prob, __import__("camless.physics.model", fromlist=["x"]).hold_state(prob))
     free = int(np.sum(lbx < ubx))
     return dict(mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
                           degree=mesh.degree),

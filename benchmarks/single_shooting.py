@@ -2,14 +2,14 @@
 
 The coil current is a cubic spline through ``n_knots`` values spread evenly over
 [-t_pre, T + t_post], sampled on the controller's 10 us grid and clipped to +-i_max (a
-camless.current.CurrentTable). scipy.optimize.minimize(method="SLSQP") maximises the time-area of
-the exact simulation (camless.simulate.Simulator.run) over the knot values, with the problem's
+camless.simulation.current.CurrentTable). scipy.optimize.minimize(method="SLSQP") maximises the time-area of
+the exact simulation (camless.simulation.simulator.Simulator.run) over the knot values, with the problem's
 limits as inequality constraints evaluated on the same run: lift-off and seating inside the window
 tolerance, seat and buffer impact velocities, p_min (and p_max), the spool stroke, stays seated
 after seating, and the amplifier's slew rate (from the spline, no simulation). Gradients are
 forward differences (SLSQP's default, what a user of fmincon or minimize gets), one exact
-simulation per knot and step. Start: the tuned step command (camless.baseline.step_baseline)
-sampled at the knots. The final table is judged by camless.validate.check_run, the checks an
+simulation per knot and step. Start: the tuned step command (camless.simulation.baseline.step_baseline)
+sampled at the knots. The final table is judged by camless.simulation.checks.check_run, the checks an
 optimum of the tool passes (without the NLP time-area agreement, which has no NLP here).
 
 The run is capped (``max_wall`` seconds, ``max_evals`` simulations). At the cap the best feasible
@@ -30,11 +30,11 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize
 
-from camless.baseline import step_baseline
-from camless.current import CurrentTable
-from camless.simulate import Simulator
-from camless.timing import window_time
-from camless.validate import SPOOL_TOL, check_run
+from camless.simulation.baseline import step_baseline
+from camless.simulation.current import CurrentTable
+from camless.simulation.simulator import Simulator
+from camless.physics.timing import window_time
+from camless.simulation.checks import SPOOL_TOL, check_run
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "intake_4ws2em10.toml"
 
@@ -150,8 +150,8 @@ def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals:
 
 
 def main() -> None:
-    from camless.export import json_safe
-    from camless.parameters import load_problem
+    from camless.io.results import json_safe
+    from camless.problem.parameters import load_problem
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rpm", type=float, default=3000.0)

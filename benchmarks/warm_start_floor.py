@@ -33,10 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from camless import model, ocp
-from camless.export import json_safe
-from camless.optimise import optimise
-from camless.parameters import load_problem
+from camless.physics import model
+
+from camless.optimisation import ocp
+from camless.io.results import json_safe
+from camless.optimisation.pipeline import optimise
+from camless.problem.parameters import load_problem
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = range(1000, 7001, 500)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from camless.parameters import load_problem
+from camless.problem.parameters import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM_FILE = ROOT / "problems" / "intake_4ws2em10.toml"

@@ -22,18 +22,18 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import camless.calibration
+import camless.physics.calibration
 from camless.cli import app
-from camless.current import check_span, read_command, read_current_csv
+from camless.simulation.current import check_span, read_command, read_current_csv
 from camless.errors import InputError
-from camless.parameters import load_problem
-from camless.timing import window_time
+from camless.problem.parameters import load_problem
+from camless.physics.timing import window_time
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = ROOT / "tests" / "bad_inputs"
 PROBLEM = ROOT / "problems" / "intake_4ws2em10.toml"
 runner = CliRunner()
-_REPORT = camless.calibration.report  # the real one (the tripwire replaces it)
+_REPORT = camless.physics.calibration.report  # the real one (the tripwire replaces it)
 
 # problem file -> substrings of the message (besides the file name, checked for every case)
 PROBLEM_CASES: dict[str, list[str]] = {
@@ -189,15 +189,15 @@ CALIBRATE_CASES = {
 @pytest.fixture
 def tripwire(monkeypatch, tmp_path):
     """Solvers replaced by a tripwire; the working folder is an empty temporary one."""
-    import camless.baseline
-    import camless.optimise
-    import camless.simulate
+    import camless.simulation.baseline
+    import camless.optimisation.pipeline
+    import camless.simulation.simulator
 
     def solve(*args, **kwargs):
         raise AssertionError("reached a solve: the input was not rejected")
 
-    for mod, name in ((camless.baseline, "step_baseline"), (camless.optimise, "optimise"),
-                      (camless.calibration, "report"), (camless.simulate.Simulator, "run")):
+    for mod, name in ((camless.simulation.baseline, "step_baseline"), (camless.optimisation.pipeline, "optimise"),
+                      (camless.physics.calibration, "report"), (camless.simulation.simulator.Simulator, "run")):
         monkeypatch.setattr(mod, name, solve)
     work = tmp_path / "work"
     work.mkdir()
@@ -264,7 +264,7 @@ def test_bad_command_line(argv, expect, tripwire):
 def test_bad_command_line_checked_by_the_command(case, tripwire, monkeypatch):
     argv, expect = CALIBRATE_CASES[case]
     # the real report (0.3 s): the value must be refused whether or not it comes first
-    monkeypatch.setattr(camless.calibration, "report", _REPORT)
+    monkeypatch.setattr(camless.physics.calibration, "report", _REPORT)
     _check_rejected(argv, tripwire, expect, with_out=False)
 
 
@@ -314,7 +314,7 @@ def test_read_command_checks_the_span(problem):
             read_command(BAD / f"{name}.csv", problem)
         assert exc.value.exit_code == 2 and f"{name}.csv" in str(exc.value)
     # the exact window [0, T] is enough; the holding current is not extrapolated
-    from camless.current import CurrentTable
+    from camless.simulation.current import CurrentTable
 
     tab = CurrentTable(np.array([0.0, T]), np.array([-3e-3, -3e-3]))
     assert check_span(tab, T, 0.04, "x") is tab
@@ -400,12 +400,12 @@ def test_a_bad_input_run_leaves_an_earlier_result_byte_identical(argv, earlier_r
 def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(earlier_result,
                                                                             monkeypatch):
     """A run that fails after the simulation (here: Ctrl-C while plotting) replaces nothing."""
-    import camless.plots
+    import camless.io.plots
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(camless.plots, "plot_run", interrupt)
+    monkeypatch.setattr(camless.io.plots, "plot_run", interrupt)
     before = _tree(earlier_result)
     res = runner.invoke(app, ["simulate", P, "--command", str(BAD / "valid.csv"),
                               "--out", str(earlier_result)])

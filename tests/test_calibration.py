@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from camless.calibration import RATED_DROP, rated_bench, rated_flow, step_response
+from camless.physics.calibration import RATED_DROP, rated_bench, rated_flow, step_response
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camless import export
+from camless.io import results as export
 from camless.cli import app, default_out_dir, parse_pressure, parse_rpm
-from camless.current import read_current_csv
+from camless.simulation.current import read_current_csv
 from camless.errors import InfeasibleError, InputError
-from camless.model import STATE_NAMES
+from camless.physics.model import STATE_NAMES
 
 runner = CliRunner()
 FILES = {"trajectory.csv", "current.csv", "summary.json", "lift.png"}
@@ -147,12 +147,12 @@ def test_missing_problem_file_gives_exit_2(tmp_path):
 
 
 def test_infeasible_gives_exit_3_with_its_message(monkeypatch, tmp_path, problem_file):
-    import camless.baseline
+    import camless.simulation.baseline
 
     def refuse(prob, *a, **k):
         raise InfeasibleError("cannot open and close within the window", prob.path)
 
-    monkeypatch.setattr(camless.baseline, "step_baseline", refuse)
+    monkeypatch.setattr(camless.simulation.baseline, "step_baseline", refuse)
     res = runner.invoke(app, ["simulate", str(problem_file), "--out", str(tmp_path / "o")])
     assert res.exit_code == 3
     assert "cannot open and close" in res.stderr and "Traceback" not in res.output

@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import camless.optimise
+import camless.optimisation.pipeline
 from camless.cli import app
-from camless.current import read_current_csv
-from camless.export import AUX_COLUMNS, STATE_COLUMNS
-from camless.simulate import Simulator
-from camless.timing import max_piston_speed, time_area, window_time
-from camless.validate import Validation
+from camless.simulation.current import read_current_csv
+from camless.io.results import AUX_COLUMNS, STATE_COLUMNS
+from camless.simulation.simulator import Simulator
+from camless.physics.timing import max_piston_speed, time_area, window_time
+from camless.optimisation.validate import Validation
 
 runner = CliRunner()
 FILES = {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png"}
@@ -43,16 +43,16 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
 
 
 def _invoke_keeping_the_optimum(args: list[str]):
-    """Run the CLI with camless.optimise.optimise wrapped so that its Optimum is kept."""
+    """Run the CLI with camless.optimisation.pipeline.optimise wrapped so that its Optimum is kept."""
     seen = []
-    real = camless.optimise.optimise
+    real = camless.optimisation.pipeline.optimise
 
     def spy(*a, **k):
         seen.append(real(*a, **k))
         return seen[-1]
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(camless.optimise, "optimise", spy)
+        mp.setattr(camless.optimisation.pipeline, "optimise", spy)
         res = runner.invoke(app, args)
     return res, (seen[0] if seen else None)
 
@@ -248,7 +248,7 @@ def test_failed_validation_exits_5_and_writes_only_beside_the_target(run3000, pr
     seat = next(c for c in checks if c["name"] == "seat impact velocity")
     seat.update(ok=False, value=0.2)
     bad = dataclasses.replace(opt, validation=Validation(False, checks, opt.validation.sim))
-    monkeypatch.setattr(camless.optimise, "optimise", lambda *a, **k: bad)
+    monkeypatch.setattr(camless.optimisation.pipeline, "optimise", lambda *a, **k: bad)
 
     out = tmp_path / "3000rpm_6MPa"
     out.mkdir()

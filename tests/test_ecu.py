@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from camless import ecu
-from camless.current import CurrentTable
+from camless.io import ecu
+from camless.simulation.current import CurrentTable
 
 
 def test_crank_grid_covers_the_fastest_speed_in_whole_degrees():

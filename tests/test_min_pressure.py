@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from camless import pressure
+from camless.campaigns import pressure
 from camless.cli import app
 
 runner = CliRunner()

@@ -1,12 +1,12 @@
-"""Physics checks of the drive model written once in camless.model (exact and smooth variants)."""
+"""Physics checks of the drive model written once in camless.physics.model (exact and smooth variants)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from camless import model
-from camless.model import AUX_NAMES, IX, NX
+from camless.physics import model
+from camless.physics.model import AUX_NAMES, IX, NX
 
 
 def _eval(variant, problem, s, i, p_cyl, w):

@@ -12,11 +12,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from camless import ocp
-from camless.baseline import step_baseline
-from camless.model import IX
-from camless.optimise import EXTRA_LEVELS, optimise
-from camless.simulate import Simulator
+from camless.optimisation import ocp
+from camless.simulation.baseline import step_baseline
+from camless.physics.model import IX
+from camless.optimisation.pipeline import EXTRA_LEVELS, optimise
+from camless.simulation.simulator import Simulator
 
 POINTS = {"3000rpm_6MPa": (3000.0, 6e6), "6000rpm_10MPa": (6000.0, 10e6)}
 # the step command reaches the buffer at 3000 rpm / 6 MPa (8 mm), not at 6000 rpm / 10 MPa
@@ -260,7 +260,7 @@ def test_stroke_zones_find_more_time_area_at_low_speed(problem, monkeypatch):
     zones (stroke_share 0.75) the validated optimum has more time-area (measured 1.7792 against
     1.7482 uniform on the refined mesh). The buffer phase, which would follow, is switched off
     here (with it the pipeline took the buffer-phase optimum)."""
-    import camless.optimise as pipeline
+    import camless.optimisation.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "hovers_at_buffer", lambda res: False)
     prob = problem.with_operating_point(rpm=1000, p_0=10e6)
@@ -319,7 +319,7 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     kinds = [e["kind"] for e in opt.validation.sim.events]
     assert "buffer_impact" in kinds and "leave_buffer" in kinds
     # the strokes kept, a faster engine leaves less of its window for the buffer phase
-    from camless.optimise import _rest_share
+    from camless.optimisation.pipeline import _rest_share
 
     share = 1.0 - (f["buffer_arrival_s"] + f["window_s"] - f["buffer_leave_s"]) / f["window_s"]
     assert _rest_share(res, prob) == pytest.approx(share)
@@ -352,7 +352,7 @@ def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run
                                                                                 monkeypatch):
     """The first buffer-phase optimum is declared invalid: the pipeline solves the buffer phase
     once more, started from the exact run of that optimum's table, and takes that one."""
-    import camless.optimise as pipeline
+    import camless.optimisation.pipeline as pipeline
 
     prob = problem.with_operating_point(rpm=1500, p_0=10e6)
     real = pipeline.validated_table
@@ -378,7 +378,7 @@ def test_a_warm_solve_that_raises_is_counted_before_the_cold_start(optima, monke
     """A neighbour's warm start whose Ipopt call raises (as 3500 rpm from 4000 rpm at 10 MPa:
     locally infeasible) is recorded with its iterations and wall time before the cold start
     that replaces it: the sweep's and the benchmark's solve times count what it cost."""
-    import camless.optimise as pipeline
+    import camless.optimisation.pipeline as pipeline
     from camless.errors import SolverError
 
     prob, opt = optima["3000rpm_6MPa"]
@@ -406,8 +406,8 @@ def test_a_warm_solve_that_raises_is_counted_before_the_cold_start(optima, monke
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
     """Every default-mesh result is declared invalid: the pipeline must go on to the refined
     mesh (from the last default-mesh solution) and report that result and its validation."""
-    import camless.optimise as pipeline
-    from camless.validate import validate as real_validate
+    import camless.optimisation.pipeline as pipeline
+    from camless.optimisation.validate import validate as real_validate
 
     prob = problem.with_operating_point(rpm=3000.0, p_0=6e6)
 
@@ -432,9 +432,9 @@ def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(pro
                                                                                monkeypatch):
     """Ipopt failing (or calling the problem infeasible) on the refined mesh is no verdict on
     the request: the default-mesh result is returned with its failed validation (exit 5)."""
-    import camless.optimise as pipeline
+    import camless.optimisation.pipeline as pipeline
     from camless.errors import InfeasibleError
-    from camless.validate import validate as real_validate
+    from camless.optimisation.validate import validate as real_validate
 
     prob = problem.with_operating_point(rpm=3000.0, p_0=6e6)
     real_solve = ocp.solve
@@ -463,8 +463,8 @@ def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(pro
 
 # --- landing re-timing ---------------------------------------------------------------------------
 def test_phase_moves_only_what_follows_the_stretch_and_keeps_the_end():
-    from camless import landing
-    from camless.current import CurrentTable
+    from camless.optimisation import landing
+    from camless.simulation.current import CurrentTable
 
     # constant, a ramp from 6 ms to 7 ms, constant again (the "post-seat" hold from 7 ms)
     t = np.linspace(0.0, 10e-3, 1001)
@@ -490,8 +490,8 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     the undone delay, and validated_table must hand it over with its verdict."""
     import dataclasses
 
-    from camless import landing
-    from camless.optimise import validated_table
+    from camless.optimisation import landing
+    from camless.optimisation.pipeline import validated_table
 
     prob, opt = optima["3000rpm_6MPa"]
     res = opt.result
@@ -501,7 +501,7 @@ def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     spoiled = landing.phase(res.table, stretch, 10e-6, back)
     sim = Simulator(prob)
     bad = dataclasses.replace(res, table=spoiled)
-    from camless.validate import validate
+    from camless.optimisation.validate import validate
 
     first = validate(bad, sim, spoiled.resampled(10e-6))
     assert not first.valid
@@ -521,8 +521,8 @@ def test_the_retiming_changes_the_time_area_within_its_bound(optima):
     """retime_ta_bound bounds what a re-timing does to TA/TA_cam: the 3000 rpm optimum's
     re-timed run against its table's run without it, and the largest re-timings tried. The
     bound takes the full flow area; here the valve is nearly closed during the stretch."""
-    from camless import landing
-    from camless.optimise import retime_ta_bound
+    from camless.optimisation import landing
+    from camless.optimisation.pipeline import retime_ta_bound
 
     prob, opt = optima["3000rpm_6MPa"]
     assert opt.phasing is not None
@@ -543,8 +543,8 @@ def test_a_uniform_optimum_beaten_by_its_buffer_phase_is_not_re_timed(problem, m
     """At 1500 rpm / 10 MPa the buffer-phase optimum beats the uniform one by more than any
     re-timing could change it: only the buffer phase's table is re-timed (one trim, not two),
     and the buffer-phase optimum is taken, valid."""
-    import camless.optimise as pipeline
-    from camless import landing
+    import camless.optimisation.pipeline as pipeline
+    from camless.optimisation import landing
 
     calls = []
     real = landing.trim
@@ -567,7 +567,7 @@ def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatc
     'acceptable' point can be far from it (400 intervals: 3.1 mm where 200 give 8 mm)."""
     import dataclasses
 
-    import camless.optimise as pipeline
+    import camless.optimisation.pipeline as pipeline
     from camless import errors
 
     prob, opt = optima["3000rpm_6MPa"]

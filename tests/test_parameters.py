@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from camless.errors import InputError
-from camless.parameters import load_problem, parse_quantity, problem_from_dict
+from camless.problem.parameters import load_problem, parse_quantity, problem_from_dict
 
 
 def _set(data: dict, table: str, key: str, value) -> None:

@@ -20,12 +20,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from camless import model
-from camless.current import CurrentTable
+from camless.physics import model
+from camless.simulation.current import CurrentTable
 from camless.errors import CamlessError
-from camless.parameters import load_problem
-from camless.simulate import Simulator
-from camless.timing import window_time
+from camless.problem.parameters import load_problem
+from camless.simulation.simulator import Simulator
+from camless.physics.timing import window_time
 
 PROBLEM_FILE = Path(__file__).resolve().parents[1] / "problems" / "intake_4ws2em10.toml"
 PROB = load_problem(PROBLEM_FILE)

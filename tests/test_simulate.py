@@ -9,13 +9,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from camless import model, simulate
-from camless.baseline import step_baseline
-from camless.current import CurrentTable
-from camless.model import AUX_NAMES, IX, NX
-from camless.parameters import GasTrace
-from camless.simulate import Simulator
-from camless.timing import window_time
+from camless.physics import model
+
+from camless.simulation import simulator as simulate
+from camless.simulation.baseline import step_baseline
+from camless.simulation.current import CurrentTable
+from camless.physics.model import AUX_NAMES, IX, NX
+from camless.problem.parameters import GasTrace
+from camless.simulation.simulator import Simulator
+from camless.physics.timing import window_time
 
 
 @pytest.fixture(scope="module")
@@ -254,7 +256,7 @@ def test_step_bound(problem, step):
 # -- checkpoints (the landing re-timing's prefix) -----------------------------------------------
 def _phased(table, a, delta):
     """``table`` with everything after the knot ``a`` [s] delayed by ``delta`` [s] over 0.3 ms."""
-    from camless import landing
+    from camless.optimisation import landing
 
     return landing.phase(table, (a, a + 0.3e-3), delta)
 

@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camless import ecu, sweep
+from camless.io import ecu
+
+from camless.campaigns import sweep
 from camless.cli import app
 
 runner = CliRunner()

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from camless.timing import (cam_lift, cam_time_area, ceiling_lift, ceiling_time_area, crank_angle,
+from camless.physics.timing import (cam_lift, cam_time_area, ceiling_lift, ceiling_time_area, crank_angle,
                             curtain_area, max_piston_speed, time_area, window_time)
 
 D_V, Y_MAX = 32e-3, 8e-3

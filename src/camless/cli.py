@@ -18,8 +18,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .errors import CamlessError, InputError
-from .parameters import Problem, load_problem, parse_quantity
+from camless.errors import CamlessError, InputError
+from camless.problem.parameters import Problem, load_problem, parse_quantity
 
 app = typer.Typer(
     name="camless",
@@ -53,7 +53,7 @@ def parse_pressure(text: str, where: str = "--supply-pressure") -> float:
 
 def parse_rpm(text: str, where: str = "--rpm") -> float:
     """Engine speed [rpm] from "3000", "3000 rpm", "50 rps" or "50 rev/s"; a frequency without an
-    angle ("50 Hz", "50 1/s") is refused as ambiguous (see camless.parameters.parse_quantity)."""
+    angle ("50 Hz", "50 1/s") is refused as ambiguous (see camless.problem.parameters.parse_quantity)."""
     num = _number(text.strip())
     return parse_quantity(text if num is None else num, "rpm_engine", where)
 
@@ -142,13 +142,13 @@ def simulate(
 
     Writes trajectory.csv, current.csv, summary.json and lift.png into the result folder.
     """
-    from . import export
-    from .baseline import step_baseline
-    from .current import read_command
-    from .plots import plot_run
-    from .simulate import Simulator
-    from .timing import ceiling_time_area, max_piston_speed
-    from .validate import check_run
+    from camless.io import results as export
+    from camless.simulation.baseline import step_baseline
+    from camless.simulation.current import read_command
+    from camless.io.plots import plot_run
+    from camless.simulation.simulator import Simulator
+    from camless.physics.timing import ceiling_time_area, max_piston_speed
+    from camless.simulation.checks import check_run
 
     prob = operating_point(load_problem(problem), rpm, supply_pressure)
     d, sc = prob.drive, prob.scenario
@@ -236,7 +236,8 @@ def calibrate(
 
     The bench of the datasheet: 70 bar valve drop (35 bar per metering edge), no load.
     """
-    from . import calibration, export
+    from camless.physics import calibration
+    from camless.io import results as export
 
     prob = load_problem(problem)
     q_sheet = None if rated_flow is None else parse_quantity(rated_flow, "m^3/s", "--rated-flow")
@@ -324,8 +325,8 @@ def parse_sample(text: str) -> float:
 
 def optimum_files(prob: Problem, opt, table, title: str) -> dict:
     """The result files of a solved operating point (current, trajectories, summary, plot)."""
-    from . import export
-    from .plots import plot_run
+    from camless.io import results as export
+    from camless.io.plots import plot_run
 
     sc = prob.scenario
     res, val = opt.result, opt.validation
@@ -433,9 +434,9 @@ def optimise(
     simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
     optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
     """
-    from . import export
-    from .errors import ValidationFailed
-    from .optimise import optimise as run_optimise
+    from camless.io import results as export
+    from camless.errors import ValidationFailed
+    from camless.optimisation.pipeline import optimise as run_optimise
 
     prob = limits_point(load_problem(problem), rpm, supply_pressure, seat_velocity, buffer_velocity)
     dt = parse_sample(sample)
@@ -461,7 +462,7 @@ def optimise(
 
 
 # ---------------------------------------------------------------------------------------------
-# speed sweeps, ECU map, required supply pressure (camless.sweep, camless.ecu, camless.pressure)
+# speed sweeps, ECU map, required supply pressure (camless.campaigns.sweep, camless.io.ecu, camless.campaigns.pressure)
 RpmListArg = Annotated[str, typer.Option(
     "--rpm", help="engine speeds [rpm]: START:STOP:STEP (stop included), e.g. 1000:7000:500, "
     "or a list 1000,3000,6000", show_default=False)]
@@ -531,7 +532,7 @@ def sweep(
     current [A]) and manifest.json. A failed speed does not stop the others. Exit 0 if every
     speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for a bug).
     """
-    from .sweep import parse_rpm_list, run_sweep
+    from camless.campaigns.sweep import parse_rpm_list, run_sweep
 
     prob = limits_point(load_problem(problem), None, supply_pressure, seat_velocity,
                         buffer_velocity)
@@ -604,9 +605,9 @@ def min_pressure(
     min_pressure.csv, min_pressure.json (every solve of the search) and min_pressure.png. Exit 0
     if every speed reaches R below p_max, 3 if some cannot (reported), 2 for bad input.
     """
-    from . import export
-    from .pressure import curve_csv, plot_curve, pressure_curve
-    from .sweep import parse_rpm_list
+    from camless.io import results as export
+    from camless.campaigns.pressure import curve_csv, plot_curve, pressure_curve
+    from camless.campaigns.sweep import parse_rpm_list
 
     prob = limits_point(load_problem(problem), None, None, seat_velocity, buffer_velocity)
     rpms = parse_rpm_list(rpm, parse_rpm)
@@ -677,8 +678,8 @@ def lift_figure(
     harmonic cam of the same window and lift, the tuned step command and the validated optimum,
     both by exact simulation).
     """
-    from . import export
-    from .optimise import optimise as run_optimise
+    from camless.io import results as export
+    from camless.optimisation.pipeline import optimise as run_optimise
 
     prob = limits_point(load_problem(problem), rpm, supply_pressure)
     sc = prob.scenario
@@ -695,7 +696,7 @@ def lift_figure(
     out_console.print(_table(title, optimum_rows(prob, opt)))
     out_console.print(f"results: {target}/ (lift_vs_crank.png)", markup=False)
     if not val.valid:
-        from .errors import ValidationFailed
+        from camless.errors import ValidationFailed
 
         raise ValidationFailed("the optimum failed validation", prob.path,
                                f"the failed result is in {target}/")
@@ -706,8 +707,8 @@ def _plot_lift_compare(path, prob: Problem, opt) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .model import IX
-    from .timing import cam_lift, window_time
+    from camless.physics.model import IX
+    from camless.physics.timing import cam_lift, window_time
 
     sc, d = prob.scenario, prob.drive
     T = window_time(sc.window_deg, sc.rpm)

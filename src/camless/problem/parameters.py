@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from camless.errors import InputError
 
 _UREG = None
 

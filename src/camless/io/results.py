@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .model import AUX_NAMES, STATE_NAMES, STATE_UNITS
-from .parameters import DRIVE, SCENARIO, Problem
+from camless.errors import InputError
+from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
+from camless.problem.parameters import DRIVE, SCENARIO, Problem
 
 FileContent = bytes | str | Callable[[Path], Any]
 
@@ -145,7 +145,7 @@ def _csv_text(header: list[str], rows: np.ndarray, digits: int = 10) -> str:
 
 def trajectory_csv(run: Any, rpm: float) -> str:
     """CSV text of a trajectory: t_s, crank_deg, current_A, every state, then (if the run has
-    them) the auxiliary quantities of :data:`camless.model.AUX_NAMES` and the gas pressure.
+    them) the auxiliary quantities of :data:`camless.physics.model.AUX_NAMES` and the gas pressure.
 
     ``run`` is SimResult-like: ``.t`` [s], ``.states`` (n x 8, STATE_NAMES order), ``.current``
     [A]; optional ``.aux`` (n x len(AUX_NAMES)) and ``.p_cyl`` [Pa gauge]. An NLP trajectory with
@@ -173,7 +173,7 @@ def trajectory_csv(run: Any, rpm: float) -> str:
 
 def current_csv(table, rpm: float) -> str:
     """CSV text of a current table: t_s, crank_deg, current_A (readable by read_current_csv)."""
-    from .current import current_rows
+    from camless.simulation.current import current_rows
 
     header, rows = current_rows(table, rpm)
     return _csv_text(list(header), rows, digits=17)  # round trip exact: the table is the product

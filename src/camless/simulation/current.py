@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .timing import window_time
+from camless.errors import InputError
+from camless.physics.timing import window_time
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Servovalve calibration figures: rated flow at rated current, spool step response.
 
-Both use the exact model of :mod:`camless.model` with the actuator ports held at fixed pressures
+Both use the exact model of :mod:`camless.physics.model` with the actuator ports held at fixed pressures
 (the rated-flow test bench: 70 bar valve drop, no load, i.e. 35 bar across each metering edge).
 """
 
@@ -11,9 +11,9 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import model
-from .model import IX, NX
-from .parameters import Problem
+from camless.physics import model
+from camless.physics.model import IX, NX
+from camless.problem.parameters import Problem
 
 RATED_DROP = 70e5  # Pa, valve pressure drop of the datasheet's rated flow (35 bar per edge)
 

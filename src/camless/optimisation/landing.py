@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .current import CurrentTable
-from .simulate import SimResult, Simulator
-from .timing import window_time
-from .validate import check_run
+from camless.simulation.current import CurrentTable
+from camless.simulation.simulator import SimResult, Simulator
+from camless.physics.timing import window_time
+from camless.simulation.checks import check_run
 
 PHASE_MAX = 20e-6  # s, largest re-timing tried
 PHASE_STEPS = (1e-6, 2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
@@ -117,7 +117,7 @@ def _merit(prob, T: float, checks: list[dict], extra: bool) -> float:
 
 def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -> Phasing | None:
     """Search the re-timing of the closing stroke that passes every check of the exact run
-    (``extra_ok(run)`` for checks outside :func:`validate.check_run`, e.g. the TA agreement).
+    (``extra_ok(run)`` for checks outside :func:`camless.simulation.checks.check_run`, e.g. the TA agreement).
     Every trial continues one :meth:`Simulator.checkpoint` of the table at the stretch (the
     tables agree before it); the kept re-timing's run is a whole one. Returns the best passing
     re-timing, or None if none within +-PHASE_MAX passes."""

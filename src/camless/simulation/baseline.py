@@ -12,11 +12,11 @@ from functools import lru_cache
 
 from scipy.optimize import brentq
 
-from .current import CurrentTable, step_command
-from .errors import InfeasibleError
-from .parameters import Problem
-from .simulate import SimResult, Simulator
-from .timing import window_time
+from camless.simulation.current import CurrentTable, step_command
+from camless.errors import InfeasibleError
+from camless.problem.parameters import Problem
+from camless.simulation.simulator import SimResult, Simulator
+from camless.physics.timing import window_time
 
 
 @dataclass

@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import CamlessError, InfeasibleError, InputError, SolverError
-from .parameters import Problem
+from camless.errors import CamlessError, InfeasibleError, InputError, SolverError
+from camless.problem.parameters import Problem
 
 RECORD = "record.json"
 WARM = "warm.pkl"
@@ -102,7 +102,7 @@ def speed_dir(out: Path, rpm: float, failed: bool = False) -> Path:
 
 def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
     """Hash of everything but the speed that a speed's optimum depends on (resume check)."""
-    from . import export
+    from camless.io import results as export
 
     par = dict(prob.resolved())
     par.pop("rpm", None)
@@ -131,7 +131,7 @@ class ChainSpec:
 
 def _row(prob: Problem, opt) -> dict:
     """The sweep's figures of one solved speed (SI; exact simulation unless named _nlp)."""
-    from .cli import opt_figures
+    from camless.cli import opt_figures
 
     f = opt_figures(opt)
     row = dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, window_s=f["window_s"],
@@ -154,7 +154,7 @@ def _step_row(prob: Problem, step) -> dict:
 
 
 def _write_record(path: Path, record: dict) -> None:
-    from . import export
+    from camless.io import results as export
 
     export.write_result_dir(path, {RECORD: json.dumps(export.json_safe(record), indent=2,
                                                       allow_nan=False) + "\n"})
@@ -183,11 +183,11 @@ def cold_solved(opt) -> bool:
 
 def solve_speed(spec: ChainSpec, rpm: float, warm):
     """Solve, validate and write one speed; return (record, warm for the next speed or None)."""
-    from . import export
-    from .baseline import step_baseline
-    from .cli import optimum_files
-    from .optimise import optimise
-    from .simulate import Simulator
+    from camless.io import results as export
+    from camless.simulation.baseline import step_baseline
+    from camless.cli import optimum_files
+    from camless.optimisation.pipeline import optimise
+    from camless.simulation.simulator import Simulator
 
     out = Path(spec.out)
     t0 = time.perf_counter()
@@ -308,7 +308,7 @@ def _finished_on_disk(out: Path, rpms: Sequence[float], run_id: str) -> dict[flo
 
 def write_manifest(out: Path, prob: Problem, rpms: Sequence[float], records: dict, fp: str,
                    options: dict, complete: bool) -> None:
-    from . import export
+    from camless.io import results as export
 
     speeds = []
     for r in rpms:
@@ -472,7 +472,7 @@ def sweep_csv(res: SweepResult) -> str:
         for c in COLUMNS:
             v = rec.get(c)
             if c == "window_s" and v is None:
-                from .timing import window_time
+                from camless.physics.timing import window_time
 
                 v = window_time(res.prob.scenario.window_deg, r)
             if isinstance(v, bool):
@@ -489,7 +489,7 @@ def sweep_csv(res: SweepResult) -> str:
 
 def read_table(path: str | Path):
     """The current table of a result folder's current.csv (t_s, current_A), as written."""
-    from .current import CurrentTable
+    from camless.simulation.current import CurrentTable
 
     with open(path, encoding="utf-8") as fh:
         header = fh.readline().strip().split(",")
@@ -499,7 +499,7 @@ def read_table(path: str | Path):
 
 def build_map(res: SweepResult, step_deg: float = 1.0) -> None:
     """Fill res.crank_deg / map_rpms / map_values from the valid speeds' current.csv."""
-    from . import ecu
+    from camless.io import ecu
 
     sc = res.prob.scenario
     res.crank_deg = ecu.crank_grid(sc.window_deg, sc.t_pre, sc.t_post, res.rpms, step_deg)
@@ -513,7 +513,8 @@ def build_map(res: SweepResult, step_deg: float = 1.0) -> None:
 
 
 def write_outputs(res: SweepResult, step_deg: float = 1.0) -> None:
-    from . import ecu, export
+    from camless.io import ecu
+    from camless.io import results as export
 
     out = res.out
     export.write_file_atomic(out / "sweep.csv", sweep_csv(res))
@@ -556,7 +557,7 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .timing import ceiling_time_area, cam_time_area, max_piston_speed, window_time
+    from camless.physics.timing import ceiling_time_area, cam_time_area, max_piston_speed, window_time
 
     prob, sc, d = res.prob, res.prob.scenario, res.prob.drive
     fig = Figure(figsize=(9, 8), dpi=dpi, layout="constrained")

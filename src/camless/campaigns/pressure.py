@@ -22,7 +22,7 @@ optimise() solves the pressure once more from a cold start (the step command): a
 land in a basin whose optimum fails validation although a cold one passes, and vice versa.
 
 The step command's required pressure: the same search on the TA/TA_cam of the tuned step
-command (camless.baseline.step_baseline), which lands hard; a pressure where the step command
+command (camless.simulation.baseline.step_baseline), which lands hard; a pressure where the step command
 cannot be tuned counts as not meeting the target.
 """
 
@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CamlessError, InfeasibleError, InputError, SolverError
-from .parameters import Problem
+from camless.errors import CamlessError, InfeasibleError, InputError, SolverError
+from camless.problem.parameters import Problem
 
 FACTOR = 1.25
 P_FLOOR = 0.5e6  # Pa abs: the lowest pressure searched
@@ -112,8 +112,8 @@ class OptimumEvaluator:
         return min(pool, key=lambda e: abs(math.log(e[0] / p)))[1]
 
     def __call__(self, p: float) -> bool:
-        from .baseline import step_baseline
-        from .simulate import Simulator
+        from camless.simulation.baseline import step_baseline
+        from camless.simulation.simulator import Simulator
 
         q = self.prob.with_operating_point(p_0=p)
         sim = Simulator(q)
@@ -137,7 +137,7 @@ class OptimumEvaluator:
         return bool(opt.valid and ratio >= self.target)
 
     def _solve(self, q, p, sim, step, warm, t0):
-        from .optimise import optimise
+        from camless.optimisation.pipeline import optimise
 
         entry = dict(p_Pa=p, warm_started=warm is not None)
         try:
@@ -149,7 +149,7 @@ class OptimumEvaluator:
                          message=str(err).splitlines()[0], wall_s=time.perf_counter() - t0)
             return None, entry
         ratio = opt.validation.sim.figures["ta_ratio"]
-        from .sweep import cold_solved
+        from camless.campaigns.sweep import cold_solved
 
         if warm is not None and cold_solved(opt):
             entry.update(warm_started=False, retry="cold")
@@ -173,7 +173,7 @@ class StepEvaluator:
     log: list = field(default_factory=list)
 
     def __call__(self, p: float) -> bool:
-        from .baseline import step_baseline
+        from camless.simulation.baseline import step_baseline
 
         q = self.prob.with_operating_point(p_0=p)
         if self.progress:

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .current import CurrentTable
+from camless.simulation.current import CurrentTable
 
 DCM_PER_LINE = 6  # values per ST/X / WERT line, as INCA and CANape write them
 

@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .parameters import DRIVE, Problem
+from camless.problem.parameters import DRIVE, Problem
 
 STATE_NAMES = ("phi", "omega", "x", "x_dot", "p_A", "p_B", "y", "v")
 STATE_UNITS = ("rad", "rad/s", "m", "m/s", "Pa", "Pa", "m", "m/s")
@@ -204,7 +204,7 @@ def steady_state(prob: Problem, i: float, free: tuple[str, ...], state0: np.ndar
     guess = np.array([state0[IX[n]] / unit[n] for n in free])
     zs = np.array(rf(guess)).ravel()
     if not np.all(np.isfinite(zs)) or np.max(np.abs(np.array(g(zs)))) > 1e-6:
-        from .errors import InputError
+        from camless.errors import InputError
 
         raise InputError(f"no steady state of the drive at i = {i*1e3:g} mA", prob.path,
                          "check the servovalve parameters and the holding current")
@@ -229,7 +229,7 @@ def hold_state(prob: Problem, i_hold: float | None = None) -> np.ndarray:
     st = steady_state(prob, i0, ("phi", "x", "p_A", "p_B"), s0)
     lo, hi = d["p_z"] - 1e-6 * p0, p0 * (1 + 1e-6)
     if not (lo <= st[IX["p_A"]] <= hi and lo <= st[IX["p_B"]] <= hi):
-        from .errors import InputError
+        from camless.errors import InputError
 
         raise InputError(f"no physical holding state at i = {i0*1e3:g} mA (chamber pressures "
                          f"{st[IX['p_A']]/1e6:.3g} / {st[IX['p_B']]/1e6:.3g} MPa): with the spool "

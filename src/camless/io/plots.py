@@ -3,7 +3,7 @@
 :func:`plot_run` draws one PNG of stacked panels over crank angle after lift-off (time in ms on the
 top axis): lift against the harmonic cam of the same window, coil current, spool position, chamber
 pressures and valve velocity with the impacts marked. A *run* is anything with ``.t`` [s],
-``.states`` (n x 8, columns of :data:`camless.model.STATE_NAMES`, SI) and ``.current`` [A];
+``.states`` (n x 8, columns of :data:`camless.physics.model.STATE_NAMES`, SI) and ``.current`` [A];
 ``.events`` (the simulator's list of dicts) is optional. An NLP trajectory fits as well.
 """
 
@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from .model import IX
-from .parameters import Problem
-from .timing import cam_lift, ceiling_lift, max_piston_speed, window_time
+from camless.physics.model import IX
+from camless.problem.parameters import Problem
+from camless.physics.timing import cam_lift, ceiling_lift, max_piston_speed, window_time
 
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 

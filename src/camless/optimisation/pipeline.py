@@ -33,15 +33,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from . import landing, ocp
-from .baseline import StepBaseline, step_baseline
-from .current import CurrentTable
-from .errors import InfeasibleError, SolverError
-from .ocp import OcpResult
-from .parameters import Problem
-from .simulate import Simulator
-from .timing import cam_time_area, curtain_area, window_time
-from .validate import Validation, ta_agreement, validate, verdict
+from camless.optimisation import landing
+
+from camless.optimisation import ocp
+from camless.simulation.baseline import StepBaseline, step_baseline
+from camless.simulation.current import CurrentTable
+from camless.errors import InfeasibleError, SolverError
+from camless.optimisation.ocp import OcpResult
+from camless.problem.parameters import Problem
+from camless.simulation.simulator import Simulator
+from camless.physics.timing import cam_time_area, curtain_area, window_time
+from camless.optimisation.validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
 DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)

@@ -1,6 +1,6 @@
 """Exact hybrid forward simulation: stiff integration, stick-slip friction, seat and buffer contact.
 
-The equations come from :mod:`camless.model` (exact variant). This module adds only the hybrid
+The equations come from :mod:`camless.physics.model` (exact variant). This module adds only the hybrid
 logic: which degrees of freedom are held (spool stuck; valve on the seat, on the buffer or stuck
 mid-stroke), the Coulomb-friction direction in each sliding mode, and the events that switch
 between them (found by root finding on the integrator's dense output, not by sampling):
@@ -35,12 +35,12 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import model
-from .current import CurrentTable
-from .errors import InputError, SolverError
-from .model import IX, NX, PARAM_NAMES
-from .parameters import Problem
-from .timing import cam_time_area, curtain_area, window_time
+from camless.physics import model
+from camless.simulation.current import CurrentTable
+from camless.errors import InputError, SolverError
+from camless.physics.model import IX, NX, PARAM_NAMES
+from camless.problem.parameters import Problem
+from camless.physics.timing import cam_time_area, curtain_area, window_time
 
 STUCK = 0
 MIN_SPAN = 1e-6  # s, shortest run

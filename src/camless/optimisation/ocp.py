@@ -27,12 +27,12 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from . import model
-from .current import CurrentTable
-from .errors import InfeasibleError, SolverError
-from .model import IX, NX, PARAM_NAMES
-from .parameters import Problem
-from .timing import (cam_time_area, ceiling_time_area, curtain_area, max_piston_speed,
+from camless.physics import model
+from camless.simulation.current import CurrentTable
+from camless.errors import InfeasibleError, SolverError
+from camless.physics.model import IX, NX, PARAM_NAMES
+from camless.problem.parameters import Problem
+from camless.physics.timing import (cam_time_area, ceiling_time_area, curtain_area, max_piston_speed,
                      window_time)
 
 NZ = NX + 1  # drive states + current

@@ -1,0 +1,1 @@
+"""camless: coil-current design for an electrohydraulic camless valve drive by optimal control."""

@@ -1,0 +1,1 @@
+"""Many operating points: speed sweeps with warm starts, the required supply pressure."""

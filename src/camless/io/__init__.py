@@ -1,0 +1,1 @@
+"""Result folders, tables (CSV, JSON), figures and ECU maps (CSV, DCM)."""

@@ -1,0 +1,1 @@
+"""The drive model (CasADi expressions), crank/time conversion and cam reference, servovalve calibration."""

@@ -1,0 +1,1 @@
+"""Problem files: the schema, units at the boundary, checks, the SI Problem."""

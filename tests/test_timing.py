@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from camless.physics.timing import (cam_lift, cam_time_area, ceiling_lift, ceiling_time_area, crank_angle,
-                            curtain_area, max_piston_speed, time_area, window_time)
+                            curtain_area, deg_per_s, max_piston_speed, time_area, window_time)
 
 D_V, Y_MAX = 32e-3, 8e-3
 
@@ -20,6 +20,12 @@ def test_window_time_248_deg_at_3000_rpm():
     assert window_time(248.0, 6000.0) == pytest.approx(6.89e-3, abs=5e-6)
     T = window_time(248.0, 3000.0)
     assert crank_angle(T, 3000.0) == pytest.approx(248.0)  # inverse of each other
+
+
+def test_crank_speed_is_360_deg_per_revolution():
+    assert deg_per_s(3000.0) == 18000.0  # 50 rev/s
+    assert window_time(720.0, 3000.0) == pytest.approx(0.04)  # one engine cycle, two revolutions
+    np.testing.assert_allclose(crank_angle(np.array([0.0, 1e-3]), 6000.0), [0.0, 36.0])
 
 
 def test_cam_lift_shape():

@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from camless.errors import CamlessError, InputError
+from camless.physics.timing import window_time
 from camless.problem.parameters import Problem, load_problem, parse_quantity
 
 app = typer.Typer(
@@ -490,7 +491,7 @@ def sweep_table(res) -> Table:
         ok = rec.get("status", "not run")
         if ok == "valid":
             ok = "yes (re-used)" if rec.get("reused") else "yes"
-        tab.add_row(f"{r:g}", _fmt(sc.window_deg / (6.0 * r), 1e3, 2),
+        tab.add_row(f"{r:g}", _fmt(window_time(sc.window_deg, r), 1e3, 2),
                     _fmt(rec.get("ta_ratio")), _fmt(rec.get("ta_ratio_nlp")),
                     _fmt(rec.get("ta_ceiling_ratio")), _fmt(rec.get("ta_ratio_step")),
                     _fmt(rec.get("seat_velocity_mps")), _fmt(rec.get("buffer_velocity_mps")),
@@ -708,11 +709,11 @@ def _plot_lift_compare(path, prob: Problem, opt) -> None:
     from matplotlib.figure import Figure
 
     from camless.physics.model import IX
-    from camless.physics.timing import cam_lift, window_time
+    from camless.physics.timing import cam_lift, deg_per_s
 
     sc, d = prob.scenario, prob.drive
     T = window_time(sc.window_deg, sc.rpm)
-    deg = 6.0 * sc.rpm
+    deg = deg_per_s(sc.rpm)
     fig = Figure(figsize=(8, 4.8), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()

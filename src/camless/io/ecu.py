@@ -28,6 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from camless.physics.timing import deg_per_s
 from camless.simulation.current import CurrentTable
 
 DCM_PER_LINE = 6  # values per ST/X / WERT line, as INCA and CANape write them
@@ -37,15 +38,15 @@ def crank_grid(window_deg: float, t_pre: float, t_post: float, rpms: Sequence[fl
                step_deg: float = 1.0) -> np.ndarray:
     """The map's crank-angle rows [deg]: whole steps covering every speed's current table."""
     n_max = float(max(rpms))
-    lo = math.floor(-6.0 * n_max * t_pre / step_deg) * step_deg
-    hi = math.ceil((window_deg + 6.0 * n_max * t_post) / step_deg) * step_deg
+    lo = math.floor(-deg_per_s(n_max) * t_pre / step_deg) * step_deg
+    hi = math.ceil((window_deg + deg_per_s(n_max) * t_post) / step_deg) * step_deg
     n = int(round((hi - lo) / step_deg))
     return lo + step_deg * np.arange(n + 1)
 
 
 def sample_table(table: CurrentTable, rpm: float, crank_deg: np.ndarray) -> np.ndarray:
     """Current [A] of ``table`` at crank angles [deg] at ``rpm`` (held at its ends outside)."""
-    return table(np.asarray(crank_deg, dtype=float) / (6.0 * rpm))
+    return table(np.asarray(crank_deg, dtype=float) / deg_per_s(rpm))
 
 
 def current_map(tables: dict[float, CurrentTable], crank_deg: np.ndarray) -> np.ndarray:

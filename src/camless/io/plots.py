@@ -17,7 +17,7 @@ import numpy as np
 
 from camless.physics.model import IX
 from camless.problem.parameters import Problem
-from camless.physics.timing import cam_lift, ceiling_lift, max_piston_speed, window_time
+from camless.physics.timing import cam_lift, crank_angle, ceiling_lift, max_piston_speed, window_time
 
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
@@ -35,7 +35,7 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
     d, sc = prob.drive, prob.scenario
     rpm = sc.rpm
     T = window_time(sc.window_deg, rpm)
-    deg = lambda t: 6.0 * rpm * np.asarray(t, dtype=float)  # noqa: E731
+    deg = lambda t: crank_angle(np.asarray(t, dtype=float), rpm)  # noqa: E731
 
     fig = Figure(figsize=(10, 13.5), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)

@@ -26,6 +26,7 @@ import numpy as np
 
 from camless.errors import InputError
 from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
+from camless.physics.timing import crank_angle
 from camless.problem.parameters import DRIVE, SCENARIO, Problem
 
 FileContent = bytes | str | Callable[[Path], Any]
@@ -155,7 +156,7 @@ def trajectory_csv(run: Any, rpm: float) -> str:
     states = np.asarray(run.states, dtype=float)
     if states.shape != (len(t), len(STATE_NAMES)):
         raise ValueError(f"states must be {len(t)} x {len(STATE_NAMES)}, got {states.shape}")
-    cols = [t, 6.0 * rpm * t, np.asarray(run.current, dtype=float).ravel()]
+    cols = [t, crank_angle(t, rpm), np.asarray(run.current, dtype=float).ravel()]
     header = ["t_s", "crank_deg", "current_A", *STATE_COLUMNS]
     cols += [states[:, k] for k in range(states.shape[1])]
     aux = getattr(run, "aux", None)

@@ -7,17 +7,27 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
+
+DEG_PER_REV = 360.0  # crank angle of one revolution [deg]
+S_PER_MIN = 60.0  # [s] per minute: engine speeds are in revolutions per minute
+
+
+def deg_per_s(rpm):
+    """Crank angular speed [deg/s] at engine speed ``rpm``: 360 deg per revolution over 60 s per
+    minute, 6 n."""
+    return DEG_PER_REV / S_PER_MIN * rpm
 
 
 def window_time(window_deg: float, rpm: float) -> float:
     """Opening time T [s] of a crank window [deg] at engine speed [rpm]: T = dtheta / (6 n)."""
-    return window_deg / (6.0 * rpm)
+    return window_deg / deg_per_s(rpm)
 
 
 def crank_angle(t, rpm: float):
     """Crank angle [deg] after lift-off at time(s) t [s]."""
-    return 6.0 * rpm * np.asarray(t)
+    return deg_per_s(rpm) * np.asarray(t)
 
 
 def curtain_area(y, d_v: float, A_port: float = 0.0, smooth_eps: float | None = None):
@@ -27,16 +37,12 @@ def curtain_area(y, d_v: float, A_port: float = 0.0, smooth_eps: float | None = 
     """
     a = np.pi * d_v * y
     if not isinstance(A_port, (int, float)):  # symbolic cap (CasADi): exact cap where > 0
-        import casadi as ca
-
         return ca.if_else(A_port > 0, ca.fmin(a, A_port), a)
     if not A_port > 0:
         return a
     if smooth_eps is None:
         if isinstance(a, np.ndarray) or np.isscalar(a):
             return np.minimum(a, A_port)
-        import casadi as ca
-
         return ca.fmin(a, A_port)
     # smooth minimum: 0.5*(a + A - sqrt((a - A)^2 + eps^2))
     return 0.5 * (a + A_port - ((a - A_port) ** 2 + smooth_eps**2) ** 0.5)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from camless.errors import InputError
-from camless.physics.timing import window_time
+from camless.physics.timing import crank_angle, deg_per_s, window_time
 
 
 @dataclass(frozen=True)
@@ -212,12 +212,12 @@ def read_command(path: str | Path, prob) -> CurrentTable:
     check_span against the problem's window and engine cycle at its speed."""
     sc = prob.scenario
     table = read_current_csv(path, prob.drive["i_max"])
-    return check_span(table, window_time(sc.window_deg, sc.rpm), 720.0 / (6.0 * sc.rpm), str(path))
+    return check_span(table, window_time(sc.window_deg, sc.rpm), 720.0 / deg_per_s(sc.rpm), str(path))
 
 
 def current_rows(table: CurrentTable, rpm: float) -> tuple[list[str], np.ndarray]:
     """Header and rows (t_s, crank_deg, current_A) of a current table at engine speed [rpm]."""
-    return ["t_s", "crank_deg", "current_A"], np.column_stack([table.t, 6.0 * rpm * table.t,
+    return ["t_s", "crank_deg", "current_A"], np.column_stack([table.t, crank_angle(table.t, rpm),
                                                                table.i])
 
 

@@ -40,7 +40,7 @@ from camless.simulation.current import CurrentTable
 from camless.errors import InputError, SolverError
 from camless.physics.model import IX, NX, PARAM_NAMES
 from camless.problem.parameters import Problem
-from camless.physics.timing import cam_time_area, curtain_area, window_time
+from camless.physics.timing import cam_time_area, crank_angle, curtain_area, deg_per_s, window_time
 
 STUCK = 0
 MIN_SPAN = 1e-6  # s, shortest run
@@ -229,14 +229,14 @@ class Simulator:
         piece of the piecewise-linear input can fall between the integrator's samples; intervals
         below ``min_feature`` (far faster than the ~0.5-1.3 kHz drive modes) do not count.
         """
-        knots = np.concatenate([table.t, self._gas[0] / (6.0 * self._rpm)])
+        knots = np.concatenate([table.t, self._gas[0] / deg_per_s(self._rpm)])
         gaps = np.diff(np.unique(knots[(knots > t0) & (knots < t1)]))
         gaps = gaps[gaps >= self.min_feature]
         return float(min(self.max_step, gaps.min())) if gaps.size else float(self.max_step)
 
     def p_cyl(self, t):
         """Gas pressure [Pa gauge] at time t [s] (the scenario's trace over crank angle)."""
-        return self.prob.scenario.gas(6.0 * self._rpm * np.asarray(t))
+        return self.prob.scenario.gas(crank_angle(t, self._rpm))
 
     def run(self, table: CurrentTable, t0: float | None = None, t1: float | None = None,
             s0: np.ndarray | None = None, stop_after_liftoff: bool = False,
@@ -302,7 +302,7 @@ class Simulator:
         return run
 
     def _numeric(self, table: CurrentTable) -> _Numeric:
-        return _Numeric(self._funcs, self._par, table, *self._gas, 6.0 * self._rpm)
+        return _Numeric(self._funcs, self._par, table, *self._gas, deg_per_s(self._rpm))
 
     def _integrate(self, run: Checkpoint, table: CurrentTable, t1: float,
                    stop_after_liftoff: bool) -> None:

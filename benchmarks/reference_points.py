@@ -5,8 +5,7 @@ time-area and NLP solve time per point, with optional [ocp] overrides.
     .venv/bin/python benchmarks/reference_points.py coarse_start=0    # e.g. without the coarse start
 
 Points: 1000, 2000, 3000, 3100, 4000, 5000 rpm at 6 MPa; 1000, 2000, 3000, 4000, 5000, 6000,
-1500, 3500 rpm at 10 MPa (intake). About 40 s on the 2-core development machine (1.5-2
-minutes before the eighth session).
+1500, 3500 rpm at 10 MPa (intake). About 40 s on an otherwise idle 2-core machine.
 """
 
 from __future__ import annotations

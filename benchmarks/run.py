@@ -52,9 +52,9 @@ sys.path.insert(0, str(HERE))
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
-from camless import ocp  # noqa: E402
+from camless.optimisation import ocp  # noqa: E402
 from camless.io.results import json_safe  # noqa: E402
-from camless.optimisation.pipeline import optimise, validated_table  # noqa: E402
+from camless.optimisation.pipeline import DEFAULT_SAMPLE, optimise, validated_table  # noqa: E402
 from camless.problem.parameters import load_problem  # noqa: E402
 from camless.simulation.simulator import Simulator  # noqa: E402
 
@@ -143,7 +143,7 @@ def bench_build(base) -> dict:
         builds[name] = time.perf_counter() - t0
     jac = solver.get_function("nlp_jac_g").sparsity_out(1).nnz()
     hess = solver.get_function("nlp_hess_l").sparsity_out(0).nnz()
-    lbx, ubx = ocp._bounds(tr, prob, __import__("camless.physics.model", fromlist=["x"]).hold_state(prob))
+    lbx, ubx = ocp.bounds(tr, prob)
     free = int(np.sum(lbx < ubx))
     return dict(mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
                           degree=mesh.degree),
@@ -233,11 +233,11 @@ def continued(prob, sim, n: int, guess) -> dict:
     try:
         res = ocp.solve(prob, intervals=n, level=0, guess=guess)
         solves.append(res.stats)
-        val = validated_table(res, sim, 10e-6)[0]
+        val = validated_table(res, sim, DEFAULT_SAMPLE)[0]
         if not val.valid:
             res = ocp.solve(prob, warm=res, intervals=n, level=1)
             solves.append(res.stats)
-            val = validated_table(res, sim, 10e-6)[0]
+            val = validated_table(res, sim, DEFAULT_SAMPLE)[0]
     except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
         return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
     fs = val.sim.figures

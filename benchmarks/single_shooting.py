@@ -30,6 +30,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize
 
+from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.simulation.baseline import step_baseline
 from camless.simulation.current import CurrentTable
 from camless.simulation.simulator import Simulator
@@ -44,7 +45,7 @@ class _Cap(Exception):
 
 
 def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals: int = 20000,
-                    sample: float = 10e-6, fd_step: float = 1e-3, n_out: int = 400,
+                    sample: float = DEFAULT_SAMPLE, fd_step: float = 1e-3, n_out: int = 400,
                     progress=None) -> dict:
     """Run the baseline at the problem's operating point; return its figures and costs."""
     d, sc, o = prob.drive, prob.scenario, prob.ocp

@@ -33,8 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-from camless.physics import model
-
 from camless.optimisation import ocp
 from camless.io.results import json_safe
 from camless.optimisation.pipeline import optimise
@@ -62,9 +60,9 @@ def from_own_optimum(res, multipliers: bool) -> tuple[int, float, str]:
     operating point, mesh, smoothing level and (buffer phase) stroke shares."""
     prob, mesh = res.prob, res.mesh
     tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
-    lbx, ubx = ocp._bounds(tr, prob, model.hold_state(prob))
+    lbx, ubx = ocp.bounds(tr, prob)
     w = np.asarray(res.warm["x"], dtype=float)
-    p = ocp._param(tr, prob, ocp.smoothing_widths(prob, res.smoothing["level"]), tr.phases(w))
+    p = ocp.parameters(tr, prob, ocp.smoothing_widths(prob, res.smoothing["level"]), tr.phases(w))
     solver = tr.solver(int(prob.ocp["max_iter"]), ocp.WARM_OPTS if multipliers else ocp.NEAR_OPTS)
     args = dict(x0=np.clip(w, lbx, ubx), p=p, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
     if multipliers:

@@ -1,0 +1,117 @@
+"""The NLP's internals: the Radau basis, the named blocks of variables and parameters, and the
+bounds and parameter values that the blocks address (no solves)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from camless.optimisation import ocp, transcription
+from camless.optimisation.layout import Layout
+from camless.physics.model import IX, param_vector
+from camless.physics.timing import window_time
+
+
+def lagrange_basis(tau: list[float]):
+    """Reference: C[j, r] = l_j'(tau_r), D[j] = l_j(1), B[j] = integral of l_j over [0, 1] for
+    the Lagrange polynomials l_j of the points tau (numpy polynomials)."""
+    n = len(tau)
+    C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+    for j in range(n):
+        poly = np.poly1d([1.0])
+        for r in range(n):
+            if r != j:
+                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        C[j] = np.polyder(poly)(np.array(tau))
+        D[j], B[j] = poly(1.0), np.polyint(poly)(1.0)
+    return C, D, B
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 4, 5])
+def test_radau_basis_is_the_lagrange_basis(degree):
+    tau, C, D, B = transcription.radau_basis(degree)
+    C_ref, D_ref, B_ref = lagrange_basis(list(tau))
+    assert tau[0] == 0.0 and tau[-1] == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(C, C_ref[:, 1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(D, D_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(B, B_ref[1:], rtol=0, atol=1e-12)
+    # Radau: the interval's end is its last point, and the quadrature integrates the end
+    # point's degree-d interpolant exactly (zero weight on the start)
+    np.testing.assert_allclose(D, np.eye(degree + 1)[-1], atol=1e-12)
+    if degree > 1:
+        assert abs(B_ref[0]) < 1e-12
+
+
+def test_layout_packs_and_reads_blocks_by_name_in_casadi_order():
+    lay = Layout([("a", 2), ("M", (3, 4)), ("s", 1)])
+    assert lay.size == 15 and lay.slice("M") == slice(2, 14) and lay.names == ("a", "M", "s")
+    M = np.arange(12.0).reshape(3, 4)
+    v = lay.pack(a=[1.0, 2.0], M=M, s=7.0)
+    np.testing.assert_array_equal(lay.get(v, "M"), M)
+    assert v[-1] == 7.0 and list(lay.get(v, "a")) == [1.0, 2.0]
+    # the symbolic views see the same entries as the numeric reads
+    sym = lay.sym("v")
+    views = lay.views(sym)
+    f = ca.Function("f", [sym], [views["M"], views["a"], views["s"]])
+    M_sym, a_sym, s_sym = f(v)
+    np.testing.assert_array_equal(np.array(M_sym), M)
+    assert list(np.array(a_sym).ravel()) == [1.0, 2.0] and float(s_sym) == 7.0
+    with pytest.raises(ValueError, match="missing"):
+        lay.pack(a=[1.0, 2.0], M=M)
+    with pytest.raises(ValueError, match="twice"):
+        Layout([("a", 1), ("a", 2)])
+
+
+def test_parameter_blocks_hold_their_values(problem):
+    """Each named parameter block carries its value, and only the meshes whose interval lengths
+    are parameters have an interval-length block."""
+    prob = problem.with_operating_point(rpm=2000, p_0=10e6)
+    tr = ocp.transcription_of(prob, ocp.Mesh.of(prob))
+    eps = ocp.smoothing_widths(prob, 1)
+    p = ocp.parameters(tr, prob, eps)
+    sc = prob.scenario
+    assert p.size == tr.n_p == tr.p.size
+    np.testing.assert_array_equal(tr.p.get(p, "drive"), param_vector(prob))
+    assert tr.p.get(p, "T")[0] == window_time(sc.window_deg, sc.rpm)
+    assert tr.p.get(p, "t_pre")[0] == sc.t_pre and tr.p.get(p, "t_post")[0] == sc.t_post
+    np.testing.assert_array_equal(tr.p.get(p, "eps"), eps)
+    margin = prob.ocp["landing_margin"]
+    assert tr.p.get(p, "v_seat")[0] == margin * sc.v_seat_max
+    assert tr.p.get(p, "v_buffer")[0] == margin * sc.v_buffer_max
+    assert tr.p.get(p, "F_scale")[0] == prob.drive["A"] * sc.p_0
+    assert tr.p.shape("p_gas") == (1, tr.mesh.K * tr.mesh.degree)
+    assert "flight_fractions" not in tr.p and "dwell_fractions" not in tr.p  # uniform
+    dw = ocp.transcription_of(prob, ocp.Mesh.of(prob, dwell=True))
+    p_dw = ocp.parameters(dw, prob, eps, (0.2, 0.25))
+    fr = dw.p.get(p_dw, "dwell_fractions")
+    assert fr.size == dw.mesh.n_dwell and fr.sum() == pytest.approx(1.0)
+    assert "flight_fractions" not in dw.p
+
+
+def test_bounds_and_starts_address_the_variable_blocks(problem):
+    """The bounds put the valve on the seat at the flight's ends and the stroke shares within
+    TAU_STROKE; a start packed from (Z, U, phases) unpacks to the same trajectory."""
+    prob = problem.with_operating_point(rpm=1500, p_0=10e6)
+    mesh = ocp.Mesh.of(prob, dwell=True)
+    tr = ocp.transcription_of(prob, mesh)
+    lbx, ubx = ocp.bounds(tr, prob)
+    assert lbx.size == ubx.size == tr.n_w == tr.x.size
+    lo_Z, hi_Z = tr.x.get(lbx, "Z"), tr.x.get(ubx, "Z")
+    f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1
+    v_land = prob.ocp["landing_margin"] * prob.scenario.v_seat_max
+    assert lo_Z[IX["y"], f1] == hi_Z[IX["y"], f1] == 0.0
+    assert (lo_Z[IX["v"], f1], hi_Z[IX["v"], f1]) == (-v_land, -ocp.SEAT_APPROACH * v_land)
+    k0 = mesh.dwell_intervals()[0] * (mesh.degree + 1)
+    assert lo_Z[IX["y"], k0] == hi_Z[IX["y"], k0] == 1.0  # on the buffer
+    assert tuple(tr.x.get(lbx, "phases")) == (ocp.TAU_STROKE[0],) * 2
+    assert tuple(tr.x.get(ubx, "phases")) == (ocp.TAU_STROKE[1],) * 2
+    rng = np.random.default_rng(1)
+    Z, U = rng.standard_normal((mesh.n_points, transcription.NZ)), rng.standard_normal(mesh.K)
+    w = tr.pack(Z, U, (0.2, 0.3))
+    S = ocp.variable_scale(prob)
+    Z_si, U_si = tr.unpack(w, S, ocp.rate_scale(prob))
+    np.testing.assert_allclose(Z_si, Z * S)
+    np.testing.assert_allclose(U_si, U * ocp.rate_scale(prob))
+    assert tr.phases(w) == (0.2, 0.3)
+

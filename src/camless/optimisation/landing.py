@@ -19,15 +19,23 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from camless.simulation.current import CurrentTable
-from camless.simulation.simulator import SimResult, Simulator
 from camless.physics.timing import window_time
 from camless.simulation.checks import check_run
+from camless.simulation.current import CurrentTable
+from camless.simulation.simulator import SimResult, Simulator
 
 PHASE_MAX = 20e-6  # s, largest re-timing tried
 PHASE_STEPS = (1e-6, 2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
 QUIET_SLEW = 0.02  # the stretch: current slopes below this fraction of di_dt_max (nearly flat)
 MIN_STRETCH = 0.2e-3  # s, shortest stretch the re-timing is spread over
+QUIET_FROM = 0.1  # the quiet stretch lies after this share of the window ...
+QUIET_BEFORE_END = 1e-3  # s, ... and ends this long before the window's end
+RETURN_AFTER = 0.5e-3  # s, the shift is given back no earlier than this after the window
+DELTA_PER_S = 1e9  # re-timings are rounded to 1 / DELTA_PER_S seconds (1 ns): one trial each
+REFINE_XATOL = 0.25e-6  # s, the bounded refinement's resolution ...
+REFINE_MAXITER = 8  # ... and its most trials
+MERIT_MISSING = 10.0  # merit of a landing figure the run does not reach (no seating)
+MERIT_OTHER_FAILED = 100.0  # merit of a run that fails a check other than the landing
 FULL_RUN_CANDIDATES = 3  # passing re-timings re-simulated from the table start, at most
 LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
                   "buffer impact velocity", "stays seated after seating")
@@ -71,19 +79,20 @@ def _last_quiet(table: CurrentTable, lo: float, hi: float, di_dt_max: float):
 
 
 def quiet_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
-    """Where the shift is taken up [s]: the last nearly flat stretch inside [0.1 T, T - 1 ms]
+    """Where the shift is taken up [s]: the last nearly flat stretch inside [QUIET_FROM T,
+    T - QUIET_BEFORE_END]
     (else that whole range): usually the saturated current of the closing stroke's fast
     descent, so that the re-timing moves the braking against the descent (a position offset at
     the start of the descent is a phase error at the seat)."""
-    lo, hi = 0.1 * T, max(0.1 * T + MIN_STRETCH, T - 1e-3)
+    lo, hi = QUIET_FROM * T, max(QUIET_FROM * T + MIN_STRETCH, T - QUIET_BEFORE_END)
     return _last_quiet(table, lo, hi, di_dt_max) or (lo, hi)
 
 
 def return_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[float, float]:
     """Where the shift is given back [s], with the valve held on the seat: the last nearly flat
-    stretch after T + 0.5 ms (else the second half of the post-seat phase), so that the table
-    still ends in the holding state at its last sample."""
-    lo, hi = T + 0.5e-3, table.t_end
+    stretch after T + RETURN_AFTER (else the second half of the post-seat phase), so that the
+    table still ends in the holding state at its last sample."""
+    lo, hi = T + RETURN_AFTER, table.t_end
     if hi - lo < MIN_STRETCH:
         lo = 0.5 * (T + hi)
     return _last_quiet(table, lo, hi, di_dt_max) or (lo, hi)
@@ -103,16 +112,16 @@ def phase(table: CurrentTable, stretch: tuple[float, float], delta: float,
 
 
 def _merit(prob, T: float, checks: list[dict], extra: bool) -> float:
-    """Largest landing figure over its limit (<= 1: the landing checks pass); 100 if any other
-    check fails (``extra``: the caller's checks)."""
+    """Largest landing figure over its limit (<= 1: the landing checks pass);
+    MERIT_OTHER_FAILED if any other check fails (``extra``: the caller's checks)."""
     if not extra or any(not c["ok"] for c in checks if c["name"] not in LANDING_CHECKS):
-        return 100.0
+        return MERIT_OTHER_FAILED
     sc, f = prob.scenario, {c["name"]: c["value"] for c in checks}
     seat, dt = f["seat impact velocity"], f["seating at the window end"]
-    return max(10.0 if seat is None else seat / sc.v_seat_max,
+    return max(MERIT_MISSING if seat is None else seat / sc.v_seat_max,
                f["buffer impact velocity"] / sc.v_buffer_max,
-               10.0 if dt is None else abs(dt) / (prob.ocp["window_tol"] * T),
-               10.0 * f["stays seated after seating"])
+               MERIT_MISSING if dt is None else abs(dt) / (prob.ocp["window_tol"] * T),
+               MERIT_MISSING * f["stays seated after seating"])
 
 
 def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -> Phasing | None:
@@ -130,7 +139,7 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     prefix = sim.checkpoint(table, float(table.t[k])) if k >= 1 else None
 
     def evaluate(delta: float) -> float:
-        key = round(delta * 1e9) / 1e9
+        key = round(delta * DELTA_PER_S) / DELTA_PER_S
         if key not in seen:
             run = sim.run(phase(table, stretch, key, back), resume=prefix)
             checks = check_run(prob, run)
@@ -146,7 +155,7 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     if hi > lo:
         minimize_scalar(evaluate, bounds=(lo, hi), method="bounded",
-                        options={"xatol": 0.25e-6, "maxiter": 8})
+                        options={"xatol": REFINE_XATOL, "maxiter": REFINE_MAXITER})
     passing = [d for d, (m, _, c) in seen.items() if m <= 1.0 and all(x["ok"] for x in c)]
     # the kept table's run is a whole run from the table's start, as anyone re-simulating the
     # exported table gets it (a continued run differs from it at the integrator's tolerance:

@@ -33,26 +33,26 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from camless.optimisation import landing
-
-from camless.optimisation import ocp
+from camless.errors import InfeasibleError, SolverError
+from camless.optimisation import landing, ocp
+from camless.optimisation.ocp import OcpResult
+from camless.optimisation.validate import Validation, ta_agreement, validate, verdict
+from camless.physics.timing import cam_time_area, curtain_area, window_time
+from camless.problem.parameters import Problem
 from camless.simulation.baseline import StepBaseline, step_baseline
 from camless.simulation.current import CurrentTable
-from camless.errors import InfeasibleError, SolverError
-from camless.optimisation.ocp import OcpResult
-from camless.problem.parameters import Problem
 from camless.simulation.simulator import Simulator
-from camless.physics.timing import cam_time_area, curtain_area, window_time
-from camless.optimisation.validate import Validation, ta_agreement, validate, verdict
 
 EXTRA_LEVELS = 1
+MIN_LIFT_TOL = 1e-3  # a peak lift this share below min_lift still meets it
 DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)
 DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
 DWELL_MAX_WALL_S = 10.0  # Ipopt wall time of the buffer-phase attempt [s]
 # Ipopt iterations of a buffer-phase solve warm-started from a neighbour's buffer-phase optimum
-# (measured, 10 MPa sweep, each from 500 rpm below: 26-70 iterations at 1500-3000 rpm)
+# (26-70 along the 10 MPa sweep from 500 rpm below at 1500-3000 rpm): one that needs more is
+# cheaper replaced by the cold start
 DWELL_WARM_MAX_ITER = 120
-DWELL_WARM_MAX_WALL_S = 3.0  # its wall time [s] (a failing one ran into a 10 s limit)
+DWELL_WARM_MAX_WALL_S = 3.0  # its wall time [s], for the same reason
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
 
@@ -100,10 +100,10 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         if progress:
             progress("buffer phase from the neighbour gave no valid optimum")
     if warm is not None and warm.mesh.n_dwell:
-        # a neighbour resting on the buffer is no start for the uniform mesh: start cold (from
-        # its trajectory, 3000 rpm / 6 MPa found the poorer basin, 1.1608 against the cold
-        # start's 1.2029; from the uniform solution the chain's buffer phases started from, at
-        # 1000 rpm, 3000 rpm / 10 MPa took 408 iterations to an invalid optimum)
+        # a neighbour resting on the buffer is no start for the uniform mesh: its trajectory
+        # leads to a poorer basin (3000 rpm / 6 MPa: TA/TA_cam 1.1608 against the cold start's
+        # 1.2029), and so can the uniform solution its buffer phase started from (far from
+        # this speed's optimum, many iterations to an invalid one): start cold
         if progress:
             progress("cold start from the step command")
         warm = None
@@ -129,11 +129,11 @@ def _checked(prob, res, val, solves, step, table, phasing) -> Optimum:
     """The Optimum, once its lift is worth the name (else InfeasibleError / SolverError)."""
     lift = res.figures["max_lift_m"]
     min_lift = prob.scenario.min_lift
-    if lift < min_lift * (1 - 1e-3):
+    if lift < min_lift * (1 - MIN_LIFT_TOL):
         f = res.figures
         if res.stats["status"] != "Solve_Succeeded":
-            # Ipopt's 'acceptable' point can be far from the optimum (on fine meshes, measured:
-            # peak lift 3.1 mm at 400 intervals, 3000 rpm / 6 MPa, where 200 intervals give
+            # Ipopt's 'acceptable' point can be far from the optimum on fine meshes (at 400
+            # intervals, 3000 rpm / 6 MPa, a peak lift of 3.1 mm where 200 intervals give
             # 8 mm): no verdict on the request
             raise SolverError(
                 f"Ipopt stopped at an acceptable point ({res.stats['status']}) whose lift peaks at "
@@ -222,9 +222,9 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     """Solve with the buffer phase from the optimum ``res`` (this point's uniform-mesh optimum
     or a neighbour's buffer-phase optimum; each solve at most ``max_iter`` iterations and
     ``max_wall`` [s], no retries: the step is optional) and validate it. If it converges but
-    fails validation, solve once more from the exact run of its table (a trajectory with real
-    contact: measured at 1000 rpm / 10 MPa, the first optimum hovered 2 ms below the buffer
-    before its arrival, the exact valve hit it early at 0.102 m/s; from the exact run, valid).
+    fails validation, solve once more from the exact run of its table: a trajectory with real
+    contact (an optimum started from a hovering solution can hover below the buffer before its
+    arrival, where the exact valve hits the buffer early).
     Returns (result, validation, table, phasing) if one validates, else None; every solve is
     appended to ``solves`` (``_solve``)."""
     if progress:
@@ -258,10 +258,10 @@ def retime_ta_bound(prob: Problem) -> float:
 
 
 def hovers_at_buffer(res: OcpResult) -> bool:
-    """Whether the optimum's lift stays within 0.1 % of the buffer (y_max) for at least
-    DWELL_MIN_SHARE of the window (low speeds; where it only touches the buffer, as at 3000 rpm,
-    a buffer phase gained nothing in the measurements and costs a solve)."""
-    if res.figures["max_lift_m"] < res.prob.drive["y_max"] * (1 - 1e-3):
+    """Whether the optimum's lift stays within ocp.AT_BUFFER_TOL of the buffer (y_max) for at
+    least DWELL_MIN_SHARE of the window (low speeds; where it only touches the buffer, as at
+    3000 rpm, a buffer phase gains nothing and costs a solve)."""
+    if res.figures["max_lift_m"] < res.prob.drive["y_max"] * (1 - ocp.AT_BUFFER_TOL):
         return False
     tau_open, tau_close = ocp.guess_phases(res.prob, res)
     return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
@@ -278,6 +278,27 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
         if progress:
             progress("step command (initial guess)")
         step = step_baseline(prob, sim)
+    res, level = _homotopy(prob, warm, intervals, progress, step, solves)
+    if progress:
+        progress("validating by exact simulation")
+    hovers = hovers_at_buffer(res)
+    val, table, phasing = validated_table(res, sim, sample, progress, retime=not hovers)
+    if hovers:
+        rested, (val, table, phasing) = _rest_on_buffer(prob, res, sim, intervals, sample,
+                                                        progress, solves, table, val)
+        if rested is not None:
+            b_res, b_val, b_table, b_phasing = rested
+            return b_res, b_val, step, b_table, b_phasing
+    res, val, table, phasing = _repaired(prob, res, level, sim, intervals, sample, progress,
+                                         solves, refine, (val, table, phasing))
+    return res, val, step, table, phasing
+
+
+def _homotopy(prob, warm, intervals, progress, step, solves) -> tuple[OcpResult, int]:
+    """The solves of the smoothing homotopy up to ``[ocp] homotopy_steps``: cold, first on the
+    coarse mesh of ``[ocp] coarse_start`` intervals from the step command, then on the default
+    mesh from that solution (from the step command if that fails); warm, from the neighbour's
+    level. Returns (the last result, its level)."""
     steps = int(prob.ocp["homotopy_steps"])
     res = warm
     n_mesh = ocp.Mesh.of(prob, intervals).n_flight
@@ -308,22 +329,31 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
                 raise
             # from the coarse solution Ipopt can fail where the step command succeeds
             res = _solve(solves, prob, level, intervals=intervals, guess=step.sim)
-    if progress:
-        progress("validating by exact simulation")
-    hovers = hovers_at_buffer(res)
-    val, table, phasing = validated_table(res, sim, sample, progress, retime=not hovers)
-    if hovers:
-        # without contact in the NLP the valve hovers just below the buffer on balanced
-        # pressures (an open-loop equilibrium the exact run may slip off): let it rest on the
-        # buffer instead, from this solution, and keep whichever validated optimum is better
-        rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
-        r_ta = None if rested is None else rested[1].sim.figures["ta_ratio"]
-        if r_ta is None or r_ta < val.sim.figures["ta_ratio"] + retime_ta_bound(prob):
-            # this optimum may still be the better one: re-time it if its landing needs that
-            val, table, phasing = retimed(res, sim, table, val, progress)
-        if rested is not None and (not val.valid or r_ta >= val.sim.figures["ta_ratio"]):
-            b_res, b_val, b_table, b_phasing = rested
-            return b_res, b_val, step, b_table, b_phasing
+    return res, level
+
+
+def _rest_on_buffer(prob, res, sim, intervals, sample, progress, solves, table, val):
+    """Where the uniform optimum ``res`` hovers at the buffer. Without contact in the NLP the
+    valve hovers just below the buffer on balanced pressures (an open-loop equilibrium the
+    exact run may slip off): solve with the valve resting on the buffer, from this solution.
+    Returns (the buffer phase's (result, validation, table, phasing) if it is the better
+    validated optimum, else None; the uniform optimum's (validation, table, phasing), re-timed
+    where the buffer phase does not beat it by more than a re-timing can change)."""
+    rested = _buffer_phase(prob, res, sim, intervals, sample, progress, solves)
+    r_ta = None if rested is None else rested[1].sim.figures["ta_ratio"]
+    kept = (val, table, None)
+    if r_ta is None or r_ta < val.sim.figures["ta_ratio"] + retime_ta_bound(prob):
+        kept = retimed(res, sim, table, val, progress)
+    if rested is not None and (not kept[0].valid or r_ta >= kept[0].sim.figures["ta_ratio"]):
+        return rested, kept
+    return None, kept
+
+
+def _repaired(prob, res, level, sim, intervals, sample, progress, solves, refine, checked):
+    """While the validation ``checked`` = (validation, table, phasing) fails: up to
+    EXTRA_LEVELS finer smoothing levels, then (``refine``) the refined mesh, each started from
+    the last result. Returns (result, validation, table, phasing)."""
+    val, table, phasing = checked
     for _ in range(EXTRA_LEVELS):
         if val.valid:
             break
@@ -346,4 +376,4 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
         if fine is not None:
             res = fine
             val, table, phasing = validated_table(res, sim, sample, progress)
-    return res, val, step, table, phasing
+    return res, val, table, phasing

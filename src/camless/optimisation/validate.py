@@ -14,6 +14,7 @@ from camless.optimisation.ocp import OcpResult
 from camless.simulation.checks import check_run
 from camless.simulation.simulator import SimResult, Simulator
 
+
 @dataclass
 class Validation:
     """The verdict, each check (name, ok, value, limit, unit) and the exact simulation."""

@@ -170,13 +170,16 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
             break
     else:
         return None
-    # the contiguous run of passing deltas around the kept one: the timing margin
-    grid = sorted(seen)
-    j = grid.index(best)
-    a = b = j
+    return Phasing(final, run, best, stretch, back, _margin(sorted(seen), passing, best),
+                   len(seen) + 1 + ranked.index(best))
+
+
+def _margin(grid: list[float], passing: list[float], best: float) -> tuple[float, float]:
+    """The contiguous run of passing re-timings in the sorted ``grid`` around ``best``: the
+    timing margin [s]."""
+    a = b = grid.index(best)
     while a > 0 and grid[a - 1] in passing:
         a -= 1
     while b + 1 < len(grid) and grid[b + 1] in passing:
         b += 1
-    return Phasing(final, run, best, stretch, back, (grid[a], grid[b]),
-                   len(seen) + 1 + ranked.index(best))
+    return grid[a], grid[b]

@@ -140,7 +140,7 @@ def flight_fractions(n: int, n_stroke: int, T: float, t_zone: float) -> np.ndarr
     last about the same absolute time at every speed), the others equal over the dwell between.
     The zones never get longer intervals than the dwell: where T is short the mesh is uniform.
     The zones keep their absolute length, so interval k covers the same part of a stroke at
-    neighbouring speeds (measured: warm starts along a sweep do not get cheaper by it)."""
+    neighbouring speeds."""
     if n_stroke <= 0:
         return np.full(n, 1.0 / n)
     n_dwell = n - 2 * n_stroke

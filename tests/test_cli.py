@@ -18,7 +18,7 @@ from camless.errors import InfeasibleError, InputError
 from camless.physics.model import STATE_NAMES
 
 runner = CliRunner()
-FILES = {"trajectory.csv", "current.csv", "summary.json", "lift.png"}
+FILES = {"trajectory.csv", "current.csv", "summary.json", "lift.png", export.MARKER}
 
 
 def _strict_json(path: Path) -> dict:
@@ -225,7 +225,7 @@ def test_failed_write_keeps_the_earlier_result(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left
 
     export.write_result_dir(out, {"a.txt": "third", "c.png": lambda p: p.write_bytes(b"x")})
-    assert sorted(p.name for p in out.iterdir()) == ["a.txt", "c.png"]  # stale b.bin gone
+    assert sorted(p.name for p in out.iterdir()) == [export.MARKER, "a.txt", "c.png"]  # b.bin gone
     assert (out / "a.txt").read_text() == "third"
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
 

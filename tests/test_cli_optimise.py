@@ -20,13 +20,14 @@ from typer.testing import CliRunner
 import camless.optimisation.pipeline
 from camless.cli import app
 from camless.simulation.current import read_current_csv
-from camless.io.results import AUX_COLUMNS, STATE_COLUMNS
+from camless.io.results import AUX_COLUMNS, MARKER, STATE_COLUMNS
 from camless.simulation.simulator import Simulator
 from camless.physics.timing import max_piston_speed, time_area, window_time
 from camless.optimisation.validate import Validation
 
 runner = CliRunner()
-FILES = {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png"}
+FILES = {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png",
+         MARKER}
 
 
 def _strict_json(path: Path) -> dict:

@@ -28,6 +28,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from camless.errors import InputError
+from camless.io.tables import array_table, read_table
 from camless.simulation.current import CurrentTable
 
 DCM_PER_LINE = 6  # values per ST/X / WERT line, as INCA and CANape write them
@@ -55,21 +57,20 @@ def current_map(tables: dict[float, CurrentTable], crank_deg: np.ndarray) -> np.
 
 
 def map_csv(crank_deg: np.ndarray, rpms: Sequence[float], values: np.ndarray) -> str:
-    """CSV text: ``crank_deg`` then one column ``current_A_<rpm>rpm`` per speed (shortest
-    round-trip digits: the values read back exactly)."""
-    lines = [",".join(["crank_deg"] + [f"current_A_{n:g}rpm" for n in rpms])]
-    for th, row in zip(crank_deg, values):
-        lines.append(",".join([f"{th:g}"] + [repr(float(v)) for v in row]))
-    return "\n".join(lines) + "\n"
+    """CSV text (camless.io.tables convention: values read back exactly): ``crank_deg`` then
+    one column ``current_A_<rpm>rpm`` per speed."""
+    header = ["crank_deg"] + [f"current_A_{n:g}rpm" for n in rpms]
+    return array_table(header, np.column_stack([np.asarray(crank_deg, dtype=float),
+                                                np.asarray(values, dtype=float)]))
 
 
 def read_map_csv(path) -> tuple[np.ndarray, list[float], np.ndarray]:
     """(crank_deg, rpms, values) of a map CSV written by :func:`map_csv`."""
-    with open(path, encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-        data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    rpms = [float(re.fullmatch(r"current_A_(.+)rpm", h).group(1)) for h in header[1:]]
-    return data[:, 0], rpms, data[:, 1:]
+    header, data = read_table(path)
+    speeds = [re.fullmatch(r"current_A_(.+)rpm", h) for h in header[1:]]
+    if not header or header[0] != "crank_deg" or not all(speeds):
+        raise InputError("not an ECU map: expected crank_deg, current_A_<rpm>rpm, ...", str(path))
+    return data[:, 0], [float(m.group(1)) for m in speeds], data[:, 1:]
 
 
 def dcm_name(text: str) -> str:

@@ -159,16 +159,16 @@ def _columns(header: list[str], where: str) -> tuple[int, str, int, str]:
             found["current"])
 
 
-def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
-    """Read a current table: a time column (t_s, t_ms or t_us) and a current column
-    (current_A or current_mA); other columns (e.g. crank_deg) are ignored. Lines starting with
-    '#' and blank lines are skipped; a UTF-8 byte-order mark is accepted."""
+def read_csv_rows(path: str | Path, where: str | None = None) -> list[tuple[int, list[str]]]:
+    """(line number, fields) of every row of a CSV file, the header included: UTF-8 (a
+    byte-order mark accepted), lines starting with '#' and blank lines skipped. InputError for a
+    folder, a missing or unreadable file, text that is not UTF-8 or not CSV."""
     p = Path(path)
-    where = str(p)
+    where = str(p) if where is None else where
     if p.is_dir():
-        raise InputError("is a folder, not a current table", where, "give the path of a CSV file")
+        raise InputError("is a folder, not a table", where, "give the path of a CSV file")
     if not p.is_file():
-        raise InputError("current table not found", where, "give the path of a CSV file")
+        raise InputError("table not found", where, "give the path of a CSV file")
     try:
         raw = p.read_bytes()
     except OSError as exc:
@@ -188,6 +188,20 @@ def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
                 rows.append((reader.line_num, r))
     except csv.Error as exc:
         raise InputError(f"cannot read as CSV ({exc})", where) from None
+    return rows
+
+
+def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
+    """Read a current table: a time column (t_s, t_ms or t_us) and a current column
+    (current_A or current_mA); other columns (e.g. crank_deg) are ignored. Lines starting with
+    '#' and blank lines are skipped; a UTF-8 byte-order mark is accepted. The one reader of
+    current tables (a result folder's current.csv included)."""
+    where = str(path)
+    if Path(path).is_dir():
+        raise InputError("is a folder, not a current table", where, "give the path of a CSV file")
+    if not Path(path).is_file():
+        raise InputError("current table not found", where, "give the path of a CSV file")
+    rows = read_csv_rows(path, where)
     if not rows:
         raise InputError("the file is empty", where, "a header t_s,current_A and rows below it")
     header = [h.strip() for h in rows[0][1]]

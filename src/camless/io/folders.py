@@ -123,7 +123,7 @@ def check_target(path: str | Path, *, force: bool = False) -> Path:
 def _resolve(p: Path, where: str) -> Path:
     try:
         real = Path(os.path.realpath(p, strict=True))
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         real = Path(os.path.realpath(p))  # missing, or a link to a missing place: written there
     except OSError as exc:
         raise InputError(f"cannot be resolved ({exc.strerror or exc}; a symlink loop?)", where,

@@ -106,6 +106,23 @@ def test_a_marker_of_another_tool_or_not_json_is_not_ours(tmp_path, marker):
         folders.check_target(out)
 
 
+@pytest.mark.parametrize("name, data", [
+    ("summary.json", {"camless_version": "0.1", "parameters": {}, "parameter_units": {}}),
+    ("record.json", {"fingerprint": "ab", "run_id": "cd", "status": "valid"}),
+    ("manifest.json", {"fingerprint": "ab", "speeds": [], "options": {}})])
+def test_a_result_written_before_the_marker_is_replaced(tmp_path, name, data):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / name).write_text(json.dumps(data))
+    (out / "current.csv").write_text("t_s,current_A\n")
+    export.write_result_dir(out, NEW)
+    assert _content(out) == "new"
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / name).write_text(json.dumps({"camless_version": "0.1"}))  # not all keys
+    with pytest.raises(InputError, match="not a camless result"):
+        folders.check_target(tmp_path / "s")
+
+
 def test_a_symlinked_marker_is_not_ours(tmp_path):
     good = tmp_path / "good"
     export.write_result_dir(good, OLD)
@@ -120,7 +137,8 @@ def test_files_and_impossible_places_are_refused(tmp_path):
     (tmp_path / "f").write_text("keep")
     cases = {tmp_path / "f": "not a folder", tmp_path / "f" / "sub": "is a file",
              Path("/proc/camless-test-out"): "nothing can be written",
-             tmp_path / ("n" * 240): "folder name has 240 bytes"}
+             tmp_path / ("n" * 240): "has 240 bytes; at most 215",
+             tmp_path / ("n" * 300) / "3000rpm": "has 300 bytes; at most 255"}
     for path, msg in cases.items():
         with pytest.raises(InputError, match=msg) as err:
             folders.check_target(path)

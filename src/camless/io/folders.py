@@ -4,7 +4,8 @@ A result folder is a folder holding :data:`MARKER` (``.camless-result.json``: to
 problem, kind). Rules for a target ``DIR`` (:func:`check_target`, checked before any work and again
 under the lock just before the swap):
 
-* replaced: a missing path, an empty folder, or a camless result (its marker says so);
+* replaced: a missing path, an empty folder, or a camless result (its marker says so; a result
+  written before the marker is known by its own JSON file, :data:`UNMARKED_RESULTS`);
 * refused (InputError, exit 2): a file or any other non-folder, a non-empty folder without the
   marker (``force=True`` replaces it), the current folder or one that contains it, the home
   folder, a mount point or ``/`` (refused even with ``force``), an empty path, a symlink loop, a
@@ -57,6 +58,7 @@ TOOL = "camless"
 LOCK_WAIT_S = 30.0  # a second writer of one target waits this long for the lock
 LOCK_POLL_S = 0.05
 NAME_MAX_DEFAULT = 255  # bytes per path component where pathconf cannot tell
+PATH_MAX_DEFAULT = 4096  # bytes per path, likewise
 _AFFIX_BYTES = 40  # ".", ".tmp-", host hash, pid, token and separators added to a target's name
 _HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 _SIDE = re.compile(r"\.(tmp|old)-([0-9a-f]{8})-(\d+)-[0-9a-f]{8}")
@@ -74,16 +76,41 @@ def _fault(point: str) -> None:
 
 # ---------------------------------------------------------------------------------------------
 # what may be replaced
-def read_marker(folder: str | Path) -> dict | None:
-    """The marker of a camless result folder, or None if ``folder`` is not one."""
-    m = Path(folder) / MARKER
+def _read_json(path: Path, max_bytes: int) -> Any:
+    """The JSON value of a regular file (not a link) of at most ``max_bytes``, else None."""
     try:
-        if not m.is_file() or m.is_symlink() or m.stat().st_size > MARKER_MAX_BYTES:
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > max_bytes:
             return None
-        data = json.loads(m.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+
+
+def read_marker(folder: str | Path) -> dict | None:
+    """The marker of a camless result folder (a dict with ``tool`` = "camless"), or None."""
+    data = _read_json(Path(folder) / MARKER, MARKER_MAX_BYTES)
     return data if isinstance(data, dict) and data.get("tool") == TOOL else None
+
+
+# result folders written before the marker existed, known by a JSON file camless writes and keys
+# of it: a run's summary, a sweep speed's record, a sweep's manifest, a pressure search's log
+UNMARKED_RESULTS = {"summary.json": ("camless_version", "parameters", "parameter_units"),
+                    "record.json": ("fingerprint", "run_id", "status"),
+                    "manifest.json": ("fingerprint", "speeds", "options"),
+                    "min_pressure.json": ("target_ratio", "searches", "rows")}
+UNMARKED_MAX_BYTES = 16 * 2**20
+
+
+def is_result_dir(folder: str | Path) -> bool:
+    """Whether ``folder`` is a camless result: it has the marker, or (written before the marker)
+    one of :data:`UNMARKED_RESULTS` with all its keys."""
+    if read_marker(folder) is not None:
+        return True
+    for name, keys in UNMARKED_RESULTS.items():
+        data = _read_json(Path(folder) / name, UNMARKED_MAX_BYTES)
+        if isinstance(data, dict) and all(k in data for k in keys):
+            return True
+    return False
 
 
 def marker_json(problem: str | None, kind: str) -> str:
@@ -112,7 +139,7 @@ def check_target(path: str | Path, *, force: bool = False) -> Path:
         raise InputError("an empty path is not a result folder", "--out", "give a folder name")
     real = _resolve(Path(path), where)
     _check_name(real, where)
-    if real.exists():
+    if os.path.exists(real):
         _check_existing(real, where, force)
         _check_writable(real.parent, where)
     else:
@@ -123,11 +150,11 @@ def check_target(path: str | Path, *, force: bool = False) -> Path:
 def _resolve(p: Path, where: str) -> Path:
     try:
         real = Path(os.path.realpath(p, strict=True))
-    except (FileNotFoundError, NotADirectoryError):
-        real = Path(os.path.realpath(p))  # missing, or a link to a missing place: written there
     except OSError as exc:
-        raise InputError(f"cannot be resolved ({exc.strerror or exc}; a symlink loop?)", where,
-                         "choose another --out") from None
+        if exc.errno not in (errno.ENOENT, errno.ENOTDIR, errno.ENAMETOOLONG):
+            raise InputError(f"cannot be resolved ({exc.strerror or exc}; a symlink loop?)",
+                             where, "choose another --out") from None
+        real = Path(os.path.realpath(p))  # missing, or a link to a missing place: written there
     cwd = Path(os.getcwd())
     if real == cwd or real in cwd.parents:
         raise InputError("is the current folder or contains it; replacing it would delete what "
@@ -136,14 +163,25 @@ def _resolve(p: Path, where: str) -> Path:
 
 
 def _check_name(real: Path, where: str) -> None:
+    """Every component within the file system's name limit (the last one with the affix of its
+    temporary siblings), the whole path within its path limit."""
+    base = _nearest_existing(real, where)
     try:
-        name_max = os.pathconf(_nearest_existing(real, where), "PC_NAME_MAX")
+        name_max = os.pathconf(base, "PC_NAME_MAX")
+        path_max = os.pathconf(base, "PC_PATH_MAX")
     except (OSError, ValueError):
-        name_max = NAME_MAX_DEFAULT
-    if len(os.fsencode(real.name)) + _AFFIX_BYTES > name_max:
-        raise InputError(f"the folder name has {len(os.fsencode(real.name))} bytes; at most "
-                         f"{name_max - _AFFIX_BYTES} fit beside its temporary copy", where,
-                         "choose a shorter --out (or a shorter problem 'name')")
+        name_max, path_max = NAME_MAX_DEFAULT, PATH_MAX_DEFAULT
+    hint = "choose a shorter --out (or a shorter problem 'name')"
+    parts = real.parts[1:]
+    for k, part in enumerate(parts):
+        size = len(os.fsencode(part))
+        room = name_max - (_AFFIX_BYTES if k == len(parts) - 1 else 0)
+        if size > room:
+            raise InputError(f"the folder name {part[:40]!r}... has {size} bytes; at most {room} "
+                             "fit", where, hint)
+    if len(os.fsencode(str(real))) + _AFFIX_BYTES > path_max:
+        raise InputError(f"the path has {len(os.fsencode(str(real)))} bytes; at most "
+                         f"{path_max - _AFFIX_BYTES} fit", where, hint)
 
 
 def _check_existing(real: Path, where: str, force: bool) -> None:
@@ -152,7 +190,7 @@ def _check_existing(real: Path, where: str, force: bool) -> None:
     if real == Path.home() or os.path.ismount(real):
         raise InputError("is the home folder or a mount point: never replaced by a result", where,
                          "give a new folder inside it, e.g. --out results/run1")
-    if force or read_marker(real) is not None:
+    if force or is_result_dir(real):
         return
     try:
         empty = next(os.scandir(real), None) is None
@@ -167,7 +205,7 @@ def _check_existing(real: Path, where: str, force: bool) -> None:
 
 def _nearest_existing(real: Path, where: str) -> Path:
     for p in (real, *real.parents):
-        if p.exists():
+        if os.path.exists(p):  # False, not an error, for a name too long
             if not p.is_dir():
                 raise InputError(f"{p} is a file, not a folder", where, "choose another --out")
             return p

@@ -238,6 +238,27 @@ def test_a_kill_at_any_step_is_recovered_by_the_next_write(tmp_path, swap_mode, 
     assert _content(out) == "new" and _siblings(out) == []
 
 
+_HALF_WRITER = """
+import os, sys
+from camless.io import folders
+def die(path):
+    path.write_text("half")
+    os._exit(9)
+folders.write_result_dir(sys.argv[1], {"a.txt": "new", "b.txt": die})
+"""
+
+
+def test_a_half_written_temporary_folder_of_a_killed_writer_is_deleted(tmp_path):
+    out = tmp_path / "r"
+    export.write_result_dir(out, OLD)
+    env = dict(os.environ, PYTHONPATH=str(SRC))
+    proc = subprocess.run([sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120)
+    assert proc.returncode == 9 and _content(out) == "old"
+    assert [n for n in _siblings(out) if ".tmp-" in n]  # the half folder of the dead writer
+    export.write_result_dir(out, NEW)
+    assert _content(out) == "new" and _siblings(out) == []
+
+
 def test_a_stale_old_folder_whose_target_is_missing_is_renamed_back(tmp_path, monkeypatch):
     monkeypatch.setattr(folders, "_RENAMEAT2", None)
     out = tmp_path / "r"

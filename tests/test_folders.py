@@ -411,3 +411,13 @@ def test_read_table_refuses_a_short_row_or_text(tmp_path):
     with pytest.raises(InputError, match="not found"):
         read_table(tmp_path / "missing.csv")
     assert json.loads(folders.marker_json("p", "k"))["kind"] == "k"
+
+
+def test_a_planted_lock_link_truncates_nothing(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    out = tmp_path / "r"
+    (tmp_path / ".r.lock").symlink_to(victim)
+    with pytest.raises(InputError, match="cannot write"):
+        export.write_result_dir(out, NEW)
+    assert victim.read_text() == "precious" and not out.exists()

@@ -187,13 +187,14 @@ def _check_name(real: Path, where: str) -> None:
 def _check_existing(real: Path, where: str, force: bool) -> None:
     if not real.is_dir():
         raise InputError("exists and is not a folder", where, "choose another --out")
-    if real == Path.home() or os.path.ismount(real):
+    if real == Path(os.path.expanduser("~")) or os.path.ismount(real):
         raise InputError("is the home folder or a mount point: never replaced by a result", where,
                          "give a new folder inside it, e.g. --out results/run1")
     if force or is_result_dir(real):
         return
     try:
-        empty = next(os.scandir(real), None) is None
+        with os.scandir(real) as entries:
+            empty = next(entries, None) is None
     except OSError as exc:
         raise InputError(f"cannot read the folder ({exc.strerror or exc})", where) from None
     if not empty:
@@ -295,7 +296,8 @@ def locked(target: Path, wait_s: float | None = None) -> Iterator[None]:
     lock = target.with_name(f".{target.name}.lock")
     deadline = time.monotonic() + (LOCK_WAIT_S if wait_s is None else wait_s)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        # O_NOFOLLOW: a planted link must not make the lock truncate some other file
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o666)
         try:
             _flock(fd, lock, deadline, target)
             if _same_file(fd, lock):
@@ -321,11 +323,20 @@ def _flock(fd: int, lock: Path, deadline: float, target: Path) -> None:
             return
         except BlockingIOError:
             if time.monotonic() >= deadline:
-                holder = lock.read_text(errors="replace").strip() or "?"
+                holder = _holder(fd)
                 raise InputError(f"another camless process (pid {holder}) is writing this "
                                  "result folder", str(target),
                                  "wait for it to finish, or choose another --out") from None
             time.sleep(LOCK_POLL_S)
+
+
+def _holder(fd: int) -> str:
+    """The pid the lock's holder wrote into the lock file ('?' if none yet)."""
+    try:
+        text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+    except OSError:
+        text = ""
+    return text if text.isdigit() else "?"
 
 
 def _same_file(fd: int, path: Path) -> bool:

@@ -391,7 +391,7 @@ def _tree(folder: Path) -> dict[str, tuple[int, bytes]]:
 def test_a_bad_input_run_leaves_an_earlier_result_byte_identical(argv, earlier_result, tripwire):
     before = _tree(earlier_result)
     assert {Path(k).name for k in before} == {"trajectory.csv", "current.csv", "summary.json",
-                                              "lift.png"}
+                                              "lift.png", ".camless-result.json"}
     res = runner.invoke(app, argv + ["--out", str(earlier_result)])
     assert res.exit_code == 2, res.output
     assert _tree(earlier_result) == before  # same files, bytes and times; no .failed, no temp

@@ -225,7 +225,7 @@ def test_a_kill_at_any_step_is_recovered_by_the_next_write(tmp_path, swap_mode, 
         export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
     proc = subprocess.run([sys.executable, "-c", _KILLER, str(out), point, swap_mode], env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode in (0, 9), proc.stderr
     state = _content(out)
     if point == "old moved aside" and proc.returncode == 9:
@@ -252,7 +252,8 @@ def test_a_half_written_temporary_folder_of_a_killed_writer_is_deleted(tmp_path)
     out = tmp_path / "r"
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
-    proc = subprocess.run([sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120)
+    proc = subprocess.run([sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120,
+                          check=False)
     assert proc.returncode == 9 and _content(out) == "old"
     assert [n for n in _siblings(out) if ".tmp-" in n]  # the half folder of the dead writer
     export.write_result_dir(out, NEW)
@@ -265,7 +266,7 @@ def test_a_stale_old_folder_whose_target_is_missing_is_renamed_back(tmp_path, mo
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
     subprocess.run([sys.executable, "-c", _KILLER, str(out), "old moved aside", "two renames"],
-                   env=env, timeout=120)
+                   env=env, timeout=120, check=False)
     assert not out.exists() and any(".old-" in n for n in _siblings(out))
     folders.check_target(out)  # a missing target is fine
     export.write_result_dir(out, NEW)

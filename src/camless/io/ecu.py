@@ -41,7 +41,7 @@ def crank_grid(window_deg: float, t_pre: float, t_post: float, rpms: Sequence[fl
     n_max = float(max(rpms))
     lo = math.floor(-6.0 * n_max * t_pre / step_deg) * step_deg
     hi = math.ceil((window_deg + 6.0 * n_max * t_post) / step_deg) * step_deg
-    n = int(round((hi - lo) / step_deg))
+    n = round((hi - lo) / step_deg)
     return lo + step_deg * np.arange(n + 1)
 
 

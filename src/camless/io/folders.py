@@ -115,8 +115,8 @@ def is_result_dir(folder: str | Path) -> bool:
 
 def marker_json(problem: str | None, kind: str) -> str:
     """The marker's text: tool, version, problem name and kind of result."""
-    return json.dumps(dict(tool=TOOL, version=camless_version(), problem=problem, kind=kind),
-                      indent=2) + "\n"
+    data = {"tool": TOOL, "version": camless_version(), "problem": problem, "kind": kind}
+    return json.dumps(data, indent=2) + "\n"
 
 
 def camless_version() -> str | None:

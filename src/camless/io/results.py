@@ -20,17 +20,36 @@ from typing import Any
 
 import numpy as np
 
-from camless.io.folders import (MARKER, FileContent, camless_version, check_target,
-                                make_result_dir, read_marker, write_file_atomic,
-                                write_result_dir)
+from camless.io.folders import (
+    MARKER,
+    FileContent,
+    camless_version,
+    check_target,
+    make_result_dir,
+    read_marker,
+    write_file_atomic,
+    write_result_dir,
+)
 from camless.io.tables import array_table
 from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
 from camless.problem.parameters import DRIVE, SCENARIO, Problem
 from camless.simulation.current import current_rows
 
-__all__ = ["MARKER", "FileContent", "check_target", "make_result_dir", "read_marker",
-           "write_file_atomic", "write_result_dir", "trajectory_csv", "current_csv", "json_safe",
-           "parameter_units", "summary", "summary_json"]
+__all__ = [
+    "MARKER",
+    "FileContent",
+    "check_target",
+    "current_csv",
+    "json_safe",
+    "make_result_dir",
+    "parameter_units",
+    "read_marker",
+    "summary",
+    "summary_json",
+    "trajectory_csv",
+    "write_file_atomic",
+    "write_result_dir",
+]
 
 # unit -> column suffix (ASCII, no '/': the CSV header must survive spreadsheets and pandas)
 _SUFFIX = {"rad": "rad", "rad/s": "radps", "m": "m", "m/s": "mps", "Pa": "Pa", "N": "N",

@@ -53,11 +53,11 @@ class CurrentTable:
     def t_end(self) -> float:
         return float(self.t[-1])
 
-    def resampled(self, dt: float, t0: float | None = None, t1: float | None = None) -> "CurrentTable":
+    def resampled(self, dt: float, t0: float | None = None, t1: float | None = None) -> CurrentTable:
         """The same input on a uniform grid of step dt [s] (the controller's sample grid)."""
         t0 = self.t_start if t0 is None else t0
         t1 = self.t_end if t1 is None else t1
-        n = int(round((t1 - t0) / dt))
+        n = round((t1 - t0) / dt)
         tt = t0 + dt * np.arange(n + 1)
         return CurrentTable(tt, self(tt))
 

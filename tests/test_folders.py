@@ -422,3 +422,41 @@ def test_a_planted_lock_link_truncates_nothing(tmp_path):
     with pytest.raises(InputError, match="cannot write"):
         export.write_result_dir(out, NEW)
     assert victim.read_text() == "precious" and not out.exists()
+
+
+def test_a_fifo_or_a_link_to_a_device_is_not_a_folder(tmp_path):
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "null").symlink_to("/dev/null")
+    for name in ("fifo", "null"):
+        with pytest.raises(InputError, match="not a folder"):
+            export.write_result_dir(tmp_path / name, NEW)
+    assert stat.S_ISFIFO((tmp_path / "fifo").stat().st_mode)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a 0555 folder")
+def test_a_read_only_folder_is_refused(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o555)
+    with pytest.raises(InputError, match="nothing can be written"):
+        folders.check_target(ro / "run")
+
+
+def test_a_dangling_link_is_written_where_it_points(tmp_path):
+    link = tmp_path / "latest"
+    link.symlink_to(tmp_path / "store" / "run")
+    export.write_result_dir(link, NEW)
+    assert link.is_symlink() and _content(tmp_path / "store" / "run") == "new"
+
+
+def test_write_file_atomic_deletes_the_temporary_file_of_a_dead_writer(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead = tmp_path / f".m.json.tmp-{folders._HOST}-{int(proc.stdout)}-0123abcd"
+    dead.write_text("half")
+    old = os.umask(0o022)
+    try:
+        export.write_file_atomic(tmp_path / "m.json", "{}")
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
+    assert stat.S_IMODE((tmp_path / "m.json").stat().st_mode) == 0o644

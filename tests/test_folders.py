@@ -460,3 +460,23 @@ def test_write_file_atomic_deletes_the_temporary_file_of_a_dead_writer(tmp_path)
         os.umask(old)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
     assert stat.S_IMODE((tmp_path / "m.json").stat().st_mode) == 0o644
+
+
+_REPEAT_WRITER = """
+import sys
+from camless.io import folders
+for k in range(int(sys.argv[3])):
+    folders.write_result_dir(sys.argv[1], {"a.txt": sys.argv[2], "b.txt": sys.argv[2]})
+"""
+
+
+def test_two_processes_writing_one_folder_leave_one_complete_result(tmp_path):
+    out = tmp_path / "r"
+    env = dict(os.environ, PYTHONPATH=str(SRC))
+    procs = [subprocess.Popen([sys.executable, "-c", _REPEAT_WRITER, str(out), who, "100"],
+                              env=env, stderr=subprocess.PIPE, text=True)
+             for who in ("old", "new")]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert _content(out) in ("old", "new") and _siblings(out) == []

@@ -11,6 +11,7 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from camless.errors import SolverError
 from camless.physics import model
 from camless.physics.model import IX, NX
 from camless.problem.parameters import Problem
@@ -64,6 +65,10 @@ def step_response(prob: Problem, t_end: float = 15e-3) -> dict:
 
     sol = solve_ivp(rhs, (0, t_end), np.zeros(4), method="Radau", rtol=1e-8,
                     atol=[1e-9, 1e-6, 1e-10, 1e-7], max_step=2e-5, dense_output=True)
+    if sol.status < 0:
+        raise SolverError(f"the spool's step response on the rated-flow bench could not be "
+                          f"integrated ({sol.message})", prob.path,
+                          "check the servovalve's parameters ([drive] J_z, c_phi, m_s, c_s)")
     t = np.linspace(0, t_end, 30001)
     x = sol.sol(t)[2]
     reverses = bool(np.any(sol.sol(t)[3][1:] < -1e-9))

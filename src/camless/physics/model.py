@@ -23,6 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from camless.errors import InputError
 from camless.problem.parameters import DRIVE, Problem
 
 STATE_NAMES = ("phi", "omega", "x", "x_dot", "p_A", "p_B", "y", "v")
@@ -204,8 +205,6 @@ def steady_state(prob: Problem, i: float, free: tuple[str, ...], state0: np.ndar
     guess = np.array([state0[IX[n]] / unit[n] for n in free])
     zs = np.array(rf(guess)).ravel()
     if not np.all(np.isfinite(zs)) or np.max(np.abs(np.array(g(zs)))) > 1e-6:
-        from camless.errors import InputError
-
         raise InputError(f"no steady state of the drive at i = {i*1e3:g} mA", prob.path,
                          "check the servovalve parameters and the holding current")
     out = np.array(state0, dtype=float)
@@ -229,8 +228,6 @@ def hold_state(prob: Problem, i_hold: float | None = None) -> np.ndarray:
     st = steady_state(prob, i0, ("phi", "x", "p_A", "p_B"), s0)
     lo, hi = d["p_z"] - 1e-6 * p0, p0 * (1 + 1e-6)
     if not (lo <= st[IX["p_A"]] <= hi and lo <= st[IX["p_B"]] <= hi):
-        from camless.errors import InputError
-
         raise InputError(f"no physical holding state at i = {i0*1e3:g} mA (chamber pressures "
                          f"{st[IX['p_A']]/1e6:.3g} / {st[IX['p_B']]/1e6:.3g} MPa): with the spool "
                          "centred both chambers are shut off", prob.path,

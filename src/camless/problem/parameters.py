@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from camless.errors import InputError
+from camless.problem.files import MAX_PROBLEM_BYTES, read_input_file
 
 _UREG = None
 
@@ -151,6 +152,16 @@ OCP_DEFAULTS: dict[str, float] = {
 }
 _INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter",
                 "coarse_start"}
+# the counts that set the size of the NLP or the work of a solve: (lowest, highest, why)
+INTERVALS_RANGE = (5, 2000)  # flight intervals, the same as the command line's --intervals
+OCP_COUNT_RANGE: dict[str, tuple[int, int, str]] = {
+    "intervals": (*INTERVALS_RANGE, "the range of --intervals"),
+    "pre_intervals": (1, 500, "the pre-lift phase is a few milliseconds"),
+    "degree": (1, 9, "collocation polynomials beyond degree 9 are ill-conditioned"),
+    "homotopy_steps": (0, 10, "each step is one more solve; 10 steps of 0.1 are 1e-10 widths"),
+    "max_iter": (1, 100_000, "a solve that has not converged in 100000 iterations will not"),
+    "coarse_start": (*INTERVALS_RANGE, "flight intervals of the coarse mesh; 0 for none"),
+}
 
 
 @dataclass(frozen=True)
@@ -239,11 +250,23 @@ _DIMENSION_NAMES = {"Pa": "a pressure", "m": "a length", "s": "a time", "A": "a 
                     "A/s": "a current rate", "m^3/s": "a flow", "N/m": "a stiffness",
                     "": "a plain number"}
 _HINT = 'a number and a unit, e.g. "6 MPa", "3000 rpm", "0.05 m/s"'
+_SHOWN = 60  # characters of a long value echoed in a message
+P_ATM = 101325.0  # Pa: standard atmosphere, the offset between gauge and absolute pressures
+_GAUGE_WORDS = {"gauge": "", "gage": "", "barg": "bar", "psig": "psi"}
+_ABSOLUTE_WORDS = {"abs", "absolute", "bara", "psia"}
+
+
+def shown(value: Any) -> str:
+    """``repr(value)``, cut to a readable length for messages (the length said)."""
+    text = repr(value)
+    if len(text) <= _SHOWN + 20:
+        return text
+    return f"{text[:_SHOWN]}... ({len(text)} characters)"
 
 
 def _unit_factors(text: str, where: str, raw: Any) -> list[str]:
     """The unit names of a unit expression (checked against the grammar above)."""
-    if len(text) > _MAX_TEXT or not _UNIT_CHARS.fullmatch(text):
+    if not _UNIT_CHARS.fullmatch(text):
         raise InputError(f"cannot read {raw!r} as a quantity: the unit holds characters that are "
                          "not part of a unit", where, _HINT)
     depth = 0
@@ -287,7 +310,10 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
                          f"{unit_label(unit)}", where,
                          f'write it with its unit, e.g. "{text} {unit_label(unit)}"')
     if not isinstance(text, str):
-        raise InputError(f"expected a quantity string such as \"6 MPa\", got {text!r}", where)
+        raise InputError(f"expected a quantity string such as \"6 MPa\", got {shown(text)}", where)
+    if len(text) > _MAX_TEXT:
+        raise InputError(f"{shown(text)} is too long for a quantity: a number and a unit take at "
+                         f"most {_MAX_TEXT} characters", where, _HINT)
     m = _NUMBER.fullmatch(text)
     if m is None:
         raise InputError(f"cannot read {text!r} as a quantity: it does not start with a number",
@@ -296,6 +322,8 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
     if unit_text.startswith("/"):  # "3000/min"
         unit_text = "1" + unit_text
     names = _unit_factors(unit_text, where, text)
+    if unit == "Pa":
+        _check_not_gauge(text, number, unit_text, names, where)
     if unit == "rpm_engine" and not names:  # "3000": rpm, as on the command line
         names, unit_text = ["rpm_engine"], "rpm_engine"
     u = ureg()
@@ -321,6 +349,26 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
     return value
 
 
+def _check_not_gauge(text: str, number: str, unit_text: str, names: list[str], where: str) -> None:
+    """Refuse "6 MPa gauge", "60 barg" and "6 MPa abs": every pressure is absolute, with its unit
+    alone; a gauge pressure is told as its absolute equivalent."""
+    low = [n.lower() for n in names]
+    gauge = next((n for n in low if n in _GAUGE_WORDS), None)
+    if gauge is not None:
+        rest = " ".join(_GAUGE_WORDS[n] if n == gauge else n for n in names).strip()
+        try:
+            p_abs = parse_quantity(f"{number} {rest}", "Pa", where) + P_ATM
+            example = f"{text} is {p_abs / 1e6:.6g} MPa absolute"
+        except InputError:
+            example = "6 MPa gauge is 6.1013 MPa absolute"
+        raise InputError(f"{shown(text)}: pressures are absolute; a gauge pressure is not accepted",
+                         where, f"write the absolute pressure, p_abs = p_gauge + 0.1013 MPa "
+                         f"({example})")
+    if any(n in _ABSOLUTE_WORDS for n in low):
+        raise InputError(f"{shown(text)}: pressures are absolute already; give the number and the "
+                         "pressure unit alone", where, 'e.g. "6 MPa" or "60 bar"')
+
+
 def _check_speed_units(text: str, names: list[str], where: str) -> None:
     u = ureg()
     canon = {c[1] for n in names for c in u.parse_unit_name(n)}
@@ -341,15 +389,15 @@ def unit_label(unit: str) -> str:
 
 def _check_bound(value: float, kind: str | None, where: str, raw: Any) -> None:
     if kind == "pos" and not value > 0:
-        raise InputError(f"must be positive, got {raw!r}", where)
+        raise InputError(f"must be positive, got {shown(raw)}", where)
     if kind == "nonneg" and value < 0:
-        raise InputError(f"must not be negative, got {raw!r}", where)
+        raise InputError(f"must not be negative, got {shown(raw)}", where)
 
 
 def _unknown(key: str, known, where: str) -> InputError:
     near = difflib.get_close_matches(key, list(known), n=1)
     hint = f"did you mean '{near[0]}'?" if near else f"valid keys: {', '.join(sorted(known))}"
-    return InputError(f"unknown key '{key}'", where, hint)
+    return InputError(f"unknown key {shown(key)}", where, hint)
 
 
 def _entry_value(raw: Any, where: str) -> tuple[Any, dict[str, str]]:
@@ -402,35 +450,51 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
                              'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"')
     cr, pc = raw["crank_deg"], raw["p_cyl"]
     if not (isinstance(cr, list) and isinstance(pc, list)) or len(cr) != len(pc) or len(cr) < 1:
-        raise InputError(f"'crank_deg' and 'p_cyl' must be lists of the same length, got {cr!r} "
-                         f"and {pc!r}", where)
-    try:
-        crank = np.array(cr, dtype=float)
-        pres = np.array(pc, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("'crank_deg' and 'p_cyl' must hold plain numbers", where) from None
-    if not (np.all(np.isfinite(crank)) and np.all(np.isfinite(pres))):
-        raise InputError("gas trace holds a non-finite number", where)
+        raise InputError(f"'crank_deg' and 'p_cyl' must be lists of the same length, got "
+                         f"{shown(cr)} and {shown(pc)}", where)
+    if len(cr) > MAX_GAS_POINTS:
+        raise InputError(f"the gas trace has {len(cr)} points, more than {MAX_GAS_POINTS}", where,
+                         "sample it more coarsely (it is interpolated linearly)")
+    crank, pres = _numbers(cr, "crank_deg", where), _numbers(pc, "p_cyl", where)
     if np.any(np.diff(crank) <= 0):
-        raise InputError(f"'crank_deg' must increase strictly, got {cr!r}", where)
-    scale = parse_quantity(f"1 {raw['unit']}", "Pa", f"{where} unit")
+        raise InputError(f"'crank_deg' must increase strictly, got {shown(cr)}", where)
+    unit = raw["unit"]
+    if not isinstance(unit, str):
+        raise InputError(f"'unit' must be a pressure unit such as \"MPa\", got {shown(unit)}", where)
+    # the trace is a gauge pressure by definition: "MPa gauge" says the same as "MPa"
+    unit = " ".join(w for w in unit.split() if w.lower() not in ("gauge", "gage"))
+    scale = parse_quantity(f"1 {unit}", "Pa", f"{where} unit")
+    lo, hi = GAS_RANGE
+    for k, v in enumerate(pres):
+        if not lo <= float(v) * scale <= hi:
+            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:g} .. "
+                             f"{hi / 1e6:g} MPa: below -0.1013 MPa the absolute pressure would be "
+                             "negative, above the highest cylinder pressure of an engine", where)
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
+
+
+MAX_GAS_POINTS = 100_000  # points of a gas trace: one per 0.01 deg over two crank revolutions
+GAS_RANGE = (-P_ATM, 50e6)  # Pa gauge: vacuum to beyond any engine's peak cylinder pressure
+
+
+def _numbers(values: list, key: str, where: str) -> np.ndarray:
+    """A list of plain finite numbers (TOML integers or floats) as an array."""
+    for k, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"'{key}' must hold plain numbers, got {shown(v)} at position {k}",
+                             where, "crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = \"MPa\"")
+        if not math.isfinite(v):
+            raise InputError(f"'{key}' holds the non-finite number {v!r} at position {k}", where)
+    return np.array(values, dtype=float)
 
 
 def load_problem(path: str | Path) -> Problem:
     """Read and check a problem file; raise InputError with file, key and value on any fault."""
     p = Path(path)
     hint = "give the path of a .toml problem file, e.g. problems/intake_4ws2em10.toml"
-    if p.is_dir():
-        raise InputError(f"{p} is a folder, not a problem file", None, hint)
-    if not p.is_file():
-        raise InputError(f"problem file not found: {p}", None, hint)
+    raw = read_input_file(p, "problem file", MAX_PROBLEM_BYTES, hint)
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read the file ({exc.strerror or exc})", str(p)) from None
-    try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (some editors write one) is dropped
     except UnicodeDecodeError as exc:
         line = raw[:exc.start].count(b"\n") + 1
         raise InputError(f"file is not UTF-8 text (byte {exc.start} on line {line}: "
@@ -486,6 +550,9 @@ def _toml_error(exc: Exception, text: str, where: str) -> InputError:
     return InputError(f"malformed TOML at line {lineno}, column {col}: {what}{shown}", where, hint)
 
 
+MAX_NAME_BYTES = 255  # the longest file name of common file systems (ext4, XFS, APFS, NTFS)
+
+
 def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     """Build a checked Problem from parsed TOML data."""
     known = {"name", "description", "drive", "scenario", "ocp"}
@@ -528,12 +595,14 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     ocp_tab = data.get("ocp", {})
     ocp = dict(OCP_DEFAULTS)
     ocp.update(_read_table(ocp_tab, OCP, OCP_DEFAULTS, "ocp", path, notes))
-    for k in _INTEGER_OCP:
+    for k in sorted(_INTEGER_OCP):
         if ocp[k] != int(ocp[k]):
             raise InputError(f"must be a whole number, got {ocp[k]!r}", f"{path}: [ocp] {k}")
+        lo, hi, why = OCP_COUNT_RANGE[k]
+        if not (lo <= ocp[k] <= hi or (k == "coarse_start" and ocp[k] == 0)):
+            raise InputError(f"{k} = {ocp[k]:g} is outside {lo} .. {hi} ({why})",
+                             f"{path}: [ocp] {k}", f"{OCP[k][1]}: default {OCP_DEFAULTS[k]:g}")
         ocp[k] = int(ocp[k])
-    if not 1 <= ocp["degree"] <= 9:
-        raise InputError(f"degree must be 1..9, got {ocp['degree']}", f"{path}: [ocp] degree")
     if not ocp["stroke_share"] <= 0.9:
         raise InputError(f"the stroke zones' share of the flight intervals must be 0..0.9 (the "
                          f"dwell between keeps the rest), got {ocp['stroke_share']:g}",
@@ -543,9 +612,13 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     if not isinstance(name, str) or not name.strip():
         raise InputError(f"'name' must be a non-empty string, got {name!r}", path)
     if re.search(r"[/\\\x00-\x1f]", name) or name.strip() in (".", ".."):
-        raise InputError(f"'name' = {name!r} names the result folder (results/<name>/): it may not "
-                         "hold a path separator or be '.' or '..'", path,
+        raise InputError(f"'name' = {shown(name)} names the result folder (results/<name>/): it "
+                         "may not hold a path separator or be '.' or '..'", path,
                          'e.g. name = "intake_4ws2em10"')
+    if len(name.encode("utf-8")) > MAX_NAME_BYTES:
+        raise InputError(f"'name' = {shown(name)} names the result folder (results/<name>/) and is "
+                         f"{len(name.encode('utf-8'))} bytes long; a folder name has at most "
+                         f"{MAX_NAME_BYTES}", path, "give a shorter name")
     if not isinstance(data.get("description", ""), str):
         raise InputError(f"'description' must be a string, got {data['description']!r}", path)
     prob = Problem(name=name, path=path, drive=drive, flow_force=flow_force, scenario=scenario,
@@ -596,6 +669,9 @@ def check_consistency(prob: Problem, where: str) -> None:
                 f"{s.window_deg / (6.0 * r) * 1e3:.3g} + {s.t_post * 1e3:g} ms = "
                 f"{span * 1e3:.3g} ms exceeds one engine cycle (720 deg = {cycle * 1e3:.3g} ms)", where,
                 "shorten t_pre / t_post or lower the speed")
+    for r in (s.rpm, *s.rpm_list):
+        _check_slew_rate(d, s, r, where)
+    check_time_scales(d, where)
     if not abs(s.i_hold) <= d["i_max"]:
         raise InputError(f"[scenario] |i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = "
                          f"{d['i_max']*1e3:g} mA", where)
@@ -610,3 +686,55 @@ def check_consistency(prob: Problem, where: str) -> None:
         if not (o[key] <= top if closed else o[key] < top):
             raise InputError(f"[ocp] {key} = {o[key]:g} must be {'<=' if closed else '<'} {top:g}"
                              f" ({OCP[key][1]})", where)
+
+
+def _check_slew_rate(d: dict[str, float], s: Scenario, rpm: float, where: str) -> None:
+    """The current must be able to rise from i_hold to i_max before the window ends, starting at
+    the beginning of the pre-lift phase; a slower amplifier can open no valve in the window (and
+    its ramps would span hours: the step command would simulate all of them)."""
+    rise = (d["i_max"] - s.i_hold) / d["di_dt_max"]
+    span = s.t_pre + s.window_deg / (6.0 * rpm)
+    if rise > span:
+        raise InputError(
+            f"at {rpm:g} rpm the current cannot reach i_max within the window: at [drive] "
+            f"di_dt_max = {d['di_dt_max']:.3g} A/s it rises from i_hold = {s.i_hold * 1e3:g} mA to "
+            f"i_max = {d['i_max'] * 1e3:g} mA in {_duration(rise)}, longer than t_pre + window = "
+            f"{_duration(span)}", where,
+            f"di_dt_max of at least {(d['i_max'] - s.i_hold) / span:.3g} A/s (the shipped "
+            "problem's amplifier: 200 A/s, 30 mA in 0.15 ms)")
+
+
+def _duration(t: float) -> str:
+    return f"{t * 1e3:.3g} ms" if t < 10.0 else f"{t:.3g} s"
+
+
+# The exact simulator integrates the drive with LSODA and finds stick-slip and impacts as events;
+# a time scale far below the drive's (tens of microseconds to milliseconds) makes the steps too
+# small to follow or the event functions too steep to bracket: such parameters are refused.
+MIN_TIME_SCALE = 1e-7  # s: a mode above 1.6 MHz, far faster than any part of a servovalve drive
+
+
+def time_scales(d: dict[str, float]) -> list[tuple[float, str, tuple[str, ...]]]:
+    """The drive's fastest mechanical time scales [s]: (value, formula, the keys behind it)."""
+    K_a = d["k_s"] * d["l_s"] ** 2 + d["chi"] * math.pi * d["d_d"] ** 2 / 4 * d["l_h"] * d["k_phi"]
+    V = min(d["V_A0"], d["V_B0"])
+    out = [(math.sqrt(d["J_z"] / K_a), "sqrt(J_z / K_armature)", ("J_z", "k_s", "l_s", "k_phi")),
+           (math.sqrt(d["m"] * V / (d["E_c"] * d["A"] ** 2)), "sqrt(m V_0 / (E_c A^2))",
+            ("m", "V_A0", "V_B0", "E_c", "A"))]
+    for mass, damping, what in (("J_z", "c_phi", "armature"), ("m_s", "c_s", "spool"),
+                                ("m", "C", "piston")):
+        if d[damping] > 0:
+            out.append((d[mass] / d[damping], f"{mass} / {damping} ({what})", (mass, damping)))
+    return out
+
+
+def check_time_scales(d: dict[str, float], where: str) -> None:
+    """InputError if a time scale of the drive is below MIN_TIME_SCALE (named, with its keys)."""
+    tau, formula, keys = min(time_scales(d))
+    if not tau >= MIN_TIME_SCALE:
+        values = ", ".join(f"{k} = {d[k]:.3g} {DRIVE[k][0]}" for k in keys)
+        raise InputError(
+            f"[drive] {values} give the time scale {formula} = {tau:.3g} s, below the "
+            f"{MIN_TIME_SCALE:g} s the exact simulator can integrate: no part of a servovalve "
+            "drive moves that fast (the shipped problem's time scales are 46 us .. 4.5 ms)",
+            where, f"check {' and '.join(keys[:2])} against the data of the drive")

@@ -52,7 +52,14 @@ def step_baseline(prob: Problem, sim: Simulator | None = None, xtol: float = 1e-
             f"even full current from the start of the pre-lift phase ({sc.t_pre*1e3:g} ms before "
             f"the window) lifts the valve off only at {liftoff(lo_lo)*1e3:.2f} ms",
             prob.path, "raise t_pre or the supply pressure")
-    t_on = brentq(liftoff, lo_lo, lo_hi, xtol=xtol)
+    if liftoff(lo_hi) < 0:
+        raise InfeasibleError(
+            f"the valve lifts off at {liftoff(lo_hi)*1e3:.2f} ms, before the window, even with "
+            f"the holding current i_hold = {sc.i_hold*1e3:g} mA kept until the window start: it "
+            "does not hold the valve shut", prob.path,
+            "make i_hold more negative, or check the gas trace (a cylinder pressure below the "
+            "port pressure pulls the valve open)")
+    t_on = _root(liftoff, lo_lo, lo_hi, xtol, "lift-off", prob)
 
     @lru_cache(maxsize=None)
     def seating(t_off):
@@ -69,6 +76,22 @@ def step_baseline(prob: Problem, sim: Simulator | None = None, xtol: float = 1e-
             f"the valve cannot open and close within the {T*1e3:.2f} ms window at "
             f"{sc.p_0/1e6:g} MPa: reversing the current at lift-off still seats it "
             f"{seating(lo)*1e3:.2f} ms late", prob.path, "raise the supply pressure or widen the window")
-    t_off = brentq(seating, lo, hi, xtol=xtol)
+    if seating(hi) < 0:
+        raise InfeasibleError(
+            f"the valve seats {-seating(hi)*1e3:.2f} ms before the window end however late the "
+            "current is reversed", prob.path, "check the gas trace and the drive's forces")
+    t_off = _root(seating, lo, hi, xtol, "seating", prob)
     tab = table(t_on, t_off)
     return StepBaseline(t_on, t_off, tab, sim.run(tab))
+
+
+def _root(f, a: float, b: float, xtol: float, what: str, prob: Problem) -> float:
+    """brentq on a bracket checked by the caller; its failure (a time that jumps across the
+    target instead of crossing it) as a clear error."""
+    try:
+        return brentq(f, a, b, xtol=xtol)
+    except (ValueError, RuntimeError):
+        raise InfeasibleError(
+            f"the step command's {what} time does not cross the window edge continuously "
+            f"between switching times {a*1e3:.3f} and {b*1e3:.3f} ms", prob.path,
+            "check the drive's parameters, the holding current and the gas trace") from None

@@ -22,7 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from camless.errors import InputError
+from camless.problem.files import MAX_TABLE_BYTES, read_input_file
 from camless.physics.timing import window_time
+
+
+MAX_TABLE_ROWS = 2_000_000  # rows of a current table (1 us over a 100 rpm cycle: 1.2 million)
 
 
 @dataclass(frozen=True)
@@ -165,14 +169,7 @@ def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
     '#' and blank lines are skipped; a UTF-8 byte-order mark is accepted."""
     p = Path(path)
     where = str(p)
-    if p.is_dir():
-        raise InputError("is a folder, not a current table", where, "give the path of a CSV file")
-    if not p.is_file():
-        raise InputError("current table not found", where, "give the path of a CSV file")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    raw = read_input_file(p, "current table", MAX_TABLE_BYTES, "give the path of a CSV file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -186,6 +183,10 @@ def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
         for r in reader:
             if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
                 rows.append((reader.line_num, r))
+                if len(rows) > MAX_TABLE_ROWS + 1:
+                    raise InputError(f"the table has more than {MAX_TABLE_ROWS} rows", where,
+                                     "sample it more coarsely: 1 us over one engine cycle at "
+                                     "100 rpm is 1.2 million rows")
     except csv.Error as exc:
         raise InputError(f"cannot read as CSV ({exc})", where) from None
     if not rows:

@@ -39,7 +39,7 @@ from camless.physics import model
 from camless.simulation.current import CurrentTable
 from camless.errors import InputError, SolverError
 from camless.physics.model import IX, NX, PARAM_NAMES
-from camless.problem.parameters import Problem
+from camless.problem.parameters import Problem, time_scales
 from camless.physics.timing import cam_time_area, curtain_area, window_time
 
 STUCK = 0
@@ -317,13 +317,13 @@ class Simulator:
                 sol = solve_ivp(num.rhs, (t, t1), s, method=self.method, jac=num.jac, events=evs,
                                 rtol=self.rtol, atol=self._atol, max_step=run.h_max,
                                 dense_output=True)
-            except (ValueError, ArithmeticError) as exc:
-                raise SolverError(f"exact simulation failed at t = {t*1e3:.3f} ms ({exc})",
-                                  self.prob.path, "check the current table and the parameters") from None
+            except (ValueError, ArithmeticError):  # an event function that cannot be bracketed
+                raise _integration_failed(t, "a contact or stick-slip event could not be located",
+                                          self.prob) from None
             if sol.status < 0 or not np.all(np.isfinite(sol.y)):
-                raise SolverError(f"exact simulation failed at t = {sol.t[-1]*1e3:.3f} ms "
-                                  f"({sol.message})", self.prob.path,
-                                  "check the current table and the parameters")
+                why = ("the integrator could not keep its error within the tolerance"
+                       if sol.status < 0 else "the drive's state left the finite numbers")
+                raise _integration_failed(float(sol.t[-1]), why, self.prob)
             run.segs.append((sol.t, sol.y.T, sol.sol))
             t = float(sol.t[-1])
             s = sol.y[:, -1].copy()
@@ -491,6 +491,18 @@ def _aux_on_grid(A_map, states, cur, pc, par) -> np.ndarray:
         trig()
         out[k0:k1] = res[:m]
     return out
+
+
+def _integration_failed(t: float, why: str, prob: Problem) -> SolverError:
+    """A numeric failure of the exact simulation as what the user can change: the fastest time
+    scales of the drive (parameters.time_scales) and the pressures (p_0, gas trace)."""
+    tau, formula, _ = min(time_scales(prob.drive))
+    return SolverError(
+        f"exact simulation failed at t = {t * 1e3:.3f} ms: {why} (the drive's fastest time scale "
+        f"is {formula} = {tau:.3g} s)", prob.path,
+        "check the drive's masses, damping and stiffnesses ([drive] J_z, c_phi, m_s, c_s, m, C, "
+        "E_c), the supply pressure and the gas trace against the drive's data; a current "
+        "table with steps far steeper than di_dt_max can also cause it")
 
 
 def window_offsets(fig: dict) -> tuple[float, float]:

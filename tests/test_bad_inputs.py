@@ -16,17 +16,22 @@ import hashlib
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 import camless.physics.calibration
+import camless.simulation.current
+import camless.simulation.simulator as simulator
 from camless.cli import app
-from camless.simulation.current import check_span, read_command, read_current_csv
-from camless.errors import InputError
-from camless.problem.parameters import load_problem
+from camless.simulation.baseline import step_baseline
+from camless.simulation.current import CurrentTable, check_span, read_command, read_current_csv
+from camless.errors import InfeasibleError, InputError, SolverError
+from camless.problem.parameters import MIN_TIME_SCALE, load_problem, problem_from_dict, time_scales
 from camless.physics.timing import window_time
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,6 +93,20 @@ PROBLEM_CASES: dict[str, list[str]] = {
     "ocp_unknown_key": ["[ocp]", "unknown key 'intervls'", "did you mean 'intervals'"],
     "ocp_homotopy_factor": ["[ocp] homotopy_factor = 2", "< 1"],
     "name_with_path": ["'name' = '../../intake'", "path separator"],
+    "gas_boolean": ["[scenario.gas]", "'p_cyl' must hold plain numbers", "True at position 0"],
+    "gas_below_vacuum": ["[scenario.gas]", "p_cyl[0] = -100 MPa (gauge)", "-0.1013 .. 50 MPa"],
+    "gas_nested": ["[scenario.gas]", "plain numbers", "[0.02, 1.0] at position 0"],
+    "gas_absurd": ["[scenario.gas]", "p_cyl[0] = 1e+308 MPa", "-0.1013 .. 50 MPa"],
+    "gas_unit_not_a_string": ["[scenario.gas]", "'unit' must be a pressure unit", "got 1"],
+    "ocp_intervals_huge": ["[ocp] intervals", "1e+09 is outside 5 .. 2000"],
+    "ocp_max_iter_huge": ["[ocp] max_iter", "1e+300 is outside 1 .. 100000"],
+    "slew_rate_tiny": ["cannot reach i_max within the window", "di_dt_max = 1e-06 A/s",
+                       "3.3e+04 s", "t_pre + window = 15.8 ms", "at least 2.09 A/s"],
+    "spool_mass_micrograms": ["[drive] m_s = 3e-08 kg", "m_s / c_s", "4.62e-11 s",
+                              "below the 1e-07 s"],
+    "piston_damping_absurd": ["[drive] m = 0.09 kg, C = 1e+12 N*s/m", "m / C", "9e-14 s"],
+    "armature_inertia_tiny": ["[drive] J_z = 1e-30 kg*m^2", "J_z / c_phi", "below the 1e-07 s"],
+    "name_too_long": ["(282 characters)", "280 bytes long", "at most 255"],
     "not_utf8": ["not UTF-8", "line 43"],
     "empty": ["the file is empty"],
 }
@@ -148,6 +167,16 @@ OPTION_CASES: list[tuple[str, list[str], list[str]]] = [
      ["--supply-pressure", "does not start with a number"]),
     ("p0_parenthesis", ["simulate", P, "--supply-pressure", "6 (MPa"], ["--supply-pressure",
                                                                         "unbalanced"]),
+    ("p0_gauge", ["simulate", P, "--supply-pressure", "6 MPa gauge"],
+     ["--supply-pressure", "pressures are absolute", "p_abs = p_gauge + 0.1013 MPa",
+      "6 MPa gauge is 6.1013 MPa absolute"]),
+    ("p0_barg", ["simulate", P, "--supply-pressure", "60 barg"],
+     ["--supply-pressure", "pressures are absolute", "60 barg is 6.1013 MPa absolute"]),
+    ("p0_abs", ["simulate", P, "--supply-pressure", "6 MPa abs"],
+     ["--supply-pressure", "absolute already", '"6 MPa"']),
+    ("p0_100kB", ["simulate", P, "--supply-pressure", "6 " + "M" * 100_000 + "Pa"],
+     ["--supply-pressure", "'6 MMMMM", "(100006 characters)", "too long for a quantity",
+      "at most 200 characters"]),
     ("problem_missing", ["simulate", str(BAD / "none.toml")], ["problem file not found",
                                                                "none.toml"]),
     ("problem_is_a_folder", ["simulate", str(BAD)], ["is a folder"]),
@@ -314,8 +343,6 @@ def test_read_command_checks_the_span(problem):
             read_command(BAD / f"{name}.csv", problem)
         assert exc.value.exit_code == 2 and f"{name}.csv" in str(exc.value)
     # the exact window [0, T] is enough; the holding current is not extrapolated
-    from camless.simulation.current import CurrentTable
-
     tab = CurrentTable(np.array([0.0, T]), np.array([-3e-3, -3e-3]))
     assert check_span(tab, T, 0.04, "x") is tab
     with pytest.raises(InputError, match="after the intended lift-off"):
@@ -411,3 +438,111 @@ def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(ear
                               "--out", str(earlier_result)])
     assert res.exit_code == 130, res.output
     assert _tree(earlier_result) == before
+
+
+# --- inputs that are not regular files, or too large; a byte-order mark ----------------------------
+def test_a_problem_file_with_a_byte_order_mark_is_read(tmp_path):
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + (BAD / "valid.toml").read_bytes())
+    assert load_problem(f).drive == load_problem(BAD / "valid.toml").drive
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev_zero"])
+@pytest.mark.parametrize("role", ["problem", "table"])
+def test_a_fifo_or_a_device_is_refused_without_reading_it(kind, role, tmp_path, tripwire):
+    f = tmp_path / f"input.{'toml' if role == 'problem' else 'csv'}"
+    if kind == "fifo":
+        os.mkfifo(f)  # opening it would block until a writer comes
+    else:
+        f.symlink_to("/dev/zero")  # reading it would never end
+    argv = ["simulate", str(f)] if role == "problem" else ["simulate", P, "--command", str(f)]
+    what = "FIFO (named pipe)" if kind == "fifo" else "a device"
+    _check_rejected(argv, tripwire, [f.name, what, "not a regular file"])
+
+
+def test_a_problem_file_over_a_megabyte_is_refused(tmp_path, tripwire):
+    f = tmp_path / "big.toml"
+    f.write_bytes((BAD / "valid.toml").read_bytes() + b"#" * (1 << 20) + b"\n")
+    _check_rejected(["simulate", str(f)], tripwire, ["big.toml", "more than the 1 MiB"])
+
+
+def test_a_current_table_over_the_row_limit_is_refused(tmp_path, tripwire, monkeypatch):
+    monkeypatch.setattr(camless.simulation.current, "MAX_TABLE_ROWS", 50)
+    f = tmp_path / "long.csv"
+    f.write_text("t_s,current_A\n" + "".join(f"{k * 1e-4 - 2e-3!r},-0.003\n" for k in range(200)))
+    _check_rejected(["simulate", P, "--command", str(f)], tripwire,
+                    ["long.csv", "more than 50 rows"])
+
+
+def test_a_100_kB_unit_string_in_a_problem_file_is_cut_in_the_message(tmp_path, tripwire):
+    f = tmp_path / "long_unit.toml"
+    text = (BAD / "valid.toml").read_text(encoding="utf-8")
+    f.write_text(text.replace('p_0 = "6 MPa"', 'p_0 = "6 ' + "M" * 100_000 + 'Pa"'))
+    msg = _check_rejected(["simulate", str(f)], tripwire,
+                          ["[scenario] p_0", "too long for a quantity", "(100006 characters)"])
+    assert len(msg) < 500
+
+
+@pytest.mark.parametrize("key, value, ok", [
+    ("coarse_start", 0, True), ("coarse_start", 3, False), ("coarse_start", 2001, False),
+    ("pre_intervals", 501, False), ("homotopy_steps", 11, False),
+    ("degree", 10, False), ("max_iter", 100_001, False), ("max_iter", 100_000, True),
+    ("intervals", 2000, True), ("intervals", 2001, False), ("intervals", 4, False),
+])
+def test_every_ocp_count_is_bounded(problem_data, key, value, ok):
+    problem_data.setdefault("ocp", {})[key] = value
+    if ok:
+        assert problem_from_dict(problem_data, "p.toml").ocp[key] == value
+    else:
+        with pytest.raises(InputError, match=rf"\[ocp\] {key}: {key} = {value} is outside"):
+            problem_from_dict(problem_data, "p.toml")
+
+
+def test_the_slew_rate_bound_follows_the_speed(problem):
+    """di_dt_max = 3 A/s reaches i_max (11 ms from i_hold) within t_pre + window at 3000 rpm
+    (15.8 ms), not at 6000 rpm (8.9 ms): refused for the faster operating point."""
+    slow = replace(problem, drive=dict(problem.drive, di_dt_max=3.0))
+    assert slow.with_operating_point(rpm=3000.0).scenario.rpm == 3000.0
+    with pytest.raises(InputError, match="at 6000 rpm the current cannot reach i_max") as exc:
+        slow.with_operating_point(rpm=6000.0)
+    assert exc.value.exit_code == 2 and "t_pre + window = 8.89 ms" in str(exc.value)
+
+
+@pytest.mark.parametrize("key, factor", [("m_s", 1e-3), ("J_z", 1e-12), ("C", 1e5), ("E_c", 1e8)])
+def test_a_drive_time_scale_below_the_simulators_reach_is_refused(problem_data, key, factor):
+    entry = problem_data["drive"][key]
+    number, unit = entry["value"].split(" ", 1)
+    entry["value"] = f"{float(number) * factor!r} {unit}"
+    with pytest.raises(InputError, match=rf"\[drive\] .*{key} = .* below the 1e-07 s") as exc:
+        problem_from_dict(problem_data, "p.toml")
+    assert exc.value.exit_code == 2
+    # the shipped drive is 460 times above the limit
+    shipped = load_problem(PROBLEM)
+    assert min(time_scales(shipped.drive))[0] > 400 * MIN_TIME_SCALE
+
+
+def test_a_numeric_failure_of_the_simulator_names_what_to_change(problem, monkeypatch):
+    """An integrator failure reaches the user as its cause and the drive's fastest time scale,
+    exit 4, not as scipy's own text."""
+    def fails(*args, **kwargs):
+        raise ValueError("f(a) and f(b) must have different signs")
+
+    monkeypatch.setattr(simulator, "solve_ivp", fails)
+    table = CurrentTable(np.array([-2e-3, 0.0, 16e-3]), np.array([-3e-3, 0.03, -0.03]))
+    with pytest.raises(SolverError) as exc:
+        simulator.Simulator(problem).run(table)
+    msg = str(exc.value)
+    assert exc.value.exit_code == 4 and "f(a)" not in msg
+    assert "event could not be located" in msg and "m_s / c_s (spool) = 4.62e-05 s" in msg
+
+
+def test_the_step_command_that_cannot_hold_the_valve_is_refused_with_the_figure(problem):
+    """A drive that lifts off before the current switches (here a fake simulator) is refused as
+    infeasible (exit 3) with the lift-off time, not by brentq's "f(a) and f(b)" text."""
+    class EarlyLift:
+        def run(self, table, **kwargs):
+            return SimpleNamespace(figures=dict(liftoff_s=-1.5e-3, seating_s=None))
+
+    with pytest.raises(InfeasibleError, match="lifts off at -1.50 ms, before the window") as exc:
+        step_baseline(problem, EarlyLift())
+    assert exc.value.exit_code == 3

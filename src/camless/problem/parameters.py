@@ -358,7 +358,7 @@ def _check_not_gauge(text: str, number: str, unit_text: str, names: list[str], w
         rest = " ".join(_GAUGE_WORDS[n] if n == gauge else n for n in names).strip()
         try:
             p_abs = parse_quantity(f"{number} {rest}", "Pa", where) + P_ATM
-            example = f"{text} is {p_abs / 1e6:.6g} MPa absolute"
+            example = f"{text} is {p_abs / 1e6:.5g} MPa absolute"
         except InputError:
             example = "6 MPa gauge is 6.1013 MPa absolute"
         raise InputError(f"{shown(text)}: pressures are absolute; a gauge pressure is not accepted",
@@ -467,8 +467,8 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
     lo, hi = GAS_RANGE
     for k, v in enumerate(pres):
         if not lo <= float(v) * scale <= hi:
-            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:g} .. "
-                             f"{hi / 1e6:g} MPa: below -0.1013 MPa the absolute pressure would be "
+            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:.4g} .. "
+                             f"{hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure would be "
                              "negative, above the highest cylinder pressure of an engine", where)
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
 

@@ -1,8 +1,8 @@
 """Property-based checks of the exact simulator on arbitrary current tables within the bounds.
 
 Any table with |i| <= i_max at increasing times within [-t_pre, T + t_post] either gives a result
-or a CamlessError with a message and a documented exit code, never another exception; and on every
-result each chamber's continuity holds (model.py, eq. 6), integrated over the whole run:
+or a CamlessError with a message naming the problem file and what to try, and a documented
+exit code, never another exception; and on every result each chamber's continuity holds (model.py, eq. 6), integrated over the whole run:
 
     int Q_A dt = A (y_end - y_0) + int Q_p dt + int V_A / E_c dp_A
     int Q_B dt = -A (y_end - y_0) - int Q_p dt + int V_B / E_c dp_B
@@ -22,9 +22,9 @@ from hypothesis import strategies as st
 
 from camless.physics import model
 from camless.simulation.current import CurrentTable
-from camless.errors import CamlessError
+from camless.errors import CamlessError, InputError
 from camless.problem.parameters import load_problem
-from camless.simulation.simulator import Simulator
+from camless.simulation.simulator import MIN_SPAN, Simulator
 from camless.physics.timing import window_time
 
 PROBLEM_FILE = Path(__file__).resolve().parents[1] / "problems" / "intake_4ws2em10.toml"
@@ -76,7 +76,9 @@ def test_any_table_within_bounds_gives_a_result_or_a_clear_error(sim, table):
     try:
         r = sim.run(table, n_out=20000)
     except CamlessError as err:  # an input the drive cannot start from, or an integrator failure
-        assert err.exit_code in (2, 3, 4) and str(err).strip()
+        # one message naming the problem file, with what to try, and the documented code
+        assert err.exit_code in (2, 3, 4) and type(err).exit_code == err.exit_code
+        assert str(err).startswith(f"{PROB.path}: ") and "\nTry: " in str(err), str(err)
         return
     assert r.t[0] == table.t_start and r.t[-1] == pytest.approx(table.t_end, abs=1e-12)
     assert np.all(np.diff(r.t) > 0) and np.all(np.isfinite(r.states))
@@ -109,9 +111,15 @@ def test_the_hold_state_at_zero_current_is_physical_or_refused():
         assert D["p_min"] <= s0[model.IX[name]] <= SC.p_0, (name, s0[model.IX[name]])
 
 
-def test_a_table_of_a_picosecond_gives_a_result_or_a_clear_error(sim):
+def test_a_table_shorter_than_the_shortest_run_is_refused_with_its_span(sim):
+    """A span below MIN_SPAN is refused as input (exit 2) naming the span and the limit; a span
+    just above it runs."""
     table = CurrentTable(np.array([0.0, 1e-13]), np.array([SC.i_hold, SC.i_hold]))
-    try:
+    with pytest.raises(InputError) as exc:
         sim.run(table, n_out=10)
-    except CamlessError:
-        pass
+    assert exc.value.exit_code == 2
+    assert str(exc.value) == (f"{PROB.path}: the simulated span 0 .. 1e-13 s is shorter than "
+                              f"{MIN_SPAN:g} s\nTry: give a current table that covers the window")
+    short = CurrentTable(np.array([0.0, 2 * MIN_SPAN]), np.array([SC.i_hold, SC.i_hold]))
+    r = sim.run(short, n_out=10)
+    assert r.t[-1] == pytest.approx(2 * MIN_SPAN) and r.figures["liftoff_s"] is None

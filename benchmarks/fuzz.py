@@ -15,6 +15,8 @@ code (0, 2, 3, 4, 5) and one message, never exit 1 (a traceback) and never a han
   ``--intervals``) for ``optimise`` with its solve replaced by a stub (exit 99: the options were
   accepted), so that no NLP is solved.
 
+The result figures (lift.png) are replaced by empty files: drawing them is not what is fuzzed.
+
 Run by hand, not in the test suite (it takes 15-40 min on 2 cores):
 
     PYTHONPATH=src python benchmarks/fuzz.py [--examples 2000] [--log /tmp/fuzz.json]
@@ -40,6 +42,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
+import camless.io.plots
 import camless.optimisation.pipeline
 from camless.cli import app
 
@@ -260,6 +263,11 @@ def _stub_solve(*args, **kwargs):
     raise SystemExit(STUB_EXIT)
 
 
+def _stub_plot(path, *args, **kwargs):
+    """A placeholder figure: drawing lift.png (about a second) is not what is fuzzed."""
+    Path(path).write_bytes(b"")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--examples", type=int, default=2000, help="examples in all (default 2000)")
@@ -267,6 +275,7 @@ def main() -> int:
     args = ap.parse_args()
     signal.signal(signal.SIGALRM, _alarm)
     camless.optimisation.pipeline.optimise = _stub_solve  # no NLP: the options are the subject
+    camless.io.plots.plot_run = _stub_plot
     wall = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="camless-fuzz-") as tmp:
         fz = Fuzz(Path(tmp))

@@ -6,8 +6,9 @@ code (0, 2, 3, 4, 5) and one message, never exit 1 (a traceback) and never a han
 
 * problems: the valid base tests/bad_inputs/valid.toml with one to three values replaced (numbers
   with any unit, junk text, booleans, lists, tables, huge and tiny magnitudes, gas traces, [ocp]
-  counts), then ``simulate --command valid.csv`` (one exact run), in one case of ten the tuned step
-  command (``simulate`` alone) or ``calibrate``;
+  counts), then the load path (``optimise`` with its solve stubbed, below) in 14 of 20 examples,
+  ``simulate --command valid.csv`` (one exact run) in 4, the tuned step command (``simulate``
+  alone) in 1 and ``calibrate`` in 1;
 * tables: current tables (headers, units, rows of numbers and junk, at and beyond i_max) for
   ``simulate --command``;
 * options: ``--rpm`` and ``--supply-pressure`` strings for ``simulate --command valid.csv``, and
@@ -17,7 +18,7 @@ code (0, 2, 3, 4, 5) and one message, never exit 1 (a traceback) and never a han
 
 The result figures (lift.png) are replaced by empty files: drawing them is not what is fuzzed.
 
-Run by hand, not in the test suite (it takes 15-40 min on 2 cores):
+Run by hand, not in the test suite (it takes 20-60 min on 2 shared cores):
 
     PYTHONPATH=src python benchmarks/fuzz.py [--examples 2000] [--log /tmp/fuzz.json]
 
@@ -290,7 +291,8 @@ def main() -> int:
         def problem_case(case):
             data, which = case
             p = fz.work / "p.toml"
-            argv = (["simulate", str(p)] if which == 0 else ["calibrate", str(p)] if which == 1
+            argv = (["optimise", str(p)] if which < 14 else ["simulate", str(p)] if which == 14
+                    else ["calibrate", str(p)] if which == 15
                     else ["simulate", str(p), "--command", str(fz.work / "c.csv")])
             fz.run("problems", argv, {"p.toml": toml_text(data), "c.csv": csv_text})
 
@@ -301,7 +303,7 @@ def main() -> int:
         def option_case(argv):
             fz.run("options", argv, {})
 
-        phase("problems", st.tuples(problems(), st.integers(0, 9)), problem_case)
+        phase("problems", st.tuples(problems(), st.integers(0, 19)), problem_case)
         phase("tables", tables(), table_case)
         phase("options", options(), option_case)
     total = Counter()

@@ -18,6 +18,13 @@ A frequency without an angle (``"50 Hz"``, ``"50 1/s"``, ``"3000/min"``) is an e
 read it as rad/s (50 Hz -> 477 rpm), and "per second" might as well count engine cycles (two
 revolutions each). Speeds must lie in ``RPM_RANGE`` (100 .. 30000 rpm), and the pre-lift time, the
 window and the post time together must fit in one engine cycle (720 deg) at every speed.
+
+Everything that sets the size of a run or could make it intractable is bounded here, with the limit
+in the message: the problem file's size (``problem.files``), the ``[ocp]`` counts
+(``OCP_COUNT_RANGE``), the gas trace (``MAX_GAS_POINTS``, ``GAS_RANGE``), the slew rate (the
+current must reach i_max within the window) and the drive's fastest time scale
+(``MIN_TIME_SCALE``, the limit of the exact simulator). Pressures are absolute; a gauge pressure
+("6 MPa gauge", "60 barg") is refused with its absolute equivalent.
 """
 
 from __future__ import annotations
@@ -323,7 +330,7 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
         unit_text = "1" + unit_text
     names = _unit_factors(unit_text, where, text)
     if unit == "Pa":
-        _check_not_gauge(text, number, unit_text, names, where)
+        _check_not_gauge(text, number, names, where)
     if unit == "rpm_engine" and not names:  # "3000": rpm, as on the command line
         names, unit_text = ["rpm_engine"], "rpm_engine"
     u = ureg()
@@ -349,7 +356,7 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
     return value
 
 
-def _check_not_gauge(text: str, number: str, unit_text: str, names: list[str], where: str) -> None:
+def _check_not_gauge(text: str, number: str, names: list[str], where: str) -> None:
     """Refuse "6 MPa gauge", "60 barg" and "6 MPa abs": every pressure is absolute, with its unit
     alone; a gauge pressure is told as its absolute equivalent."""
     low = [n.lower() for n in names]
@@ -437,6 +444,10 @@ def _read_table(table: Any, schema, optional: dict[str, float], where: str, path
     return out
 
 
+MAX_GAS_POINTS = 100_000  # points of a gas trace: one per 0.01 deg over two crank revolutions
+GAS_RANGE = (-P_ATM, 50e6)  # Pa gauge: vacuum to beyond any engine's peak cylinder pressure
+
+
 def _read_gas(raw: Any, path: str) -> GasTrace:
     where = f"{path}: [scenario.gas]"
     if not isinstance(raw, dict):
@@ -471,10 +482,6 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
                              f"{hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure would be "
                              "negative, above the highest cylinder pressure of an engine", where)
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
-
-
-MAX_GAS_POINTS = 100_000  # points of a gas trace: one per 0.01 deg over two crank revolutions
-GAS_RANGE = (-P_ATM, 50e6)  # Pa gauge: vacuum to beyond any engine's peak cylinder pressure
 
 
 def _numbers(values: list, key: str, where: str) -> np.ndarray:

@@ -146,7 +146,8 @@ def toml_text(data: dict) -> str:
             lines += [f"{k} = {_toml(v)}" for k, v in tab.items()
                       if not (isinstance(v, dict) and k == "gas")]
             if isinstance(tab.get("gas"), dict):
-                lines += ["", f"[{name}.gas]"] + [f"{k} = {_toml(v)}" for k, v in tab["gas"].items()]
+                lines += ["", f"[{name}.gas]"]
+                lines += [f"{k} = {_toml(v)}" for k, v in tab["gas"].items()]
     return "\n".join(lines) + "\n"
 
 
@@ -156,7 +157,9 @@ def _toml(v) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        if math.isnan(v):
+            return "nan"
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)
     if isinstance(v, list):

@@ -440,7 +440,7 @@ def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(ear
     assert _tree(earlier_result) == before
 
 
-# --- inputs that are not regular files, or too large; a byte-order mark ----------------------------
+# --- inputs that are not regular files, or too large; a byte-order mark ---------------------------
 def test_a_problem_file_with_a_byte_order_mark_is_read(tmp_path):
     f = tmp_path / "bom.toml"
     f.write_bytes(b"\xef\xbb\xbf" + (BAD / "valid.toml").read_bytes())

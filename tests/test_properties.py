@@ -2,7 +2,8 @@
 
 Any table with |i| <= i_max at increasing times within [-t_pre, T + t_post] either gives a result
 or a CamlessError with a message naming the problem file and what to try, and a documented
-exit code, never another exception; and on every result each chamber's continuity holds (model.py, eq. 6), integrated over the whole run:
+exit code, never another exception; and on every result each chamber's continuity holds
+(model.py, eq. 6), integrated over the whole run:
 
     int Q_A dt = A (y_end - y_0) + int Q_p dt + int V_A / E_c dp_A
     int Q_B dt = -A (y_end - y_0) - int Q_p dt + int V_B / E_c dp_B

@@ -471,16 +471,18 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
         raise InputError(f"'crank_deg' must increase strictly, got {shown(cr)}", where)
     unit = raw["unit"]
     if not isinstance(unit, str):
-        raise InputError(f"'unit' must be a pressure unit such as \"MPa\", got {shown(unit)}", where)
+        raise InputError(f"'unit' must be a pressure unit such as \"MPa\", got {shown(unit)}",
+                         where)
     # the trace is a gauge pressure by definition: "MPa gauge" says the same as "MPa"
     unit = " ".join(w for w in unit.split() if w.lower() not in ("gauge", "gage"))
     scale = parse_quantity(f"1 {unit}", "Pa", f"{where} unit")
     lo, hi = GAS_RANGE
     for k, v in enumerate(pres):
         if not lo <= float(v) * scale <= hi:
-            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:.4g} .. "
-                             f"{hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure would be "
-                             "negative, above the highest cylinder pressure of an engine", where)
+            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:.4g} "
+                             f".. {hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure "
+                             "would be negative, above the highest cylinder pressure of an engine",
+                             where)
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
 
 

@@ -72,7 +72,7 @@ def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:
     """Header and values (rows x columns, empty cell -> NaN) of a numeric CSV table; InputError
     for a missing file, a short row or a cell that is not a number."""
     where = str(path)
-    rows = read_csv_rows(path, where)
+    rows = read_csv_rows(path)
     if not rows:
         raise InputError("the file is empty", where)
     header = [h.strip() for h in rows[0][1]]

@@ -23,6 +23,9 @@ import numpy as np
 
 from camless.errors import InputError
 from camless.physics.timing import crank_angle, deg_per_s, window_time
+from camless.problem.files import MAX_TABLE_BYTES, read_input_file
+
+MAX_TABLE_ROWS = 2_000_000  # rows of a current table (1 us over a 100 rpm cycle: 1.2 million)
 
 
 @dataclass(frozen=True)
@@ -159,20 +162,13 @@ def _columns(header: list[str], where: str) -> tuple[int, str, int, str]:
             found["current"])
 
 
-def read_csv_rows(path: str | Path, where: str | None = None) -> list[tuple[int, list[str]]]:
+def read_csv_rows(path: str | Path, what: str = "table") -> list[tuple[int, list[str]]]:
     """(line number, fields) of every row of a CSV file, the header included: UTF-8 (a
     byte-order mark accepted), lines starting with '#' and blank lines skipped. InputError for a
     folder, a missing or unreadable file, text that is not UTF-8 or not CSV."""
     p = Path(path)
-    where = str(p) if where is None else where
-    if p.is_dir():
-        raise InputError("is a folder, not a table", where, "give the path of a CSV file")
-    if not p.is_file():
-        raise InputError("table not found", where, "give the path of a CSV file")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    where = str(p)
+    raw = read_input_file(p, what, MAX_TABLE_BYTES, "give the path of a CSV file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -186,6 +182,10 @@ def read_csv_rows(path: str | Path, where: str | None = None) -> list[tuple[int,
         for r in reader:
             if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
                 rows.append((reader.line_num, r))
+                if len(rows) > MAX_TABLE_ROWS + 1:
+                    raise InputError(f"the table has more than {MAX_TABLE_ROWS} rows", where,
+                                     "sample it more coarsely: 1 us over one engine cycle at "
+                                     "100 rpm is 1.2 million rows")
     except csv.Error as exc:
         raise InputError(f"cannot read as CSV ({exc})", where) from None
     return rows
@@ -197,11 +197,7 @@ def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
     '#' and blank lines are skipped; a UTF-8 byte-order mark is accepted. The one reader of
     current tables (a result folder's current.csv included)."""
     where = str(path)
-    if Path(path).is_dir():
-        raise InputError("is a folder, not a current table", where, "give the path of a CSV file")
-    if not Path(path).is_file():
-        raise InputError("current table not found", where, "give the path of a CSV file")
-    rows = read_csv_rows(path, where)
+    rows = read_csv_rows(path, "current table")
     if not rows:
         raise InputError("the file is empty", where, "a header t_s,current_A and rows below it")
     header = [h.strip() for h in rows[0][1]]

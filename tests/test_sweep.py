@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camless.io import ecu
-
 from camless.campaigns import sweep
 from camless.cli import app
+from camless.io import ecu
+from camless.simulation.current import read_current_csv
 
 runner = CliRunner()
 RPM = "3500:3600:50"
@@ -96,7 +96,7 @@ def test_sweep_solves_every_speed_warm_started_and_valid(reference):
     for rpm in SPEEDS:
         d = out / f"{rpm:g}rpm"
         assert {"current.csv", "trajectory.csv", "summary.json", "lift.png", "record.json",
-                "warm.pkl"} <= {p.name for p in d.iterdir()}
+                "warm.npz"} <= {p.name for p in d.iterdir()}
         assert json.loads((d / "summary.json").read_text())["valid"] is True
     assert "3550" in res.output and "valid" in res.output
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
@@ -111,7 +111,7 @@ def test_map_columns_are_the_current_tables_on_the_crank_grid(reference, problem
     assert crank[0] == np.floor(-6 * 3600 * sc.t_pre) and crank[-1] == np.ceil(
         sc.window_deg + 6 * 3600 * sc.t_post)
     for k, rpm in enumerate(rpms):
-        table = sweep.read_table(out / f"{rpm:g}rpm" / "current.csv")
+        table = read_current_csv(out / f"{rpm:g}rpm" / "current.csv", problem.drive["i_max"])
         # the whole table lies inside the grid
         assert crank[0] <= 6 * rpm * table.t[0] and 6 * rpm * table.t[-1] <= crank[-1]
         np.testing.assert_allclose(values[:, k], table(crank / (6 * rpm)), rtol=0, atol=1e-12)

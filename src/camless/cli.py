@@ -508,9 +508,10 @@ def sweep(
     supply_pressure: PressureOpt = None,
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
-    workers: Annotated[int, typer.Option(
+    workers: Annotated[Optional[int], typer.Option(
         "--workers", min=1, max=64, help="parallel processes; the speeds are split into this many "
-        "contiguous chunks, each a warm-start chain")] = 1,
+        "contiguous chunks, each a warm-start chain (default: 1; with --scheduler: 2)",
+        show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", help="address of a dask.distributed scheduler (e.g. tcp://127.0.0.1:8786): "
         "run the --workers chunks there instead of local processes (needs camless[dask]; the "
@@ -526,13 +527,16 @@ def sweep(
 ) -> None:
     """Optimise and validate every speed, warm-started along the speed axis; ECU map.
 
-    Writes <out>/<rpm>rpm/ per speed (the files of 'optimise', plus record.json and warm.pkl;
+    Writes <out>/<rpm>rpm/ per speed (the files of 'optimise', plus record.json and warm.npz;
     <rpm>rpm.failed/ for a speed without a valid optimum), and sweep.csv, sweep.png,
     ecu_map.csv, ecu_map.dcm (KENNFELD: X speed [rpm], Y crank angle after lift-off [deg],
-    current [A]) and manifest.json. A failed speed does not stop the others. Exit 0 if every
-    speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for a bug).
+    current [A]) and manifest.json (with every file's SHA-256). --resume re-uses a stored speed
+    only if it verifies; one that does not is solved again and reported. A failed speed does not
+    stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
+    speeds (3, 4, 5; 1 for a bug); 2 for bad input, e.g. more than 200 speeds.
     """
     from camless.campaigns.sweep import parse_rpm_list, run_sweep
+    from camless.io.sweep_store import FolderStore
 
     prob = limits_point(load_problem(problem), None, supply_pressure, seat_velocity,
                         buffer_velocity)
@@ -540,17 +544,17 @@ def sweep(
     dt = parse_sample(sample)
     sc = prob.scenario
     out_dir = (Path("results") / prob.name / f"sweep_{sc.p_0 / 1e6:g}MPa") if out is None else out
-    if scheduler is not None and workers == 1:
-        workers = 2
     with _progress_bar() as bar:
         task = bar.add_task(f"sweep {rpms[0]:g}..{rpms[-1]:g} rpm", total=len(rpms))
 
         def on_progress(done, total, rpm_, text):
             bar.update(task, completed=done, description=text)
 
-        res = run_sweep(prob, rpms, out_dir, workers=workers, scheduler=scheduler, resume=resume,
-                        intervals=intervals, sample=dt, on_progress=on_progress)
+        res = run_sweep(prob, rpms, FolderStore(out_dir), workers=workers, scheduler=scheduler,
+                        resume=resume, intervals=intervals, sample=dt, on_progress=on_progress)
     _print_wide(sweep_table(res))
+    for line in res.resume_notes:
+        out_console.print(line, markup=False)
     for r in res.rpms:
         rec = res.records[r]
         if not rec.get("valid"):

@@ -35,13 +35,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-from camless.errors import CamlessError, InfeasibleError, InputError, SolverError
+from camless.campaigns.outcome import INVALID, VALID, cold_solved, iterations, status_of
+from camless.errors import CamlessError, InfeasibleError, SolverError
+from camless.optimisation.pipeline import DEFAULT_SAMPLE, optimise
 from camless.problem.parameters import Problem
+from camless.simulation.baseline import step_baseline
+from camless.simulation.simulator import Simulator
 
 FACTOR = 1.25
 P_FLOOR = 0.5e6  # Pa abs: the lowest pressure searched
 CEIL_MARGIN = 1e-3  # p_ceil = (1 - margin) p_max: p_0 must stay below p_max
+TUNED = "tuned"  # the status of a step command tuned at a pressure
 
 
 def search(evaluate: Callable[[float], bool], p_start: float, tol: float, p_floor: float,
@@ -98,7 +105,7 @@ class OptimumEvaluator:
     prob: Problem  # at the speed of the search
     target: float
     intervals: int | None = None
-    sample: float = 10e-6
+    sample: float = DEFAULT_SAMPLE
     seed: list = field(default_factory=list)  # [(p, OcpResult)] from a neighbouring speed
     progress: Callable[[str], None] | None = None
     solved: list = field(default_factory=list)  # [(p, OcpResult)] valid optima at this speed
@@ -112,9 +119,6 @@ class OptimumEvaluator:
         return min(pool, key=lambda e: abs(math.log(e[0] / p)))[1]
 
     def __call__(self, p: float) -> bool:
-        from camless.simulation.baseline import step_baseline
-        from camless.simulation.simulator import Simulator
-
         q = self.prob.with_operating_point(p_0=p)
         sim = Simulator(q)
         t0 = time.perf_counter()
@@ -137,26 +141,21 @@ class OptimumEvaluator:
         return bool(opt.valid and ratio >= self.target)
 
     def _solve(self, q, p, sim, step, warm, t0):
-        from camless.optimisation.pipeline import optimise
-
         entry = dict(p_Pa=p, warm_started=warm is not None)
         try:
             opt = optimise(q, warm=warm, sim=sim, step=step, intervals=self.intervals,
                            sample=self.sample)
         except (InfeasibleError, SolverError) as err:
-            entry.update(status="infeasible" if isinstance(err, InfeasibleError) else
-                         "solver failure", meets=False, ta_ratio=None, valid=False,
+            entry.update(status=status_of(err), meets=False, ta_ratio=None, valid=False,
                          message=str(err).splitlines()[0], wall_s=time.perf_counter() - t0)
             return None, entry
         ratio = opt.validation.sim.figures["ta_ratio"]
-        from camless.campaigns.sweep import cold_solved
-
         if warm is not None and cold_solved(opt):
             entry.update(warm_started=False, retry="cold")
-        entry.update(status="valid" if opt.valid else "invalid",
+        entry.update(status=VALID if opt.valid else INVALID,
                      meets=bool(opt.valid and ratio >= self.target), ta_ratio=ratio,
                      ta_ratio_nlp=opt.result.figures["ta_ratio"], valid=opt.valid,
-                     iterations=int(sum(s["iterations"] for s in opt.solves)),
+                     iterations=iterations(opt),
                      wall_s=time.perf_counter() - t0,
                      message=None if opt.valid else "; ".join(c["name"] for c in
                                                               opt.validation.failed()))
@@ -173,20 +172,18 @@ class StepEvaluator:
     log: list = field(default_factory=list)
 
     def __call__(self, p: float) -> bool:
-        from camless.simulation.baseline import step_baseline
-
         q = self.prob.with_operating_point(p_0=p)
         if self.progress:
             self.progress(f"{q.scenario.rpm:g} rpm, step command at {p / 1e6:.3f} MPa")
         try:
             base = step_baseline(q)
         except CamlessError as err:
-            self.log.append(dict(p_Pa=p, meets=False, ta_ratio=None, status="infeasible",
+            self.log.append(dict(p_Pa=p, meets=False, ta_ratio=None, status=status_of(err),
                                  message=str(err).splitlines()[0]))
             return False
         ratio = base.sim.figures["ta_ratio"]
         meets = bool(ratio >= self.target)
-        self.log.append(dict(p_Pa=p, meets=meets, ta_ratio=ratio, status="tuned",
+        self.log.append(dict(p_Pa=p, meets=meets, ta_ratio=ratio, status=TUNED,
                              seat_velocity_mps=base.sim.figures["seat_velocity_mps"]))
         return meets
 
@@ -196,7 +193,7 @@ def _ratio_at(log: list, p: float | None, key: str = "ta_ratio"):
     if p is None:
         return None
     at = [e for e in log if e["p_Pa"] == p]
-    good = [e for e in at if e.get("status") in ("valid", "tuned")]
+    good = [e for e in at if e.get("status") in (VALID, TUNED)]
     e = (good or at or [None])[-1]
     return None if e is None else e.get(key)
 
@@ -205,14 +202,14 @@ def _why(log: list, p: float | None) -> str | None:
     """Why the optimum at p does not meet the target: its ratio, or its failure."""
     for e in reversed(log):
         if p is not None and e["p_Pa"] == p:
-            if e["status"] == "valid":
+            if e["status"] == VALID:
                 return "ratio below target"
             return e["status"] + (f" ({e['message']})" if e.get("message") else "")
     return None
 
 
 def required_pressure(prob: Problem, target: float, tol: float, p_start: float | None = None,
-                      intervals: int | None = None, sample: float = 10e-6, seed=(),
+                      intervals: int | None = None, sample: float = DEFAULT_SAMPLE, seed=(),
                       progress=None, with_step: bool = True, p_floor: float = P_FLOOR) -> dict:
     """Both searches at the problem's speed. Returns the row (SI) and the evaluators' logs."""
     t0 = time.perf_counter()
@@ -241,7 +238,7 @@ def required_pressure(prob: Problem, target: float, tol: float, p_start: float |
 
 def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: float,
                    p_start: float | None = None, intervals: int | None = None,
-                   sample: float = 10e-6, progress=None, with_step: bool = True) -> list[dict]:
+                   sample: float = DEFAULT_SAMPLE, progress=None, with_step: bool = True) -> list[dict]:
     """required_pressure at each speed (ascending); each search starts from the previous
     speed's answer times the squared speed ratio, and warm-starts its first solve from the previous
     speed's nearest valid solution."""
@@ -292,9 +289,6 @@ def curve_csv(rows: list[dict]) -> str:
 
 def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110) -> Path:
     """Required supply pressure over speed: optimum (soft landing) and step command."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     R = rows[0]["target_ratio"]
     p_ceil = rows[0]["p_ceil_Pa"]
     fig = Figure(figsize=(8, 5.5), dpi=dpi, layout="constrained")

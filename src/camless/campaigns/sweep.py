@@ -5,67 +5,75 @@ The speeds are split into ``workers`` contiguous chunks (:func:`chunks`). Each c
 the last speed of the chain whose optimum was valid (the first one cold, from the step
 command). If the warm-started optimum fails validation (or Ipopt fails from it), optimise()
 solves the speed once more from a cold start, and it starts cold where the last speed rested on
-the buffer and this one cannot (optimise.py); ``warm_started`` and ``cold_retry`` in its record
+the buffer and this one cannot (pipeline.py); ``warm_started`` and ``cold_retry`` in its record
 say which start gave the result. Chains run in this process (one chunk), in spawned processes
 (``concurrent.futures.ProcessPoolExecutor``) or on a dask.distributed cluster; the chain
 function and its argument are plain picklable objects, so the three paths are the same code.
 
-Every speed ends in one atomically written folder, written by the process that solved it:
+Where the outcomes go is the caller's :class:`SpeedStore` (camless.io.sweep_store.FolderStore
+writes the sweep folder): the chain hands it every speed's :class:`Outcome` as it is solved, in
+the process that solved it, and asks it for a *verified* stored outcome before solving a speed
+again on ``resume``. A stored speed that does not verify is solved again, and its record says
+why (``resume_note``).
 
-* ``<rpm>rpm/`` for a valid optimum: the files of ``camless optimise`` (cli.optimum_files),
-  ``record.json`` (the sweep's row of figures, the status, a fingerprint of the problem and the
-  options) and ``warm.pkl`` (the NLP solution, so that a resumed chain warm-starts its next
-  speed exactly as the uninterrupted one did);
-* ``<rpm>rpm.failed/`` otherwise: ``record.json`` with the error, plus the result files if the
-  optimum converged but failed validation.
-
-The sweep folder also holds ``manifest.json`` (every speed's status, rewritten as speeds
-finish). ``resume=True`` re-uses every speed whose ``<rpm>rpm/record.json`` says valid with the
-same fingerprint. Workers write into the sweep folder themselves, so with a remote dask
-scheduler the folder must be on a file system the workers share.
+Spawned worker processes die with the sweep's process: each watches its parent and exits as
+soon as it is gone, and checks again right before it writes.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
+import concurrent.futures as cf
+import ctypes
 import math
-import pickle
+import multiprocessing as mp
+import os
+import signal
+import threading
 import time
 import traceback
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from camless.errors import CamlessError, InfeasibleError, InputError, SolverError
+from camless.campaigns.outcome import (EXIT_CODES, INVALID, NOT_RUN, VALID, cold_solved,
+                                       exit_code_of, iterations, status_of, worst_exit_code)
+from camless.errors import CamlessError, InputError
+from camless.optimisation.ocp import OcpResult
+from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
+from camless.simulation.baseline import step_baseline
+from camless.simulation.simulator import Simulator
 
-RECORD = "record.json"
-WARM = "warm.pkl"
-MANIFEST = "manifest.json"
+__all__ = ["EXIT_CODES", "MAX_SPEEDS", "ChainSpec", "Outcome", "SpeedStore", "Stored",
+           "SweepResult", "chunks", "parse_rpm_list", "run_chain", "run_sweep",
+           "worst_exit_code"]
 
-# status -> exit code (camless/errors.py); "error" is an unexpected exception (a bug)
-EXIT_CODES = {"valid": 0, "infeasible": 3, "solver failure": 4, "invalid": 5, "bad input": 2,
-              "error": 1}
-
-
-def worst_exit_code(codes: Sequence[int]) -> int:
-    """0 if every code is 0; else 1 if any speed hit a bug, else the largest code (3 < 4 < 5)."""
-    bad = [c for c in codes if c != 0]
-    if not bad:
-        return 0
-    return 1 if 1 in bad else max(bad)
+MAX_SPEEDS = 200  # speeds in one sweep: a range giving more is refused (bad input)
+DEFAULT_WORKERS = 1  # chains in this process
+DEFAULT_SCHEDULER_WORKERS = 2  # chains on a dask cluster when --workers is not given
+PARENT_POLL_S = 0.1  # how often a spawned worker checks that the sweep's process is alive
+EXIT_PARENT_GONE = 130  # a worker's exit status when the sweep's process has gone
+PR_SET_PDEATHSIG = 1  # Linux prctl option: a signal to the process when its parent dies
 
 
 # ---------------------------------------------------------------------------------------------
 # speeds and chunks
+def _count(a: float, b: float, s: float, text: str) -> int:
+    """Speeds in the range a:b:s, refused (InputError) beyond MAX_SPEEDS before any is made."""
+    span = (b - a) / s
+    if not math.isfinite(span) or span + 1 > MAX_SPEEDS:
+        raise InputError(f"{text!r} gives more than {MAX_SPEEDS} speeds (the most one sweep "
+                         "runs)", "--rpm", "a larger step, or split the range into sweeps")
+    return int(math.floor(span + 1e-9)) + 1
+
+
 def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
     """Speeds [rpm] from "3000", "1000:7000:500" (start:stop:step, stop included) or
-    "1000,2000,4000" (each item read by ``parse_one``); sorted, duplicates removed."""
+    "1000,2000,4000" (each item read by ``parse_one``); sorted, duplicates removed; at most
+    MAX_SPEEDS speeds."""
     text = text.strip()
     if ":" in text:
         parts = text.split(":")
@@ -75,10 +83,13 @@ def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
         if not s > 0 or b < a:
             raise InputError(f"{text!r}: need STEP > 0 and STOP >= START", "--rpm",
                              "e.g. 1000:7000:500")
-        n = int(math.floor((b - a) / s + 1e-9))
-        rpms = [a + k * s for k in range(n + 1)]
+        rpms = [a + k * s for k in range(_count(a, b, s, text))]
     else:
-        rpms = [parse_one(p) for p in text.split(",") if p.strip()]
+        items = [p for p in text.split(",") if p.strip()]
+        if len(items) > MAX_SPEEDS:
+            raise InputError(f"{len(items)} speeds, more than {MAX_SPEEDS} (the most one sweep "
+                             "runs)", "--rpm", "split the list into sweeps")
+        rpms = [parse_one(p) for p in items]
     if not rpms:
         raise InputError("no engine speed given", "--rpm", "e.g. 3000 or 1000:7000:500")
     return sorted({round(r, 9) for r in rpms})
@@ -96,20 +107,54 @@ def chunks(items: Sequence, n: int) -> list[list]:
     return out
 
 
-def speed_dir(out: Path, rpm: float, failed: bool = False) -> Path:
-    return Path(out) / (f"{rpm:g}rpm" + (".failed" if failed else ""))
+# ---------------------------------------------------------------------------------------------
+# what a chain hands to its store
+@dataclass
+class Outcome:
+    """One solved speed: its record (the sweep's row, status, exit code, message) and, if the
+    NLP converged, the optimum (valid or not) and the problem at that speed."""
+
+    rpm: float
+    record: dict
+    prob: Problem
+    optimum: Optimum | None = None
 
 
-def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
-    """Hash of everything but the speed that a speed's optimum depends on (resume check)."""
-    from camless.io import results as export
+@dataclass
+class Stored:
+    """What a store holds for a speed: the verified record and the solution that warm-starts
+    the next speed, or why it does not verify (``rejected``; both None: nothing stored)."""
 
-    par = dict(prob.resolved())
-    par.pop("rpm", None)
-    data = dict(problem=prob.name, parameters=par, ocp=prob.ocp, intervals=intervals,
-                sample=sample, version=export._version())
-    text = json.dumps(export.json_safe(data), sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    record: dict | None = None
+    seed: OcpResult | None = None
+    rejected: str | None = None
+
+
+class SpeedStore(Protocol):
+    """Where a sweep's outcomes go; picklable, so that worker processes write through it.
+
+    ``begin`` runs once in the sweep's process before any chain (``resume``: read what earlier
+    runs stored); ``load`` returns a speed's stored outcome only if it verifies against the
+    problem; ``save`` stores an outcome and returns its record as stored; ``finished`` is the
+    record a run (``run_id``) stored for a speed, if any; ``note_manifest`` records the state of
+    the sweep; ``write_outputs`` writes the sweep's aggregate files; ``out`` says where the
+    sweep is kept (SweepResult.out).
+    """
+
+    out: Any
+
+    def begin(self, prob: Problem, rpms: Sequence[float], intervals: int | None,
+              sample: float, options: dict, resume: bool) -> None: ...
+
+    def load(self, rpm: float) -> Stored: ...
+
+    def save(self, outcome: Outcome) -> dict: ...
+
+    def finished(self, rpm: float, run_id: str) -> dict | None: ...
+
+    def note_manifest(self, records: dict[float, dict], complete: bool) -> None: ...
+
+    def write_outputs(self, res: SweepResult, map_step_deg: float) -> None: ...
 
 
 # ---------------------------------------------------------------------------------------------
@@ -120,32 +165,30 @@ class ChainSpec:
 
     prob: Problem
     rpms: list[float]
-    out: str
+    store: SpeedStore
     intervals: int | None
     sample: float
     resume: bool
     run_id: str
-    fingerprint: str
-    progress: Any = field(default=None, repr=False)  # in-process only: progress(rpm, text)
+    parent_pid: int | None = None  # a spawned worker: the sweep's process, watched
+    progress: Any = field(default=None, repr=False)  # in-process only: progress(rpm, text, rec)
 
 
-def _row(prob: Problem, opt) -> dict:
+def _row(prob: Problem, opt: Optimum) -> dict:
     """The sweep's figures of one solved speed (SI; exact simulation unless named _nlp)."""
-    from camless.cli import opt_figures
-
-    f = opt_figures(opt)
-    row = dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, window_s=f["window_s"],
-               ta_ratio=f["ta_ratio"], ta_ratio_nlp=f["ta_ratio_nlp"],
-               ta_ceiling_ratio=f["ta_ceiling_ratio"],
-               seat_velocity_mps=f["seat_velocity_mps"], buffer_velocity_mps=f["buffer_velocity_mps"],
-               min_pressure_Pa=f["min_pressure_Pa"], max_lift_m=f["max_lift_m"],
-               iterations=int(sum(s["iterations"] for s in opt.solves)),
-               solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves),
-               retime_s=None if opt.phasing is None else float(opt.phasing.delta_s))
-    return row
+    sim, nlp = opt.validation.sim.figures, opt.result.figures
+    return dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, window_s=sim["window_s"],
+                ta_ratio=sim["ta_ratio"], ta_ratio_nlp=nlp["ta_ratio"],
+                ta_ceiling_ratio=sim["ta_m2s"] / nlp["ta_ceiling_m2s"],
+                seat_velocity_mps=sim["seat_velocity_mps"],
+                buffer_velocity_mps=sim["buffer_velocity_mps"],
+                min_pressure_Pa=sim["min_pressure_Pa"], max_lift_m=sim["max_lift_m"],
+                iterations=iterations(opt),
+                solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves),
+                retime_s=None if opt.phasing is None else float(opt.phasing.delta_s))
 
 
-def _step_row(prob: Problem, step) -> dict:
+def _step_row(step) -> dict:
     if step is None:
         return dict(ta_ratio_step=None, step_seat_velocity_mps=None, step_buffer_velocity_mps=None)
     f = step.sim.figures
@@ -153,49 +196,24 @@ def _step_row(prob: Problem, step) -> dict:
                 step_buffer_velocity_mps=f["buffer_velocity_mps"])
 
 
-def _write_record(path: Path, record: dict) -> None:
-    from camless.io import results as export
-
-    export.write_result_dir(path, {RECORD: json.dumps(export.json_safe(record), indent=2,
-                                                      allow_nan=False) + "\n"})
-
-
-def read_record(folder: Path) -> dict | None:
-    try:
-        return json.loads((Path(folder) / RECORD).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+def _failure(base: dict, err: BaseException, step, step_msg, t0: float) -> dict:
+    status = status_of(err)
+    rec = dict(base, status=status, exit_code=exit_code_of(status), valid=False,
+               step_message=step_msg, wall_s=time.perf_counter() - t0, **_step_row(step))
+    if isinstance(err, CamlessError):
+        rec["message"] = str(err)
+    else:  # a bug at one speed must not stop the others: its traceback goes into the record
+        rec.update(message=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
+    return rec
 
 
-def _load_warm(folder: Path):
-    try:
-        with open(Path(folder) / WARM, "rb") as fh:
-            return pickle.load(fh)
-    except Exception:  # noqa: BLE001 - a stale or unreadable cache only costs a cold start
-        return None
-
-
-def cold_solved(opt) -> bool:
-    """Whether one of the optimum's solves started cold (from the step command): a cold start,
-    or optimise()'s cold fallback after a warm start that did not validate."""
-    return any(not s.get("warm", False) for s in opt.solves)
-
-
-def solve_speed(spec: ChainSpec, rpm: float, warm):
-    """Solve, validate and write one speed; return (record, warm for the next speed or None)."""
-    from camless.io import results as export
-    from camless.simulation.baseline import step_baseline
-    from camless.cli import optimum_files
-    from camless.optimisation.pipeline import optimise
-    from camless.simulation.simulator import Simulator
-
-    out = Path(spec.out)
+def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
+    """Solve and validate one speed (never raises for a failed speed: its record says why)."""
     t0 = time.perf_counter()
     prob = spec.prob.with_operating_point(rpm=rpm)
-    sc = prob.scenario
-    base = dict(rpm=rpm, p_0_Pa=sc.p_0, run_id=spec.run_id, fingerprint=spec.fingerprint,
-                problem=prob.name, warm_started=warm is not None, reused=False)
-    say = (lambda text: spec.progress(rpm, text)) if spec.progress else None
+    base = dict(rpm=rpm, p_0_Pa=prob.scenario.p_0, run_id=spec.run_id, problem=prob.name,
+                warm_started=warm is not None, reused=False)
+    say = (lambda text: spec.progress(rpm, text, None)) if spec.progress else None
     sim = Simulator(prob)
     step, step_msg = None, None
     try:
@@ -209,71 +227,54 @@ def solve_speed(spec: ChainSpec, rpm: float, warm):
         # warm-started optimum fails validation or the solver fails from it
         opt = optimise(prob, warm=warm, sim=sim, step=step, intervals=spec.intervals,
                        sample=spec.sample, progress=say)
-        base["warm_started"] = warm is not None and not cold_solved(opt)
-        base["cold_retry"] = warm is not None and cold_solved(opt)
-    except (InfeasibleError, SolverError, InputError) as err:
-        status = {InfeasibleError: "infeasible", SolverError: "solver failure",
-                  InputError: "bad input"}[type(err)]
-        rec = dict(base, status=status, exit_code=err.exit_code, valid=False, message=str(err),
-                   step_message=step_msg, wall_s=time.perf_counter() - t0, **_step_row(prob, step))
-        _write_record(speed_dir(out, rpm, failed=True), rec)
-        return rec, None
-    except Exception as err:  # noqa: BLE001 - a bug at one speed must not stop the others
-        rec = dict(base, status="error", exit_code=1, valid=False,
-                   message=f"{type(err).__name__}: {err}", traceback=traceback.format_exc(),
-                   step_message=step_msg, wall_s=time.perf_counter() - t0, **_step_row(prob, step))
-        _write_record(speed_dir(out, rpm, failed=True), rec)
-        return rec, None
+    except Exception as err:  # noqa: BLE001 - every failure of one speed becomes its record
+        return Outcome(rpm, _failure(base, err, step, step_msg, t0), prob)
     val = opt.validation
-    status = "valid" if val.valid else "invalid"
-    rec = dict(base, status=status, exit_code=EXIT_CODES[status], valid=val.valid,
+    status = VALID if val.valid else INVALID
+    rec = dict(base, warm_started=warm is not None and not cold_solved(opt),
+               cold_retry=warm is not None and cold_solved(opt), status=status,
+               exit_code=exit_code_of(status), valid=val.valid,
                message=None if val.valid else "failed validation: " + "; ".join(
                    f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()),
-               step_message=step_msg, **_row(prob, opt), **_step_row(prob, step))
-    title = (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-             f"TA/TA_cam = {val.sim.figures['ta_ratio']:.3f} ({'valid' if val.valid else 'INVALID'})")
+               step_message=step_msg, **_row(prob, opt), **_step_row(step))
     if say:
         say("writing results")
-    files = optimum_files(prob, opt, opt.table, title)
     rec["wall_s"] = time.perf_counter() - t0
-    files[RECORD] = json.dumps(export.json_safe(rec), indent=2, allow_nan=False) + "\n"
-    if val.valid:
-        files[WARM] = pickle.dumps(opt.seed, protocol=pickle.HIGHEST_PROTOCOL)
-    target = speed_dir(out, rpm, failed=not val.valid)
-    export.write_result_dir(target, files)
-    if val.valid:
-        stale = speed_dir(out, rpm, failed=True)
-        if stale.is_dir():
-            import shutil
+    return Outcome(rpm, rec, prob, opt)
 
-            shutil.rmtree(stale, ignore_errors=True)
-    return rec, (opt.seed if val.valid else None)
+
+def _stop_if_orphaned(parent_pid: int | None) -> None:
+    """A spawned worker whose sweep process has gone exits at once (it writes nothing more)."""
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(EXIT_PARENT_GONE)
 
 
 def run_chain(spec: ChainSpec) -> list[dict]:
     """Solve the chain's speeds in ascending order, each warm-started from the last valid one.
 
-    With ``spec.resume`` a speed whose folder holds a valid record with the same fingerprint is
-    re-used (and its stored NLP solution warm-starts the next speed). Returns the records.
+    With ``spec.resume`` a speed whose stored outcome verifies is re-used (and its stored
+    solution warm-starts the next speed); one that does not is solved again, and its record's
+    ``resume_note`` says why. Returns the records as stored.
     """
     records, warm = [], None
     for rpm in sorted(spec.rpms):
-        folder = speed_dir(Path(spec.out), rpm)
-        if spec.resume:
-            rec = read_record(folder)
-            if rec and rec.get("valid") and rec.get("fingerprint") == spec.fingerprint:
-                rec = dict(rec, reused=True)
-                records.append(rec)
-                warm = _load_warm(folder)
+        stored = spec.store.load(rpm) if spec.resume else Stored()
+        if stored.record is not None:
+            rec, warm = dict(stored.record, reused=True), stored.seed
+        else:
+            outcome = solve_speed(spec, rpm, warm)
+            if stored.rejected:
+                note = f"stored result does not verify ({stored.rejected}), solved again"
+                outcome.record["resume_note"] = note
                 if spec.progress:
-                    spec.progress(rpm, "done (re-used)")
-                continue
-        rec, new_warm = solve_speed(spec, rpm, warm)
-        if new_warm is not None:
-            warm = new_warm
+                    spec.progress(rpm, note, None)
+            _stop_if_orphaned(spec.parent_pid)
+            rec = spec.store.save(outcome)
+            if outcome.record["valid"]:
+                warm = outcome.optimum.seed
         records.append(rec)
         if spec.progress:
-            spec.progress(rpm, "done")
+            spec.progress(rpm, "done (re-used)" if rec.get("reused") else "done", rec)
     return records
 
 
@@ -282,7 +283,7 @@ def run_chain(spec: ChainSpec) -> list[dict]:
 @dataclass
 class SweepResult:
     prob: Problem
-    out: Path
+    out: Any  # where the store keeps the sweep (a folder for FolderStore)
     rpms: list[float]
     records: dict[float, dict]
     crank_deg: np.ndarray | None = None
@@ -291,89 +292,71 @@ class SweepResult:
 
     @property
     def exit_code(self) -> int:
-        return worst_exit_code([self.records[r]["exit_code"] if r in self.records else 130
-                                for r in self.rpms])
+        return worst_exit_code([self.records[r]["exit_code"] if r in self.records
+                                else EXIT_CODES[NOT_RUN] for r in self.rpms])
+
+    @property
+    def resume_notes(self) -> list[str]:
+        """One line per speed whose stored result did not verify and was solved again."""
+        return [f"{r:g} rpm: {self.records[r]['resume_note']}" for r in self.rpms
+                if (self.records.get(r) or {}).get("resume_note")]
 
 
-def _finished_on_disk(out: Path, rpms: Sequence[float], run_id: str) -> dict[float, dict]:
-    """Records of this run (run_id) or re-used ones already in the sweep folder."""
-    got = {}
-    for r in rpms:
-        for failed in (False, True):
-            rec = read_record(speed_dir(out, r, failed))
-            if rec and rec.get("run_id") == run_id:
-                got[r] = rec
-    return got
+def chain_count(workers: int | None, scheduler: str | None) -> int:
+    """Chains of a sweep: ``workers``, or its default (DEFAULT_WORKERS in this process,
+    DEFAULT_SCHEDULER_WORKERS on a dask scheduler)."""
+    if workers is None:
+        return DEFAULT_WORKERS if scheduler is None else DEFAULT_SCHEDULER_WORKERS
+    if workers < 1:
+        raise InputError(f"{workers} workers: need at least 1", "--workers")
+    return int(workers)
 
 
-def write_manifest(out: Path, prob: Problem, rpms: Sequence[float], records: dict, fp: str,
-                   options: dict, complete: bool) -> None:
-    from camless.io import results as export
+def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
+              workers: int | None = None, scheduler: str | None = None, resume: bool = False,
+              intervals: int | None = None, sample: float = DEFAULT_SAMPLE,
+              on_progress: Callable | None = None, map_step_deg: float = 1.0) -> SweepResult:
+    """Run the sweep into ``store`` and write its aggregate files. ``on_progress(done, total,
+    rpm, text)`` is called as speeds advance.
 
-    speeds = []
-    for r in rpms:
-        rec = records.get(r)
-        if rec is None:
-            speeds.append(dict(rpm=r, status="pending", folder=None))
-        else:
-            speeds.append(dict(rpm=r, status=rec["status"], exit_code=rec["exit_code"],
-                               folder=speed_dir(out, r, not rec["valid"]).name,
-                               reused=rec.get("reused", False), message=rec.get("message")))
-    data = dict(problem=prob.name, problem_file=prob.path, p_0_Pa=prob.scenario.p_0,
-                fingerprint=fp, complete=complete, options=options, speeds=speeds)
-    export.write_file_atomic(out / MANIFEST, json.dumps(export.json_safe(data), indent=2,
-                                                        allow_nan=False) + "\n")
-
-
-def run_sweep(prob: Problem, rpms: Sequence[float], out: str | Path, workers: int = 1,
-              scheduler: str | None = None, resume: bool = False, intervals: int | None = None,
-              sample: float = 10e-6, on_progress: Callable | None = None,
-              map_step_deg: float = 1.0) -> SweepResult:
-    """Run the sweep and write its aggregate files (sweep.csv, sweep.png, ecu_map.csv/.dcm,
-    manifest.json). ``on_progress(done, total, rpm, text)`` is called as speeds advance.
-
-    Raises KeyboardInterrupt through (after writing the manifest of the finished speeds).
+    Raises KeyboardInterrupt through (after noting the finished speeds in the manifest).
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     rpms = sorted(float(r) for r in rpms)
+    if len(rpms) > MAX_SPEEDS:
+        raise InputError(f"{len(rpms)} speeds, more than {MAX_SPEEDS} (the most one sweep runs)",
+                         "--rpm", "split the speeds into sweeps")
     for r in rpms:  # check every speed now (bad input: exit 2 before any solve)
         prob.with_operating_point(rpm=r)
+    n_chains = chain_count(workers, scheduler)
     run_id = uuid.uuid4().hex
-    fp = fingerprint(prob, intervals, sample)
-    options = dict(workers=workers, scheduler=scheduler, resume=resume, intervals=intervals,
+    options = dict(workers=n_chains, scheduler=scheduler, resume=resume, intervals=intervals,
                    sample_s=sample, rpm=list(rpms))
-    parts = chunks(rpms, 1 if scheduler is None and workers <= 1 else workers)
-    specs = [ChainSpec(prob, part, str(out), intervals, sample, resume, run_id, fp)
-             for part in parts]
+    store.begin(prob, rpms, intervals, sample, options, resume)
+    specs = [ChainSpec(prob, part, store, intervals, sample, resume, run_id)
+             for part in chunks(rpms, n_chains)]
     records: dict[float, dict] = {}
-    total = len(rpms)
 
     def note(rpm, text):
         if on_progress:
-            on_progress(len(records), total, rpm, text)
+            on_progress(len(records), len(rpms), rpm, text)
+
+    def register(found: dict[float, dict]) -> None:
+        if set(found) - set(records):
+            records.update(found)
+            store.note_manifest(records, complete=False)
+            note(None, f"{len(records)}/{len(rpms)} speeds done")
 
     def refresh():
-        new = _finished_on_disk(out, rpms, run_id)
-        if resume:  # re-used speeds carry an older run_id: they count as done at once
-            for r in rpms:
-                rec = read_record(speed_dir(out, r))
-                if r not in new and rec and rec.get("valid") and rec.get("fingerprint") == fp:
-                    new[r] = dict(rec, reused=True)
-        if set(new) - set(records):
-            records.update(new)
-            write_manifest(out, prob, rpms, records, fp, options, complete=False)
-            note(None, f"{len(records)}/{total} speeds done")
+        register({r: rec for r in rpms if r not in records
+                  for rec in [store.finished(r, run_id)] if rec is not None})
 
-    write_manifest(out, prob, rpms, records, fp, options, complete=False)
+    store.note_manifest(records, complete=False)
     try:
         if len(specs) == 1 and scheduler is None:
-            def step_progress(rpm, text):
-                if text.startswith("done"):
-                    rec = read_record(speed_dir(out, rpm)) or read_record(speed_dir(out, rpm, True))
-                    if rec:
-                        records[rpm] = dict(rec, reused=text.endswith("(re-used)"))
-                        write_manifest(out, prob, rpms, records, fp, options, complete=False)
+            def step_progress(rpm, text, rec):
+                if rec is not None:
+                    records[rpm] = rec
+                    store.note_manifest(records, complete=False)
                 note(rpm, f"{rpm:g} rpm: {text}")
 
             specs[0].progress = step_progress
@@ -384,24 +367,48 @@ def run_sweep(prob: Problem, rpms: Sequence[float], out: str | Path, workers: in
             results = _run_dask(specs, scheduler, refresh)
     except KeyboardInterrupt:
         try:
-            records.update(_finished_on_disk(out, rpms, run_id))
-            write_manifest(out, prob, rpms, records, fp, options, complete=False)
+            refresh()
+            store.note_manifest(records, complete=False)
         finally:
             raise
     for part in results:
         for rec in part:
             records[float(rec["rpm"])] = rec
-    res = SweepResult(prob, out, rpms, records)
-    write_outputs(res, map_step_deg)
-    write_manifest(out, prob, rpms, records, fp, options, complete=True)
+    res = SweepResult(prob, store.out, rpms, records)
+    store.write_outputs(res, map_step_deg)
+    store.note_manifest(records, complete=True)
     return res
 
 
-def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]]:
-    import concurrent.futures as cf
-    import multiprocessing as mp
+# ---------------------------------------------------------------------------------------------
+# worker processes
+def _watch_parent(parent_pid: int) -> None:
+    """Pool initializer: the worker dies with the sweep's process (``parent_pid``).
 
-    ex = cf.ProcessPoolExecutor(max_workers=len(specs), mp_context=mp.get_context("spawn"))
+    On Linux the kernel kills it when the parent dies (PR_SET_PDEATHSIG); everywhere a daemon
+    thread polls the parent and exits the process once it has gone (the pre-write check in
+    run_chain covers a solve that holds the interpreter lock when the parent dies).
+    """
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the thread below alone
+        pass
+    _stop_if_orphaned(parent_pid)  # it may have died before this process started
+
+    def watch():
+        while True:
+            _stop_if_orphaned(parent_pid)
+            time.sleep(PARENT_POLL_S)
+
+    threading.Thread(target=watch, name="camless-parent-watch", daemon=True).start()
+
+
+def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]]:
+    parent = os.getpid()
+    for s in specs:
+        s.parent_pid = parent
+    ex = cf.ProcessPoolExecutor(max_workers=len(specs), mp_context=mp.get_context("spawn"),
+                                initializer=_watch_parent, initargs=(parent,))
     try:
         futs = [ex.submit(run_chain, s) for s in specs]
         pending = set(futs)
@@ -422,7 +429,7 @@ def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]
 
 def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list[list[dict]]:
     try:
-        from distributed import Client, wait
+        from distributed import Client, wait  # noqa: PLC0415 - optional dependency
     except ImportError:
         raise InputError("--scheduler needs dask.distributed", "--scheduler",
                          "pip install 'camless[dask]'") from None
@@ -449,156 +456,3 @@ def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list
             raise
     finally:
         client.close()
-
-
-# ---------------------------------------------------------------------------------------------
-# aggregate outputs
-COLUMNS = ("rpm", "p_0_Pa", "window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio",
-           "ta_ratio_step", "seat_velocity_mps", "buffer_velocity_mps", "step_seat_velocity_mps",
-           "step_buffer_velocity_mps", "min_pressure_Pa", "max_lift_m", "iterations", "solve_s",
-           "retime_s", "wall_s", "warm_started", "cold_retry", "reused", "valid", "status", "message")
-
-
-def sweep_csv(res: SweepResult) -> str:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in res.rpms:
-        rec = res.records.get(r, dict(rpm=r, status="not run", valid=False))
-        row = []
-        for c in COLUMNS:
-            v = rec.get(c)
-            if c == "window_s" and v is None:
-                from camless.physics.timing import window_time
-
-                v = window_time(res.prob.scenario.window_deg, r)
-            if isinstance(v, bool):
-                row.append("true" if v else "false")
-            elif isinstance(v, (int, float)) and not isinstance(v, bool):
-                row.append(f"{v:.10g}" if math.isfinite(v) else "")
-            elif v is None:
-                row.append("")
-            else:
-                row.append(str(v).splitlines()[0])
-        w.writerow(row)
-    return buf.getvalue()
-
-
-def read_table(path: str | Path):
-    """The current table of a result folder's current.csv (t_s, current_A), as written."""
-    from camless.simulation.current import CurrentTable
-
-    with open(path, encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-        data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    return CurrentTable(data[:, header.index("t_s")], data[:, header.index("current_A")])
-
-
-def build_map(res: SweepResult, step_deg: float = 1.0) -> None:
-    """Fill res.crank_deg / map_rpms / map_values from the valid speeds' current.csv."""
-    from camless.io import ecu
-
-    sc = res.prob.scenario
-    res.crank_deg = ecu.crank_grid(sc.window_deg, sc.t_pre, sc.t_post, res.rpms, step_deg)
-    tables = {}
-    for r in res.rpms:
-        rec = res.records.get(r)
-        if rec and rec.get("valid"):
-            tables[r] = read_table(speed_dir(res.out, r) / "current.csv")
-    res.map_rpms = sorted(tables)
-    res.map_values = ecu.current_map(tables, res.crank_deg) if tables else None
-
-
-def write_outputs(res: SweepResult, step_deg: float = 1.0) -> None:
-    from camless.io import ecu
-    from camless.io import results as export
-
-    out = res.out
-    export.write_file_atomic(out / "sweep.csv", sweep_csv(res))
-    build_map(res, step_deg)
-    sc = res.prob.scenario
-    if res.map_values is not None:
-        export.write_file_atomic(out / "ecu_map.csv",
-                                 ecu.map_csv(res.crank_deg, res.map_rpms, res.map_values))
-        missing = [r for r in res.rpms if r not in res.map_rpms]
-        comment = [
-            f"camless ECU map: {res.prob.name} ({res.prob.path}), p_0 = {sc.p_0 / 1e6:g} MPa abs",
-            "X: engine speed [rpm]; Y: crank angle after lift-off [deg] (0 = lift-off, "
-            f"{sc.window_deg:g} = seating); W: coil current [A]",
-            "each column: the validated optimum's current table of that speed, sampled; "
-            "linear interpolation",
-        ]
-        if missing:
-            comment.append("speeds without a valid optimum (not in the map): "
-                           + ", ".join(f"{r:g}" for r in missing))
-        export.write_file_atomic(out / "ecu_map.dcm", ecu.map_dcm(
-            res.prob.name, res.crank_deg, res.map_rpms, res.map_values, sc.p_0, comment))
-    tmp = out / ".sweep.png.tmp.png"
-    plot_sweep(tmp, res)
-    tmp.replace(out / "sweep.png")
-
-
-def _col(res: SweepResult, key: str, only_valid: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    xs, ys = [], []
-    for r in res.rpms:
-        rec = res.records.get(r)
-        if rec is None or (only_valid and not rec.get("valid")) or rec.get(key) is None:
-            continue
-        xs.append(r)
-        ys.append(float(rec[key]))
-    return np.array(xs), np.array(ys)
-
-
-def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
-    """TA/TA_cam and impact velocities over speed, optimum against the step command."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from camless.physics.timing import ceiling_time_area, cam_time_area, max_piston_speed, window_time
-
-    prob, sc, d = res.prob, res.prob.scenario, res.prob.drive
-    fig = Figure(figsize=(9, 8), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    fig.suptitle(f"{prob.name}: speed sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
-                 f"({sc.window_deg:g} deg window)")
-    n = np.linspace(min(res.rpms), max(res.rpms), 200)
-    v_max = max_piston_speed(d, sc.p_0)
-    ceil = [ceiling_time_area(window_time(sc.window_deg, x), d["y_max"], d["d_v"], v_max, d["A_port"])
-            / cam_time_area(window_time(sc.window_deg, x), d["y_max"], d["d_v"], d["A_port"])
-            for x in n]
-    ax1.plot(n, ceil, color="0.6", ls=":", label="flow-limited ceiling")
-    x, y = _col(res, "ta_ratio")
-    ax1.plot(x, y, "o-", color="tab:blue", lw=2, label="optimum, soft landing (exact simulation)")
-    x, y = _col(res, "ta_ratio_nlp")
-    ax1.plot(x, y, "+", color="tab:blue", ms=9, label="optimum, NLP")
-    x, y = _col(res, "ta_ratio_step", only_valid=False)
-    ax1.plot(x, y, "s--", color="tab:orange", label="step command (hard landings)")
-    bad = [r for r in res.rpms if not (res.records.get(r) or {}).get("valid")]
-    if bad:
-        ax1.plot(bad, np.zeros(len(bad)) + 0.02, "x", color="tab:red", ms=10, mew=2,
-                 transform=ax1.get_xaxis_transform(), label="no valid optimum")
-    ax1.axhline(1.0, color="k", lw=0.8)
-    ax1.set_ylabel("TA / TA_cam")
-    ax1.grid(True, alpha=0.3)
-    ax1.legend(fontsize=8)
-    for key, lab, st in (("seat_velocity_mps", "optimum: seat", "o-"),
-                         ("buffer_velocity_mps", "optimum: buffer", "^-")):
-        x, y = _col(res, key)
-        ax2.plot(x, np.maximum(y, 1e-3), st, color="tab:blue", label=lab)
-    for key, lab, st in (("step_seat_velocity_mps", "step command: seat", "o--"),
-                         ("step_buffer_velocity_mps", "step command: buffer", "^--")):
-        x, y = _col(res, key, only_valid=False)
-        ax2.plot(x, np.maximum(y, 1e-3), st, color="tab:orange", label=lab)
-    ax2.axhline(sc.v_seat_max, color="tab:blue", ls=":", lw=0.9, label="seat limit")
-    ax2.axhline(sc.v_buffer_max, color="tab:green", ls=":", lw=0.9, label="buffer limit")
-    ax2.set_yscale("log")
-    ax2.set_ylabel("impact velocity [m/s] (0 shown at 1e-3)")
-    ax2.set_xlabel("engine speed [rpm]")
-    ax2.grid(True, which="both", alpha=0.3)
-    ax2.legend(fontsize=8, ncol=2)
-    fig.savefig(Path(path), format="png")
-    return Path(path)

@@ -101,6 +101,24 @@ def check_table(table: CurrentTable, i_max: float, where: str,
     return table
 
 
+# a table's slope may exceed di_dt_max by this fraction: the NLP's rate sits on its bound up to
+# Ipopt's bound relaxation, and resampling and CSV rounding move a slope by less than that
+SLEW_TOL = 1e-6
+
+
+def check_slew(table: CurrentTable, di_dt_max: float, where: str) -> CurrentTable:
+    """Raise InputError where the current changes faster than ``di_dt_max`` [A/s] between two
+    rows (the slew limit of the coil amplifier that an optimum's table keeps)."""
+    rate = np.abs(np.diff(table.i)) / np.diff(table.t)
+    over = np.flatnonzero(rate > di_dt_max * (1 + SLEW_TOL))
+    if over.size:
+        k = int(over[0])
+        raise InputError(f"the current changes at {rate[k]:.6g} A/s between rows {k + 1} and "
+                         f"{k + 2}, faster than di_dt_max = {di_dt_max:g} A/s", where,
+                         "keep the table within the slew limit or raise di_dt_max")
+    return table
+
+
 def check_span(table: CurrentTable, window_s: float, cycle_s: float, where: str) -> CurrentTable:
     """Raise InputError unless the table covers the opening window [0, T] and spans at most one
     engine cycle.

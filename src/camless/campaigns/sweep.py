@@ -61,12 +61,16 @@ PR_SET_PDEATHSIG = 1  # Linux prctl option: a signal to the process when its par
 
 # ---------------------------------------------------------------------------------------------
 # speeds and chunks
+def _too_many(what: str, hint: str) -> InputError:
+    return InputError(f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)",
+                      "--rpm", hint)
+
+
 def _count(a: float, b: float, s: float, text: str) -> int:
     """Speeds in the range a:b:s, refused (InputError) beyond MAX_SPEEDS before any is made."""
     span = (b - a) / s
     if not math.isfinite(span) or span + 1 > MAX_SPEEDS:
-        raise InputError(f"{text!r} gives more than {MAX_SPEEDS} speeds (the most one sweep "
-                         "runs)", "--rpm", "a larger step, or split the range into sweeps")
+        raise _too_many(repr(text), "a larger step, or split the range into sweeps")
     return int(math.floor(span + 1e-9)) + 1
 
 
@@ -87,8 +91,7 @@ def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
     else:
         items = [p for p in text.split(",") if p.strip()]
         if len(items) > MAX_SPEEDS:
-            raise InputError(f"{len(items)} speeds, more than {MAX_SPEEDS} (the most one sweep "
-                             "runs)", "--rpm", "split the list into sweeps")
+            raise _too_many(f"a list of {len(items)}", "split the list into sweeps")
         rpms = [parse_one(p) for p in items]
     if not rpms:
         raise InputError("no engine speed given", "--rpm", "e.g. 3000 or 1000:7000:500")
@@ -323,8 +326,7 @@ def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
     """
     rpms = sorted(float(r) for r in rpms)
     if len(rpms) > MAX_SPEEDS:
-        raise InputError(f"{len(rpms)} speeds, more than {MAX_SPEEDS} (the most one sweep runs)",
-                         "--rpm", "split the speeds into sweeps")
+        raise _too_many(f"a list of {len(rpms)}", "split the speeds into sweeps")
     for r in rpms:  # check every speed now (bad input: exit 2 before any solve)
         prob.with_operating_point(rpm=r)
     n_chains = chain_count(workers, scheduler)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from camless.campaigns import pressure
+from camless.campaigns import outcome, pressure
 from camless.cli import app
+from camless.errors import InfeasibleError
 
 runner = CliRunner()
 
@@ -48,10 +49,27 @@ def test_min_pressure_at_3000_rpm_meets_the_target_and_5_percent_less_does_not(p
     assert len(ev.log) > n and ev.log[-1]["p_Pa"] == pytest.approx(0.95 * p)
 
 
-def test_min_pressure_cli_step_command_only_path(tmp_path, problem_file):
-    # the step command's search alone is cheap; the optimum's is covered above
+def test_min_pressure_refuses_an_impossible_target_before_any_work(tmp_path, problem_file):
     out = tmp_path / "mp"
     res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "3000",
                               "--target-ratio", "2.5", "--out", str(out)])
     assert res.exit_code == 2  # R >= 2 is impossible for any lift: refused before solving
-    assert "target-ratio" in res.output
+    assert "--target-ratio: 2.5 is outside 0 < R < 2" in res.output
+    assert not out.exists()
+
+
+def test_min_pressure_refuses_more_speeds_than_a_sweep_takes(tmp_path, problem_file):
+    out = tmp_path / "mp"
+    res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "100:30000:0.001",
+                              "--target-ratio", "1", "--out", str(out)])
+    assert res.exit_code == 2 and "more than 200 speeds" in res.output
+    assert not out.exists()
+
+
+def test_step_search_logs_the_status_of_the_one_mapping(problem):
+    # at 0.3 MPa the step command cannot open the valve: InfeasibleError, logged by its status
+    sv = pressure.StepEvaluator(problem, 1.0)
+    assert sv(0.3e6) is False
+    (entry,) = sv.log
+    assert entry["status"] == outcome.status_of(InfeasibleError("x")) == "infeasible"
+    assert entry["meets"] is False and entry["ta_ratio"] is None and entry["message"]

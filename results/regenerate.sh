@@ -46,7 +46,7 @@ run min-pressure $I --rpm 3000:7000:1000 --target-ratio 1.0 --tol "0.25 MPa" --s
 # the single operating points keep every file but the exact trajectory, which is subsampled
 # (every 10th row, trajectory_every10.csv)
 for d in results/*/sweep_*/*rpm results/*/sweep_*/*rpm.failed; do
-  [ -d "$d" ] && rm -f "$d"/trajectory.csv "$d"/nlp_trajectory.csv "$d"/lift.png "$d"/warm.pkl
+  [ -d "$d" ] && rm -f "$d"/trajectory.csv "$d"/nlp_trajectory.csv "$d"/lift.png "$d"/warm.npz
 done
 for d in $RI/fig7_3000rpm_6MPa $RI/fig8_6000rpm_10MPa $RE/3000rpm_6MPa; do
   for dd in "$d" "$d.failed"; do

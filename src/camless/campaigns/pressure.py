@@ -22,8 +22,8 @@ optimise() solves the pressure once more from a cold start (the step command): a
 land in a basin whose optimum fails validation although a cold one passes, and vice versa.
 
 The step command's required pressure: the same search on the TA/TA_cam of the tuned step
-command (camless.simulation.baseline.step_baseline), which lands hard; a pressure where the step command
-cannot be tuned counts as not meeting the target.
+command (camless.simulation.baseline.step_baseline), which lands hard; a pressure where the step
+command cannot be tuned counts as not meeting the target.
 """
 
 from __future__ import annotations
@@ -238,7 +238,8 @@ def required_pressure(prob: Problem, target: float, tol: float, p_start: float |
 
 def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: float,
                    p_start: float | None = None, intervals: int | None = None,
-                   sample: float = DEFAULT_SAMPLE, progress=None, with_step: bool = True) -> list[dict]:
+                   sample: float = DEFAULT_SAMPLE, progress=None,
+                   with_step: bool = True) -> list[dict]:
     """required_pressure at each speed (ascending); each search starts from the previous
     speed's answer times the squared speed ratio, and warm-starts its first solve from the previous
     speed's nearest valid solution."""
@@ -264,7 +265,8 @@ def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: flo
 
 # ---------------------------------------------------------------------------------------------
 COLUMNS = ("rpm", "target_ratio", "p_required_Pa", "ratio_at_p_required", "p_below_Pa",
-           "ratio_at_p_below", "status_at_p_below", "reachable", "at_floor", "solves", "step_p_required_Pa",
+           "ratio_at_p_below", "status_at_p_below", "reachable", "at_floor", "solves",
+           "step_p_required_Pa",
            "step_ratio_at_p_required", "step_p_below_Pa", "step_reachable", "step_at_floor",
            "tol_Pa", "p_ceil_Pa", "wall_s")
 

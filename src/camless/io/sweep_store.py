@@ -61,7 +61,8 @@ FIGURE_RTOL = 1e-12
 COLUMNS = ("rpm", "p_0_Pa", "window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio",
            "ta_ratio_step", "seat_velocity_mps", "buffer_velocity_mps", "step_seat_velocity_mps",
            "step_buffer_velocity_mps", "min_pressure_Pa", "max_lift_m", "iterations", "solve_s",
-           "retime_s", "wall_s", "warm_started", "cold_retry", "reused", "valid", "status", "message")
+           "retime_s", "wall_s", "warm_started", "cold_retry", "reused", "valid", "status",
+           "message")
 
 
 class NotVerified(Exception):
@@ -381,9 +382,9 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
                  f"({sc.window_deg:g} deg window)")
     n = np.linspace(min(res.rpms), max(res.rpms), 200)
     v_max = max_piston_speed(d, sc.p_0)
-    ceil = [ceiling_time_area(window_time(sc.window_deg, x), d["y_max"], d["d_v"], v_max, d["A_port"])
-            / cam_time_area(window_time(sc.window_deg, x), d["y_max"], d["d_v"], d["A_port"])
-            for x in n]
+    windows = [window_time(sc.window_deg, x) for x in n]
+    ceil = [ceiling_time_area(T, d["y_max"], d["d_v"], v_max, d["A_port"])
+            / cam_time_area(T, d["y_max"], d["d_v"], d["A_port"]) for T in windows]
     ax1.plot(n, ceil, color="0.6", ls=":", label="flow-limited ceiling")
     x, y = _col(res, "ta_ratio")
     ax1.plot(x, y, "o-", color="tab:blue", lw=2, label="optimum, soft landing (exact simulation)")

@@ -38,7 +38,7 @@ class SeedError(ValueError):
 
 
 def _plain(obj: Any) -> Any:
-    """``obj`` with numpy scalars and arrays as Python numbers and lists (floats kept as they are)."""
+    """``obj`` with numpy scalars and arrays as Python numbers and lists (floats as they are)."""
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -10,16 +10,31 @@ from __future__ import annotations
 
 import functools
 import math
-import time
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+)
 from rich.table import Table
 
-from camless.errors import CamlessError, InputError
+from camless.campaigns.pressure import pressure_curve
+from camless.campaigns.sweep import parse_rpm_list, run_sweep
+from camless.errors import CamlessError, InputError, ValidationFailed
+from camless.io import report
+from camless.io.report import default_out_dir
+from camless.io.results import write_result_dir
+from camless.optimisation import pipeline
+from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum
+from camless.physics import calibration
 from camless.problem.parameters import Problem, load_problem, parse_quantity
+from camless.simulation.run import STEP, simulate_command
 
 app = typer.Typer(
     name="camless",
@@ -63,13 +78,6 @@ def operating_point(prob: Problem, rpm: str | None, supply_pressure: str | None)
     return prob.with_operating_point(
         rpm=None if rpm is None else parse_rpm(rpm),
         p_0=None if supply_pressure is None else parse_pressure(supply_pressure))
-
-
-def default_out_dir(prob: Problem, root: str | Path = "results", suffix: str | None = None) -> Path:
-    """``results/<problem name>/<rpm>rpm_<p0>MPa[/<suffix>]``."""
-    sc = prob.scenario
-    d = Path(root) / prob.name / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa"
-    return d / suffix if suffix else d
 
 
 def _guarded(fn):
@@ -133,7 +141,7 @@ def simulate(
     command_: Annotated[str, typer.Option(
         "--command", help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
         "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
-        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]")] = "step",
+        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]")] = STEP,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically", show_default=False)] = None,
@@ -142,53 +150,16 @@ def simulate(
 
     Writes trajectory.csv, current.csv, summary.json and lift.png into the result folder.
     """
-    from camless.io import results as export
-    from camless.simulation.baseline import step_baseline
-    from camless.simulation.current import read_command
-    from camless.io.plots import plot_run
-    from camless.simulation.simulator import Simulator
-    from camless.physics.timing import ceiling_time_area, max_piston_speed
-    from camless.simulation.checks import check_run
-
     prob = operating_point(load_problem(problem), rpm, supply_pressure)
     d, sc = prob.drive, prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
-    wall = time.perf_counter()
-    extra: dict[str, Any] = {}
-    if command_ == "step":
-        with err_console.status("tuning the step command's switching times ..."):
-            base = step_baseline(prob)
-        table, res = base.table, base.sim
-        extra.update(command="step", t_on_s=base.t_on, t_off_s=base.t_off)
-        label = "step command"
-    else:
-        table = read_command(command_, prob)
-        with err_console.status("simulating ..."):
-            res = Simulator(prob).run(table)
-        extra.update(command=str(command_))
-        label = Path(command_).name
-    wall = time.perf_counter() - wall
-
-    fig = dict(res.figures)
-    v_cap = max_piston_speed(d, sc.p_0)
-    ta_ceil = ceiling_time_area(fig["window_s"], d["y_max"], d["d_v"], v_cap, d["A_port"])
-    fig.update(ta_ceiling_m2s=ta_ceil, ta_ceiling_ratio=fig["ta_m2s"] / ta_ceil,
-               max_piston_speed_mps=v_cap)
-    extra.update(wall_s=wall, sim_wall_s=res.wall_s)
-    # valid: the run meets the problem's limits (window, single opening, impacts, stroke, p)
-    limit_checks = check_run(prob, res)
-    fig["valid"] = all(c["ok"] for c in limit_checks)
-
-    title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-             f"TA/TA_cam = {fig['ta_ratio']:.3f}")
-    files = {
-        "trajectory.csv": export.trajectory_csv(res, sc.rpm),
-        "current.csv": export.current_csv(table, sc.rpm),
-        "summary.json": export.summary_json(prob, fig, res.events, limits=limit_checks, **extra),
-        "lift.png": lambda p: plot_run(p, prob, [(label, res)], title),
-    }
+    with err_console.status("reading the command ...") as status:
+        run = simulate_command(prob, command_, progress=lambda text: status.update(text + " ..."))
+    fig, limit_checks, wall = run.figures, run.checks, run.info["wall_s"]
+    v_cap = fig["max_piston_speed_mps"]
+    title = report.run_title(run)
     with err_console.status("writing results ..."):
-        export.write_result_dir(out_dir, files)
+        report.write_result(out_dir, run)
 
     ms = 1e3
     cav = "CAVITATION" if fig["cavitation"] else "no cavitation"
@@ -214,8 +185,9 @@ def simulate(
         ("meets the problem's limits", "yes" if fig["valid"] else "no",
          "; ".join(c["name"] for c in limit_checks if not c["ok"]) or "all checks passed"),
     ]
-    if command_ == "step":
-        rows.insert(3, ("step switching on / off", f"{base.t_on * ms:.3f} / {base.t_off * ms:.3f}",
+    if run.step is not None:
+        rows.insert(3, ("step switching on / off",
+                        f"{run.step.t_on * ms:.3f} / {run.step.t_off * ms:.3f}",
                         "ms (+i_max from / -i_max from)"))
     out_console.print(_table(title, rows))
     out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
@@ -236,9 +208,6 @@ def calibrate(
 
     The bench of the datasheet: 70 bar valve drop (35 bar per metering edge), no load.
     """
-    from camless.physics import calibration
-    from camless.io import results as export
-
     prob = load_problem(problem)
     q_sheet = None if rated_flow is None else parse_quantity(rated_flow, "m^3/s", "--rated-flow")
     if q_sheet is not None and not q_sheet > 0:
@@ -270,10 +239,7 @@ def calibrate(
     out_console.print(_table(f"{prob.name}: servovalve on the rated-flow bench "
                              "(70 bar valve drop, no load)", rows))
     if json_file is not None:
-        import json
-
-        data = export.json_safe(dict(problem=prob.name, problem_file=prob.path, **rep))
-        export.write_file_atomic(json_file, json.dumps(data, indent=2, allow_nan=False) + "\n")
+        report.write_json(json_file, dict(problem=prob.name, problem_file=prob.path, **rep))
         out_console.print(f"written: {json_file}", markup=False)
 
 
@@ -286,6 +252,7 @@ BufferOpt = Annotated[Optional[str], typer.Option(
 IntervalsOpt = Annotated[Optional[int], typer.Option(
     "--intervals", min=5, max=2000, help="collocation intervals over the window (default: the "
     "problem file's [ocp] intervals)", show_default=False)]
+DEFAULT_SAMPLE_TEXT = f"{DEFAULT_SAMPLE * 1e6:g} us"  # the --sample default, as typed
 SampleOpt = Annotated[str, typer.Option(
     "--sample", help="sample time of current.csv, the controller's grid [s / ms / us], e.g. "
     "\"10 us\"; the exact validation runs on this sampled table")]
@@ -323,49 +290,15 @@ def parse_sample(text: str) -> float:
     return dt
 
 
-def optimum_files(prob: Problem, opt, table, title: str) -> dict:
-    """The result files of a solved operating point (current, trajectories, summary, plot)."""
-    from camless.io import results as export
-    from camless.io.plots import plot_run
-
-    sc = prob.scenario
-    res, val = opt.result, opt.validation
-    sim = val.sim
-    step = opt.step
-    fig = opt_figures(opt)
-    extra_lifts = [] if step is None else [("step command (exact)", step.sim.t,
-                                            step.sim.states[:, 6])]
-    runs = [("optimum, exact simulation", sim), ("optimum, NLP", res)]
-    return {
-        "current.csv": export.current_csv(table, sc.rpm),
-        "trajectory.csv": export.trajectory_csv(sim, sc.rpm),
-        "nlp_trajectory.csv": export.trajectory_csv(res, sc.rpm),
-        "summary.json": export.summary_json(
-            prob, fig, sim.events, valid=val.valid, validation=val.checks,
-            nlp=res.figures, simulation=sim.figures,
-            step_command=None if step is None else dict(step.sim.figures, t_on_s=step.t_on,
-                                                        t_off_s=step.t_off),
-            solver=dict(res.stats, solves=opt.solves), smoothing=res.smoothing,
-            landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
-            sample_s=float(table.t[1] - table.t[0])),
-        "lift.png": lambda p: plot_run(p, prob, runs, title, extra_lifts=extra_lifts),
-    }
+def optimum_files(prob: Problem, opt: Optimum, table, title: str) -> dict:
+    """:func:`camless.io.report.optimum_files` (``table`` is ``opt.table``), for
+    camless.campaigns.sweep until it takes the folder contents from camless.io."""
+    return report.optimum_files(prob, opt, title)
 
 
-def opt_figures(opt) -> dict:
-    """Headline figures of an optimum: the exact simulation's, with the NLP's beside them."""
-    res, sim = opt.result, opt.validation.sim
-    f = dict(sim.figures)
-    n = res.figures
-    f.update(ta_ceiling_m2s=n["ta_ceiling_m2s"], ta_ceiling_ratio=f["ta_m2s"] / n["ta_ceiling_m2s"],
-             v_ceiling_mps=n["v_ceiling_mps"], valid=opt.valid,
-             ta_ratio_nlp=n["ta_ratio"], seat_velocity_nlp_mps=n["seat_velocity_mps"],
-             buffer_velocity_nlp_mps=n["buffer_velocity_mps"],
-             min_pressure_nlp_Pa=n["min_pressure_Pa"])
-    if opt.step is not None:
-        f["ta_ratio_step"] = opt.step.sim.figures["ta_ratio"]
-        f["soft_landing_cost"] = 1 - f["ta_m2s"] / opt.step.sim.figures["ta_m2s"]
-    return f
+def opt_figures(opt: Optimum) -> dict:
+    """:attr:`Optimum.figures`, for camless.campaigns.sweep until it reads them there."""
+    return opt.figures
 
 
 def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
@@ -398,7 +331,7 @@ def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
         rows.append(("step command TA / TA_cam", _fmt(f["ta_ratio"]),
                      f"hard hits: seat {_fmt(f['seat_velocity_mps'], 1, 2)}, buffer "
                      f"{_fmt(f['buffer_velocity_mps'], 1, 2)} m/s"))
-        rows.append(("soft landing costs", _fmt(100 * (1 - s["ta_m2s"] / f["ta_m2s"]), 1, 1),
+        rows.append(("soft landing costs", _fmt(100 * opt.figures["soft_landing_cost"], 1, 1),
                      "% of the step command's TA"))
     if opt.phasing is not None:
         ph = opt.phasing
@@ -423,7 +356,7 @@ def optimise(
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
     intervals: IntervalsOpt = None,
-    sample: SampleOpt = "10 us",
+    sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically, and only by a validated optimum", show_default=False)] = None,
@@ -434,23 +367,16 @@ def optimise(
     simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
     optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
     """
-    from camless.io import results as export
-    from camless.errors import ValidationFailed
-    from camless.optimisation.pipeline import optimise as run_optimise
-
     prob = limits_point(load_problem(problem), rpm, supply_pressure, seat_velocity, buffer_velocity)
     dt = parse_sample(sample)
-    sc = prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
     with err_console.status("optimising ...") as status:
-        opt = run_optimise(prob, intervals=intervals, sample=dt,
+        opt = pipeline.optimise(prob, intervals=intervals, sample=dt,
                            progress=lambda text: status.update(text + " ..."))
     val = opt.validation
-    title = (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-             f"TA/TA_cam = {val.sim.figures['ta_ratio']:.3f} ({'valid' if val.valid else 'INVALID'})")
-    target = out_dir if val.valid else out_dir.with_name(out_dir.name + ".failed")
+    title = report.optimum_title(opt)
     with err_console.status("writing results ..."):
-        export.write_result_dir(target, optimum_files(prob, opt, opt.table, title))
+        target = report.write_result(out_dir, opt)
     out_console.print(_table(title, optimum_rows(prob, opt)))
     out_console.print(f"results: {target}/", markup=False)
     if not val.valid:
@@ -469,9 +395,6 @@ RpmListArg = Annotated[str, typer.Option(
 
 
 def _progress_bar():
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                               TimeElapsedColumn)
-
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), console=err_console, transient=True)
 
@@ -519,7 +442,7 @@ def sweep(
         "--resume", help="re-use every speed already finished with a valid optimum in --out "
         "(same problem and options)")] = False,
     intervals: IntervalsOpt = None,
-    sample: SampleOpt = "10 us",
+    sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
         show_default=False)] = None,
@@ -532,14 +455,11 @@ def sweep(
     current [A]) and manifest.json. A failed speed does not stop the others. Exit 0 if every
     speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for a bug).
     """
-    from camless.campaigns.sweep import parse_rpm_list, run_sweep
-
     prob = limits_point(load_problem(problem), None, supply_pressure, seat_velocity,
                         buffer_velocity)
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
-    sc = prob.scenario
-    out_dir = (Path("results") / prob.name / f"sweep_{sc.p_0 / 1e6:g}MPa") if out is None else out
+    out_dir = report.sweep_out_dir(prob) if out is None else out
     if scheduler is not None and workers == 1:
         workers = 2
     with _progress_bar() as bar:
@@ -590,7 +510,7 @@ def min_pressure(
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
     intervals: IntervalsOpt = None,
-    sample: SampleOpt = "10 us",
+    sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     no_step: Annotated[bool, typer.Option(
         "--no-step", help="skip the step command's required pressure")] = False,
     out: Annotated[Optional[Path], typer.Option(
@@ -605,10 +525,6 @@ def min_pressure(
     min_pressure.csv, min_pressure.json (every solve of the search) and min_pressure.png. Exit 0
     if every speed reaches R below p_max, 3 if some cannot (reported), 2 for bad input.
     """
-    from camless.io import results as export
-    from camless.campaigns.pressure import curve_csv, plot_curve, pressure_curve
-    from camless.campaigns.sweep import parse_rpm_list
-
     prob = limits_point(load_problem(problem), None, None, seat_velocity, buffer_velocity)
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
@@ -621,24 +537,13 @@ def min_pressure(
     p_start = _pressure_or_none(start, "--start")
     if p_start is not None:
         limits_point(prob, None, start)  # checks p_z < start < p_max
-    out_dir = (Path("results") / prob.name / f"min_pressure_R{target_ratio:g}") if out is None \
-        else out
+    out_dir = report.min_pressure_out_dir(prob, target_ratio) if out is None else out
     with err_console.status("searching ...") as status:
         results = pressure_curve(prob, rpms, target_ratio, p_tol, p_start, intervals, dt,
                                  progress=lambda text: status.update(text + " ..."),
                                  with_step=not no_step)
+    report.write_min_pressure(out_dir, prob, target_ratio, p_tol, results)
     rows = [r["row"] for r in results]
-    log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
-    import json
-
-    data = export.json_safe(dict(problem=prob.name, problem_file=prob.path,
-                                 target_ratio=target_ratio, tol_Pa=p_tol, rows=rows, searches=log))
-    export.write_file_atomic(out_dir / "min_pressure.csv", curve_csv(rows))
-    export.write_file_atomic(out_dir / "min_pressure.json",
-                             json.dumps(data, indent=2, allow_nan=False) + "\n")
-    tmp = out_dir / ".min_pressure.tmp.png"
-    plot_curve(tmp, prob, rows)
-    tmp.replace(out_dir / "min_pressure.png")
 
     tab = Table(title=f"{prob.name}: lowest p_0 for TA/TA_cam >= {target_ratio:g} "
                       f"(bracket: fails at / meets at, MPa abs)", title_justify="left")
@@ -678,66 +583,18 @@ def lift_figure(
     harmonic cam of the same window and lift, the tuned step command and the validated optimum,
     both by exact simulation).
     """
-    from camless.io import results as export
-    from camless.optimisation.pipeline import optimise as run_optimise
-
     prob = limits_point(load_problem(problem), rpm, supply_pressure)
-    sc = prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
     with err_console.status("optimising ...") as status:
-        opt = run_optimise(prob, progress=lambda text: status.update(text + " ..."))
-    val = opt.validation
-    title = (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-             f"TA/TA_cam = {val.sim.figures['ta_ratio']:.3f} ({'valid' if val.valid else 'INVALID'})")
-    files = optimum_files(prob, opt, opt.table, title)
-    files["lift_vs_crank.png"] = lambda p: _plot_lift_compare(p, prob, opt)
-    target = out_dir if val.valid else out_dir.with_name(out_dir.name + ".failed")
-    export.write_result_dir(target, files)
+        opt = pipeline.optimise(prob, progress=lambda text: status.update(text + " ..."))
+    title = report.optimum_title(opt)
+    target = report.result_target(out_dir, opt.valid)
+    write_result_dir(target, report.lift_figure_files(prob, opt, title))
     out_console.print(_table(title, optimum_rows(prob, opt)))
-    out_console.print(f"results: {target}/ (lift_vs_crank.png)", markup=False)
-    if not val.valid:
-        from camless.errors import ValidationFailed
-
+    out_console.print(f"results: {target}/ ({report.LIFT_COMPARE_PNG})", markup=False)
+    if not opt.valid:
         raise ValidationFailed("the optimum failed validation", prob.path,
                                f"the failed result is in {target}/")
-
-
-def _plot_lift_compare(path, prob: Problem, opt) -> None:
-    import numpy as np
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from camless.physics.model import IX
-    from camless.physics.timing import cam_lift, window_time
-
-    sc, d = prob.scenario, prob.drive
-    T = window_time(sc.window_deg, sc.rpm)
-    deg = 6.0 * sc.rpm
-    fig = Figure(figsize=(8, 4.8), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    tc = np.linspace(0, T, 600)
-    fc = opt_figures(opt)
-    ax.plot(deg * tc, 1e3 * cam_lift(tc, T, d["y_max"]), "k--", lw=1.5,
-            label="harmonic cam, same window and lift (TA/TA_cam = 1)")
-    if opt.step is not None:
-        s = opt.step.sim
-        f = s.figures
-        ax.plot(deg * s.t, 1e3 * s.states[:, IX["y"]], color="tab:orange", lw=1.8,
-                label=f"step command: TA/TA_cam = {f['ta_ratio']:.3f}, lands at "
-                      f"{f['seat_velocity_mps']:.2f} m/s (seat), {f['buffer_velocity_mps']:.2f} "
-                      "m/s (buffer)")
-    s = opt.validation.sim
-    ax.plot(deg * s.t, 1e3 * s.states[:, IX["y"]], color="tab:blue", lw=2.2,
-            label=f"optimum (exact simulation): TA/TA_cam = {fc['ta_ratio']:.3f}, lands at "
-                  f"{fc['seat_velocity_mps']:.3f} / {fc['buffer_velocity_mps']:.3f} m/s")
-    ax.set_xlim(-10, sc.window_deg + 15)
-    ax.set_xlabel(f"crank angle after lift-off [deg] at {sc.rpm:g} rpm")
-    ax.set_ylabel("valve lift [mm]")
-    ax.set_title(f"{prob.name}: {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower center")
-    fig.savefig(path, format="png")
 
 
 if __name__ == "__main__":  # pragma: no cover

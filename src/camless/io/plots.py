@@ -5,6 +5,8 @@ top axis): lift against the harmonic cam of the same window, coil current, spool
 pressures and valve velocity with the impacts marked. A *run* is anything with ``.t`` [s],
 ``.states`` (n x 8, columns of :data:`camless.physics.model.STATE_NAMES`, SI) and ``.current`` [A];
 ``.events`` (the simulator's list of dicts) is optional. An NLP trajectory fits as well.
+:func:`plot_optimum` draws an optimum that way (exact simulation, NLP, step command);
+:func:`plot_lift_compare` draws one panel of lift over crank angle: cam, step command, optimum.
 """
 
 from __future__ import annotations
@@ -14,10 +16,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
+from camless.optimisation.pipeline import Optimum
 from camless.physics.model import IX
+from camless.physics.timing import (
+    cam_lift,
+    ceiling_lift,
+    crank_angle,
+    max_piston_speed,
+    window_time,
+)
 from camless.problem.parameters import Problem
-from camless.physics.timing import cam_lift, ceiling_lift, max_piston_speed, window_time
 
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
@@ -29,9 +40,6 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
     ``extra_lifts``: further labelled lift curves [(label, t [s], y [m]), ...] drawn in the lift
     panel only (e.g. a step command's lift next to an optimum).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     d, sc = prob.drive, prob.scenario
     rpm = sc.rpm
     T = window_time(sc.window_deg, rpm)
@@ -109,6 +117,49 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
                                                  lambda ms: ms * 6e-3 * rpm))
     sec.set_xlabel("time after lift-off [ms]")
 
+    out = Path(path)
+    fig.savefig(out, format="png")
+    return out
+
+
+def plot_optimum(path: str | Path, prob: Problem, opt: Optimum, title: str) -> Path:
+    """Write :func:`plot_run` of an optimum: its exact simulation and its NLP trajectory, with
+    the step command's lift (exact) beside them."""
+    step = opt.step
+    extra_lifts = [] if step is None else [("step command (exact)", step.sim.t,
+                                            step.sim.states[:, IX["y"]])]
+    runs = [("optimum, exact simulation", opt.validation.sim), ("optimum, NLP", opt.result)]
+    return plot_run(path, prob, runs, title, extra_lifts=extra_lifts)
+
+
+def plot_lift_compare(path: str | Path, prob: Problem, opt: Optimum, dpi: int = 110) -> Path:
+    """Write one panel of valve lift over crank angle: the harmonic cam of the same window and
+    lift, the tuned step command and the validated optimum (both by exact simulation)."""
+    sc, d = prob.scenario, prob.drive
+    T = window_time(sc.window_deg, sc.rpm)
+    fig = Figure(figsize=(8, 4.8), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    tc = np.linspace(0, T, 600)
+    ax.plot(crank_angle(tc, sc.rpm), 1e3 * cam_lift(tc, T, d["y_max"]), "k--", lw=1.5,
+            label="harmonic cam, same window and lift (TA/TA_cam = 1)")
+    if opt.step is not None:
+        s = opt.step.sim
+        f = s.figures
+        ax.plot(crank_angle(s.t, sc.rpm), 1e3 * s.states[:, IX["y"]], color="tab:orange", lw=1.8,
+                label=f"step command: TA/TA_cam = {f['ta_ratio']:.3f}, lands at "
+                      f"{f['seat_velocity_mps']:.2f} m/s (seat), {f['buffer_velocity_mps']:.2f} "
+                      "m/s (buffer)")
+    s, fo = opt.validation.sim, opt.figures
+    ax.plot(crank_angle(s.t, sc.rpm), 1e3 * s.states[:, IX["y"]], color="tab:blue", lw=2.2,
+            label=f"optimum (exact simulation): TA/TA_cam = {fo['ta_ratio']:.3f}, lands at "
+                  f"{fo['seat_velocity_mps']:.3f} / {fo['buffer_velocity_mps']:.3f} m/s")
+    ax.set_xlim(-10, sc.window_deg + 15)
+    ax.set_xlabel(f"crank angle after lift-off [deg] at {sc.rpm:g} rpm")
+    ax.set_ylabel("valve lift [mm]")
+    ax.set_title(f"{prob.name}: {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower center")
     out = Path(path)
     fig.savefig(out, format="png")
     return out

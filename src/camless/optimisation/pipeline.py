@@ -74,7 +74,40 @@ class Optimum:
 
     @property
     def valid(self) -> bool:
+        """Whether the exact simulation of the sampled table passed every validation check."""
         return self.validation.valid
+
+    @property
+    def prob(self) -> Problem:
+        """The problem at the optimised operating point."""
+        return self.result.prob
+
+    @property
+    def figures(self) -> dict:
+        """Headline figures: the exact simulation's, with the NLP's beside them (``*_nlp``).
+
+        Adds the flow-limited ceiling (``ta_ceiling_m2s``, ``ta_ceiling_ratio``,
+        ``v_ceiling_mps``), ``valid`` and, with a step command, ``ta_ratio_step`` and
+        ``soft_landing_cost`` (the share of the step command's time-area given up for the soft
+        landing).
+        """
+        n = self.result.figures
+        f = dict(self.validation.sim.figures)
+        f.update(ta_ceiling_m2s=n["ta_ceiling_m2s"],
+                 ta_ceiling_ratio=f["ta_m2s"] / n["ta_ceiling_m2s"],
+                 v_ceiling_mps=n["v_ceiling_mps"], valid=self.valid,
+                 ta_ratio_nlp=n["ta_ratio"], seat_velocity_nlp_mps=n["seat_velocity_mps"],
+                 buffer_velocity_nlp_mps=n["buffer_velocity_mps"],
+                 min_pressure_nlp_Pa=n["min_pressure_Pa"])
+        if self.step is not None:
+            step = self.step.sim.figures
+            f["ta_ratio_step"] = step["ta_ratio"]
+            f["soft_landing_cost"] = 1 - f["ta_m2s"] / step["ta_m2s"]
+        return f
+
+    def failed(self) -> list[dict]:
+        """The validation checks the optimum does not pass."""
+        return self.validation.failed()
 
 
 def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None = None,

@@ -1,0 +1,187 @@
+"""What a result folder holds, where it goes and what it is called.
+
+* Folder names: :func:`default_out_dir` (one operating point), :func:`sweep_out_dir`,
+  :func:`min_pressure_out_dir`, and :func:`failed_dir` / :func:`result_target`: a result that
+  fails its checks goes into ``<out>.failed/``, never over ``<out>``.
+* Titles: :func:`result_title`, the one format of every figure and printed table's title.
+* Contents: :func:`optimum_files` (an :class:`~camless.optimisation.pipeline.Optimum`) and
+  :func:`run_files` (a :class:`~camless.simulation.run.CommandRun`), each a mapping of file
+  name to content for :func:`camless.io.results.write_result_dir`.
+* :func:`write_result` and :func:`plot`: the public API's folder and figure of either result.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from camless.campaigns.pressure import curve_csv, plot_curve
+from camless.errors import InputError
+from camless.io import plots
+from camless.io.results import (
+    current_csv,
+    json_safe,
+    summary_json,
+    trajectory_csv,
+    write_file_atomic,
+    write_result_dir,
+)
+from camless.optimisation.pipeline import Optimum
+from camless.problem.parameters import Problem
+from camless.simulation.run import CommandRun
+
+RESULTS_ROOT = "results"  # the default root of result folders, relative to the working directory
+FAILED_SUFFIX = ".failed"  # appended to the folder name of a result that fails its checks
+LIFT_COMPARE_PNG = "lift_vs_crank.png"  # the lift-figure command's one-panel figure
+MIN_PRESSURE_FILES = ("min_pressure.csv", "min_pressure.json", "min_pressure.png")
+
+
+# ---------------------------------------------------------------------------------------------
+# folder names
+def default_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT,
+                    suffix: str | None = None) -> Path:
+    """``<root>/<problem name>/<rpm>rpm_<p0>MPa[/<suffix>]``: the folder of one operating point."""
+    sc = prob.scenario
+    d = Path(root) / prob.name / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa"
+    return d / suffix if suffix else d
+
+
+def sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
+    """``<root>/<problem name>/sweep_<p0>MPa``: the folder of a speed sweep."""
+    return Path(root) / prob.name / f"sweep_{prob.scenario.p_0 / 1e6:g}MPa"
+
+
+def min_pressure_out_dir(prob: Problem, target_ratio: float,
+                         root: str | Path = RESULTS_ROOT) -> Path:
+    """``<root>/<problem name>/min_pressure_R<R>``: the folder of a required-pressure search."""
+    return Path(root) / prob.name / f"min_pressure_R{target_ratio:g}"
+
+
+def failed_dir(out_dir: str | Path) -> Path:
+    """``<out_dir>.failed``: where a result that fails its checks is written."""
+    out_dir = Path(out_dir)
+    return out_dir.with_name(out_dir.name + FAILED_SUFFIX)
+
+
+def result_target(out_dir: str | Path, valid: bool) -> Path:
+    """The folder a result goes to: ``out_dir`` if it is valid, else :func:`failed_dir`."""
+    return Path(out_dir) if valid else failed_dir(out_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# titles
+def result_title(prob: Problem, what: str, ta_ratio: float, valid: bool | None = None) -> str:
+    """``<problem>: <what> at <rpm> rpm, p_0 = <p0> MPa, TA/TA_cam = <ratio>[ (valid|INVALID)]``."""
+    sc = prob.scenario
+    title = (f"{prob.name}: {what} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
+             f"TA/TA_cam = {ta_ratio:.3f}")
+    return title if valid is None else f"{title} ({'valid' if valid else 'INVALID'})"
+
+
+def optimum_title(opt: Optimum) -> str:
+    """The title of an optimum's figure and table (its exact TA/TA_cam and its verdict)."""
+    return result_title(opt.prob, "optimum", opt.validation.sim.figures["ta_ratio"], opt.valid)
+
+
+def run_title(run: CommandRun) -> str:
+    """The title of a simulated command's figure and table."""
+    return result_title(run.prob, run.label, run.figures["ta_ratio"])
+
+
+# ---------------------------------------------------------------------------------------------
+# folder contents
+def optimum_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
+    """The result files of a solved operating point: current.csv (the validated table),
+    trajectory.csv (exact simulation), nlp_trajectory.csv, summary.json and lift.png."""
+    sc = prob.scenario
+    res, val, step, table = opt.result, opt.validation, opt.step, opt.table
+    sim = val.sim
+    return {
+        "current.csv": current_csv(table, sc.rpm),
+        "trajectory.csv": trajectory_csv(sim, sc.rpm),
+        "nlp_trajectory.csv": trajectory_csv(res, sc.rpm),
+        "summary.json": summary_json(
+            prob, opt.figures, sim.events, valid=val.valid, validation=val.checks,
+            nlp=res.figures, simulation=sim.figures,
+            step_command=None if step is None else dict(step.sim.figures, t_on_s=step.t_on,
+                                                        t_off_s=step.t_off),
+            solver=dict(res.stats, solves=opt.solves), smoothing=res.smoothing,
+            landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
+            sample_s=float(table.t[1] - table.t[0])),
+        "lift.png": lambda p: plots.plot_optimum(p, prob, opt, title),
+    }
+
+
+def lift_figure_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
+    """:func:`optimum_files` and the one-panel lift comparison (``lift_vs_crank.png``)."""
+    files = optimum_files(prob, opt, title)
+    files[LIFT_COMPARE_PNG] = lambda p: plots.plot_lift_compare(p, prob, opt)
+    return files
+
+
+def run_files(run: CommandRun, title: str) -> dict[str, Any]:
+    """The result files of a simulated command: trajectory.csv, current.csv, summary.json
+    (figures, events, limit checks, command info) and lift.png."""
+    prob, rpm = run.prob, run.prob.scenario.rpm
+    return {
+        "trajectory.csv": trajectory_csv(run.run, rpm),
+        "current.csv": current_csv(run.table, rpm),
+        "summary.json": summary_json(prob, run.figures, run.run.events, limits=run.checks,
+                                     **run.info),
+        "lift.png": lambda p: plots.plot_run(p, prob, [(run.label, run.run)], title),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# public API: a result's folder and figure
+def write_result(out_dir: str | Path, result: Optimum | CommandRun) -> Path:
+    """Write the result folder of an optimum or a simulated command; return the folder written.
+
+    The folder is replaced atomically. An optimum that failed validation goes into
+    ``<out_dir>.failed/`` (:func:`result_target`), never over ``out_dir``.
+    """
+    if isinstance(result, Optimum):
+        target = result_target(out_dir, result.valid)
+        return write_result_dir(target, optimum_files(result.prob, result, optimum_title(result)))
+    if isinstance(result, CommandRun):
+        return write_result_dir(out_dir, run_files(result, run_title(result)))
+    raise InputError(f"cannot write a {type(result).__name__}", "write_result",
+                     "give an Optimum (optimise) or a CommandRun (simulate)")
+
+
+def plot(result: Optimum | CommandRun, path: str | Path) -> Path:
+    """Write the stacked-panel PNG of an optimum or a simulated command (lift, current, spool,
+    pressures, velocity over crank angle) to ``path``."""
+    if isinstance(result, Optimum):
+        return plots.plot_optimum(path, result.prob, result, optimum_title(result))
+    if isinstance(result, CommandRun):
+        return plots.plot_run(path, result.prob, [(result.label, result.run)], run_title(result))
+    raise InputError(f"cannot plot a {type(result).__name__}", "plot",
+                     "give an Optimum (optimise) or a CommandRun (simulate)")
+
+
+# ---------------------------------------------------------------------------------------------
+# single files
+def write_json(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as indented strict JSON (SI values, no NaN), atomically."""
+    return write_file_atomic(path, json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_min_pressure(out_dir: str | Path, prob: Problem, target_ratio: float, tol: float,
+                       results: Sequence[dict]) -> Path:
+    """Write min_pressure.csv (one row per speed), min_pressure.json (the rows and every solve
+    of the searches) and min_pressure.png into ``out_dir``, each file atomically."""
+    out_dir = Path(out_dir)
+    rows = [r["row"] for r in results]
+    log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
+    csv_name, json_name, png_name = MIN_PRESSURE_FILES
+    write_file_atomic(out_dir / csv_name, curve_csv(rows))
+    write_json(out_dir / json_name, dict(problem=prob.name, problem_file=prob.path,
+                                         target_ratio=target_ratio, tol_Pa=tol, rows=rows,
+                                         searches=log))
+    tmp = out_dir / f".{Path(png_name).stem}.tmp.png"
+    plot_curve(tmp, prob, rows)
+    tmp.replace(out_dir / png_name)
+    return out_dir

@@ -275,4 +275,6 @@ def test_ci_runs_the_readme_commands():
     ci = (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert "set -euo pipefail" in ci
     commands = [ln for ln in ci if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
-    assert commands == [setup, test]
+    # the README's two commands first, exactly; the checks of the package's shape after them
+    assert commands[:2] == [setup, test]
+    assert all(ln.startswith(".venv/bin/") for ln in commands[2:])

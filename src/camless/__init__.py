@@ -1,1 +1,67 @@
-"""camless: coil-current design for an electrohydraulic camless valve drive by optimal control."""
+"""camless: coil-current design for an electrohydraulic camless valve drive by optimal control.
+
+The public API (docstrings in Google style; see docs/api.md)::
+
+    import camless
+
+    prob = camless.load_problem("problems/intake_4ws2em10.toml")
+    prob = prob.with_operating_point(rpm=3000, p_0=6e6)      # SI: rpm, Pa (absolute)
+    opt = camless.optimise(prob)                              # an Optimum, validated
+    camless.plot(opt, "lift.png")
+    camless.write_result("results/3000rpm_6MPa", opt)        # the folder of `camless optimise`
+
+* Problems: :func:`load_problem` reads a TOML problem file into a :class:`Problem` (SI).
+* One operating point: :func:`simulate` runs a current command ("step", a CSV table or a
+  :class:`CurrentTable`) exactly and returns a :class:`CommandRun`; :func:`optimise` solves
+  the optimal-control problem, validates it by exact simulation and returns an
+  :class:`Optimum`.
+* Many operating points: :func:`sweep` (one optimum per speed, warm-started along the speed
+  axis, ECU map) returns a :class:`SweepResult`; :func:`required_pressure` (one speed) and
+  :func:`pressure_curve` (several) search the lowest supply pressure for a TA/TA_cam target.
+* Results: :func:`write_result` writes a result folder, :func:`plot` a figure.
+* Errors: every user-facing error is a :class:`CamlessError` (:class:`InputError`,
+  :class:`InfeasibleError`, :class:`SolverError`, :class:`ValidationFailed`) with one message
+  and an exit code.
+"""
+
+from camless.campaigns.pressure import pressure_curve, required_pressure
+from camless.campaigns.sweep import SweepResult
+from camless.campaigns.sweep import run_sweep as sweep
+from camless.errors import (CamlessError, InfeasibleError, InputError, SolverError,
+                            ValidationFailed)
+from camless.io.report import plot, write_result
+from camless.optimisation.ocp import OcpResult
+from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
+from camless.optimisation.validate import Validation
+from camless.problem.parameters import Problem, load_problem
+from camless.simulation.baseline import StepBaseline
+from camless.simulation.current import CurrentTable
+from camless.simulation.run import CommandRun
+from camless.simulation.run import simulate_command as simulate
+from camless.simulation.simulator import SimResult
+
+__all__ = [
+    "DEFAULT_SAMPLE",
+    "CamlessError",
+    "CommandRun",
+    "CurrentTable",
+    "InfeasibleError",
+    "InputError",
+    "OcpResult",
+    "Optimum",
+    "Problem",
+    "SimResult",
+    "SolverError",
+    "StepBaseline",
+    "SweepResult",
+    "Validation",
+    "ValidationFailed",
+    "load_problem",
+    "optimise",
+    "plot",
+    "pressure_curve",
+    "required_pressure",
+    "simulate",
+    "sweep",
+    "write_result",
+]

@@ -115,10 +115,22 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
              sample: float = DEFAULT_SAMPLE) -> Optimum:
     """Optimise the current at the problem's operating point and validate the optimum.
 
-    A cold solve starts from the exact simulation of the step command (``step``: a
-    baseline.StepBaseline, computed here if not given). ``progress(text)`` is called before each
-    stage. The validation runs on the current resampled at ``sample`` [s], the table that is
-    exported. Raises InfeasibleError / SolverError.
+    Args:
+        prob: the problem at its operating point (speed, supply pressure, landing limits).
+        warm: a neighbouring operating point's solution (``Optimum.seed``) to start from;
+            None: a cold start from the exact simulation of the step command.
+        sim: the exact simulator of ``prob`` (built here if not given).
+        intervals: collocation intervals over the window (None: the problem's [ocp] intervals).
+        progress: called with a short text before each stage.
+        step: the tuned step command (a baseline.StepBaseline, computed here if not given).
+        sample: sample time [s] of the exported current table; the validation runs on it.
+
+    Returns:
+        The :class:`Optimum`; ``Optimum.valid`` says whether it passed validation.
+
+    Raises:
+        InfeasibleError: no lift worth the name fits the window (or the precheck fails).
+        SolverError: Ipopt fails even after the retry strategy.
     """
     sim = sim or Simulator(prob)
     ocp.feasibility_precheck(prob)

@@ -1,4 +1,4 @@
-"""The public API: the example of docs/api.md runs as written, and the package exports what it says."""
+"""The public API: docs/api.md's example runs as written; the package exports what it says."""
 
 from __future__ import annotations
 

@@ -27,8 +27,7 @@ The public API (docstrings in Google style; see docs/api.md)::
 from camless.campaigns.pressure import pressure_curve, required_pressure
 from camless.campaigns.sweep import SweepResult
 from camless.campaigns.sweep import run_sweep as sweep
-from camless.errors import (CamlessError, InfeasibleError, InputError, SolverError,
-                            ValidationFailed)
+from camless.errors import CamlessError, InfeasibleError, InputError, SolverError, ValidationFailed
 from camless.io.report import plot, write_result
 from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise

@@ -1,9 +1,15 @@
-"""Command line: ``camless simulate`` and ``camless calibrate`` (typer, rich tables).
+"""The ``camless`` command (typer, rich tables): parse the options, call the library, print.
+
+The work of each command is a library function: ``simulate`` -> camless.simulation.run,
+``optimise`` / ``lift-figure`` -> camless.optimisation.pipeline, ``sweep`` ->
+camless.campaigns.sweep, ``min-pressure`` -> camless.campaigns.pressure, ``calibrate`` ->
+camless.physics.calibration; result folders, their names and titles -> camless.io.report.
 
 Every command runs inside :func:`_guarded`, the one place that turns a
 :class:`camless.errors.CamlessError` into its message on stderr and its exit code (see
 ``camless/errors.py``), and Ctrl-C into exit 130. The option parsers (:func:`parse_pressure`,
-:func:`parse_rpm`, :func:`operating_point`, :func:`default_out_dir`) are shared by all commands.
+:func:`parse_rpm`, :func:`parse_velocity`, :func:`parse_sample`, :func:`operating_point`,
+:func:`limits_point`) are shared by all commands.
 """
 
 from __future__ import annotations
@@ -15,13 +21,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-)
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from camless.campaigns.pressure import pressure_curve
@@ -34,7 +34,7 @@ from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum
 from camless.physics import calibration
 from camless.problem.parameters import Problem, load_problem, parse_quantity
-from camless.simulation.run import STEP, simulate_command
+from camless.simulation.run import STEP, CommandRun, simulate_command
 
 app = typer.Typer(
     name="camless",
@@ -68,7 +68,8 @@ def parse_pressure(text: str, where: str = "--supply-pressure") -> float:
 
 def parse_rpm(text: str, where: str = "--rpm") -> float:
     """Engine speed [rpm] from "3000", "3000 rpm", "50 rps" or "50 rev/s"; a frequency without an
-    angle ("50 Hz", "50 1/s") is refused as ambiguous (see camless.problem.parameters.parse_quantity)."""
+    angle ("50 Hz", "50 1/s") is refused as ambiguous (see
+    camless.problem.parameters.parse_quantity)."""
     num = _number(text.strip())
     return parse_quantity(text if num is None else num, "rpm_engine", where)
 
@@ -141,7 +142,8 @@ def simulate(
     command_: Annotated[str, typer.Option(
         "--command", help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
         "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
-        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]")] = STEP,
+        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]",
+    )] = STEP,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically", show_default=False)] = None,
@@ -151,16 +153,20 @@ def simulate(
     Writes trajectory.csv, current.csv, summary.json and lift.png into the result folder.
     """
     prob = operating_point(load_problem(problem), rpm, supply_pressure)
-    d, sc = prob.drive, prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
     with err_console.status("reading the command ...") as status:
         run = simulate_command(prob, command_, progress=lambda text: status.update(text + " ..."))
-    fig, limit_checks, wall = run.figures, run.checks, run.info["wall_s"]
-    v_cap = fig["max_piston_speed_mps"]
-    title = report.run_title(run)
     with err_console.status("writing results ..."):
         report.write_result(out_dir, run)
+    out_console.print(_table(report.run_title(run), run_rows(run)))
+    out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
+                      markup=False)
 
+
+def run_rows(run: CommandRun) -> list[tuple[str, str, str]]:
+    """The printed table of a simulated command."""
+    d, sc = run.prob.drive, run.prob.scenario
+    fig = run.figures
     ms = 1e3
     cav = "CAVITATION" if fig["cavitation"] else "no cavitation"
     rows = [
@@ -174,24 +180,22 @@ def simulate(
         ("time-area TA", _fmt(fig["ta_m2s"], 1e6), "mm^2 s"),
         ("TA / TA_cam", _fmt(fig["ta_ratio"]), "harmonic cam, same window and lift"),
         ("TA / TA_ceiling", _fmt(fig["ta_ceiling_ratio"]),
-         f"flow-limited ceiling, piston speed {v_cap:.2f} m/s"),
+         f"flow-limited ceiling, piston speed {fig['max_piston_speed_mps']:.2f} m/s"),
         ("lowest chamber pressure", _fmt(fig["min_pressure_Pa"], 1e-6),
          f"MPa abs, {cav} (p_min {d['p_min'] / 1e6:g} MPa)"),
         ("highest chamber pressure", _fmt(fig["max_pressure_Pa"], 1e-6), "MPa abs"),
         ("peak current", _fmt(fig["peak_current_A"], ms, 2), f"mA (i_max {d['i_max'] * ms:g})"),
         ("max spool position", _fmt(fig["max_spool_m"], ms, 4),
          f"mm ({fig['max_spool_m'] / d['x_max']:.2f} x_max)"),
-        ("wall time", _fmt(wall, 1, 1), "s"),
-        ("meets the problem's limits", "yes" if fig["valid"] else "no",
-         "; ".join(c["name"] for c in limit_checks if not c["ok"]) or "all checks passed"),
+        ("wall time", _fmt(run.info["wall_s"], 1, 1), "s"),
+        ("meets the problem's limits", "yes" if run.valid else "no",
+         "; ".join(c["name"] for c in run.failed()) or "all checks passed"),
     ]
     if run.step is not None:
         rows.insert(3, ("step switching on / off",
                         f"{run.step.t_on * ms:.3f} / {run.step.t_off * ms:.3f}",
                         "ms (+i_max from / -i_max from)"))
-    out_console.print(_table(title, rows))
-    out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
-                      markup=False)
+    return rows
 
 
 @command()
@@ -388,7 +392,8 @@ def optimise(
 
 
 # ---------------------------------------------------------------------------------------------
-# speed sweeps, ECU map, required supply pressure (camless.campaigns.sweep, camless.io.ecu, camless.campaigns.pressure)
+# speed sweeps, ECU map, required supply pressure (camless.campaigns.sweep, camless.io.ecu,
+# camless.campaigns.pressure)
 RpmListArg = Annotated[str, typer.Option(
     "--rpm", help="engine speeds [rpm]: START:STOP:STEP (stop included), e.g. 1000:7000:500, "
     "or a list 1000,3000,6000", show_default=False)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -11,6 +12,7 @@ import pytest
 
 import camless
 from camless.io.report import failed_dir, result_title
+from camless.optimisation.validate import Validation
 from camless.simulation.run import CommandRun
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,6 +97,19 @@ def test_the_public_names_are_exported_and_documented():
     for name in ("load_problem", "simulate", "optimise", "sweep", "required_pressure",
                  "pressure_curve", "write_result", "plot", "Optimum", "CommandRun", "SimResult"):
         assert name in camless.__all__ and f"`{name}" in doc, name
+
+
+def test_write_result_puts_a_failed_optimum_beside_the_folder(example, tmp_path):
+    opt = example[1]["opt"]
+    checks = [dict(c, ok=False) if c["name"] == "seat impact velocity" else c
+              for c in opt.validation.checks]
+    bad = dataclasses.replace(opt, validation=Validation(False, checks, opt.validation.sim))
+    (tmp_path / "op").mkdir()
+    (tmp_path / "op" / "summary.json").write_text("earlier result\n")
+    written = camless.write_result(tmp_path / "op", bad)
+    assert written == tmp_path / "op.failed"
+    assert json.loads((written / "summary.json").read_text(encoding="utf-8"))["valid"] is False
+    assert (tmp_path / "op" / "summary.json").read_text() == "earlier result\n"
 
 
 def test_write_result_refuses_what_is_no_result(tmp_path):

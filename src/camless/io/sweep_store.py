@@ -38,7 +38,7 @@ from matplotlib.figure import Figure
 from camless.campaigns.outcome import NOT_RUN, VALID
 from camless.campaigns.sweep import Outcome, Stored, SweepResult
 from camless.errors import InputError
-from camless.io import ecu
+from camless.io import ecu, report
 from camless.io import results as export
 from camless.optimisation import seed
 from camless.physics.timing import (cam_time_area, ceiling_time_area, max_piston_speed,
@@ -106,20 +106,6 @@ def read_record(folder: Path) -> dict | None:
     return rec if isinstance(rec, dict) else None
 
 
-def _optimum_files(prob: Problem, opt, title: str) -> dict:
-    # NOTE for the merge: camless.cli.optimum_files moves to camless.io (helper "api"); import
-    # it at the top of this module from there and drop this function-level import of cli.
-    from camless.cli import optimum_files  # noqa: PLC0415
-
-    return optimum_files(prob, opt, opt.table, title)
-
-
-def _title(prob: Problem, valid: bool, ta_ratio: float) -> str:
-    sc = prob.scenario
-    return (f"{prob.name}: optimum at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-            f"TA/TA_cam = {ta_ratio:.3f} ({'valid' if valid else 'INVALID'})")
-
-
 class FolderStore:
     """camless.campaigns.sweep.SpeedStore over a sweep folder (see the module docstring).
 
@@ -165,8 +151,7 @@ class FolderStore:
         files: dict = {}
         opt = outcome.optimum
         if opt is not None:
-            files.update(_optimum_files(outcome.prob, opt, _title(
-                outcome.prob, rec["valid"], opt.validation.sim.figures["ta_ratio"])))
+            files.update(report.optimum_files(outcome.prob, opt, report.optimum_title(opt)))
         files[RECORD] = _json_text(rec)
         if rec["valid"]:
             files[WARM] = seed.dumps(opt.seed)

@@ -29,10 +29,9 @@ from camless.campaigns.sweep import parse_rpm_list, run_sweep
 from camless.errors import CamlessError, InputError, ValidationFailed
 from camless.io import report
 from camless.io.report import default_out_dir
-from camless.io.results import write_result_dir
 from camless.io.sweep_store import FolderStore
 from camless.optimisation import pipeline
-from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum
+from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.physics import calibration
 from camless.physics.timing import window_time
 from camless.problem.parameters import Problem, load_problem, parse_quantity
@@ -136,6 +135,11 @@ PressureOpt = Annotated[Optional[str], typer.Option(
     "\"60 bar\" (default: the problem file's)", show_default=False)]
 
 
+ForceOpt = Annotated[bool, typer.Option(
+    "--force", help="replace --out even if it is a folder that is not a camless result (never a "
+    "file, the current or the home folder)")]
+
+
 @command()
 def simulate(
     problem: ProblemArg,
@@ -149,6 +153,7 @@ def simulate(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically", show_default=False)] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Simulate the exact drive for a current command (step or CSV table).
 
@@ -156,10 +161,11 @@ def simulate(
     """
     prob = operating_point(load_problem(problem), rpm, supply_pressure)
     out_dir = default_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force)
     with err_console.status("reading the command ...") as status:
         run = simulate_command(prob, command_, progress=lambda text: status.update(text + " ..."))
     with err_console.status("writing results ..."):
-        report.write_result(out_dir, run)
+        report.write_result(out_dir, run, force=force)
     out_console.print(_table(report.run_title(run), run_rows(run)))
     out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
                       markup=False)
@@ -355,6 +361,7 @@ def optimise(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically, and only by a validated optimum", show_default=False)] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Optimise the coil current (max time-area, soft landing) and validate it by exact simulation.
 
@@ -365,13 +372,14 @@ def optimise(
     prob = limits_point(load_problem(problem), rpm, supply_pressure, seat_velocity, buffer_velocity)
     dt = parse_sample(sample)
     out_dir = default_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force, failed_too=True)
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(prob, intervals=intervals, sample=dt,
                            progress=lambda text: status.update(text + " ..."))
     val = opt.validation
     title = report.optimum_title(opt)
     with err_console.status("writing results ..."):
-        target = report.write_result(out_dir, opt)
+        target = report.write_result(out_dir, opt, force=force)
     out_console.print(_table(title, optimum_rows(prob, opt)))
     out_console.print(f"results: {target}/", markup=False)
     if not val.valid:
@@ -443,6 +451,7 @@ def sweep(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
         show_default=False)] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Optimise and validate every speed, warm-started along the speed axis; ECU map.
 
@@ -459,13 +468,14 @@ def sweep(
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
     out_dir = report.sweep_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force)
     with _progress_bar() as bar:
         task = bar.add_task(f"sweep {rpms[0]:g}..{rpms[-1]:g} rpm", total=len(rpms))
 
         def on_progress(done, total, rpm_, text):
             bar.update(task, completed=done, description=text)
 
-        res = run_sweep(prob, rpms, FolderStore(out_dir), workers=workers, scheduler=scheduler,
+        res = run_sweep(prob, rpms, FolderStore(out_dir, force=force), workers=workers, scheduler=scheduler,
                         resume=resume, intervals=intervals, sample=dt, on_progress=on_progress)
     _print_wide(sweep_table(res))
     for line in res.resume_notes:
@@ -515,6 +525,7 @@ def min_pressure(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="folder for min_pressure.csv / .json / .png (default: "
         "results/<problem>/min_pressure_R<R>/)", show_default=False)] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Lowest supply pressure whose validated optimum reaches TA/TA_cam >= R (and the step
     command's), at one speed or over a range of speeds.
@@ -537,11 +548,12 @@ def min_pressure(
     if p_start is not None:
         limits_point(prob, None, start)  # checks p_z < start < p_max
     out_dir = report.min_pressure_out_dir(prob, target_ratio) if out is None else out
+    report.check_out(out_dir, force=force)
     with err_console.status("searching ...") as status:
         results = pressure_curve(prob, rpms, target_ratio, p_tol, p_start, intervals, dt,
                                  progress=lambda text: status.update(text + " ..."),
                                  with_step=not no_step)
-    report.write_min_pressure(out_dir, prob, target_ratio, p_tol, results)
+    report.write_min_pressure(out_dir, prob, target_ratio, p_tol, results, force=force)
     rows = [r["row"] for r in results]
 
     tab = Table(title=f"{prob.name}: lowest p_0 for TA/TA_cam >= {target_ratio:g} "
@@ -575,6 +587,7 @@ def lift_figure(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/)",
         show_default=False)] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Optimise one operating point and draw lift over crank angle: cam, step command, optimum.
 
@@ -584,11 +597,12 @@ def lift_figure(
     """
     prob = limits_point(load_problem(problem), rpm, supply_pressure)
     out_dir = default_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force, failed_too=True)
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(prob, progress=lambda text: status.update(text + " ..."))
     title = report.optimum_title(opt)
-    target = report.result_target(out_dir, opt.valid)
-    write_result_dir(target, report.lift_figure_files(prob, opt, title))
+    target = report.write_result(out_dir, opt, force=force,
+                                 files=report.lift_figure_files(prob, opt, title))
     out_console.print(_table(title, optimum_rows(prob, opt)))
     out_console.print(f"results: {target}/ ({report.LIFT_COMPARE_PNG})", markup=False)
     if not opt.valid:

@@ -20,6 +20,7 @@ from typing import Any
 from camless.campaigns.pressure import curve_csv, plot_curve
 from camless.errors import InputError
 from camless.io import plots
+from camless.io.folders import check_target, make_result_dir
 from camless.io.results import (
     current_csv,
     json_safe,
@@ -136,17 +137,33 @@ def run_files(run: CommandRun, title: str) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------------
 # public API: a result's folder and figure
-def write_result(out_dir: str | Path, result: Optimum | CommandRun) -> Path:
+def check_out(out_dir: str | Path, *, force: bool = False, failed_too: bool = False) -> None:
+    """Refuse (InputError, exit 2) before any work a result folder that must not be replaced or
+    cannot be written (:func:`camless.io.folders.check_target`); ``failed_too``: its
+    :func:`failed_dir` as well, where a result that fails its checks would go."""
+    check_target(out_dir, force=force)
+    if failed_too:
+        check_target(failed_dir(out_dir), force=force)
+
+
+def write_result(out_dir: str | Path, result: Optimum | CommandRun, *, force: bool = False,
+                 files: dict[str, Any] | None = None) -> Path:
     """Write the result folder of an optimum or a simulated command; return the folder written.
 
     The folder is replaced atomically. An optimum that failed validation goes into
-    ``<out_dir>.failed/`` (:func:`result_target`), never over ``out_dir``.
+    ``<out_dir>.failed/`` (:func:`result_target`), never over ``out_dir``. ``files`` replaces
+    the default contents (e.g. :func:`lift_figure_files`); ``force`` replaces a folder that is
+    not a camless result.
     """
     if isinstance(result, Optimum):
         target = result_target(out_dir, result.valid)
-        return write_result_dir(target, optimum_files(result.prob, result, optimum_title(result)))
+        files = files or optimum_files(result.prob, result, optimum_title(result))
+        return write_result_dir(target, files, problem=result.prob.name, kind="optimum",
+                                force=force)
     if isinstance(result, CommandRun):
-        return write_result_dir(out_dir, run_files(result, run_title(result)))
+        files = files or run_files(result, run_title(result))
+        return write_result_dir(out_dir, files, problem=result.prob.name, kind="simulation",
+                                force=force)
     raise InputError(f"cannot write a {type(result).__name__}", "write_result",
                      "give an Optimum (optimise) or a CommandRun (simulate)")
 
@@ -170,10 +187,10 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 
 def write_min_pressure(out_dir: str | Path, prob: Problem, target_ratio: float, tol: float,
-                       results: Sequence[dict]) -> Path:
+                       results: Sequence[dict], *, force: bool = False) -> Path:
     """Write min_pressure.csv (one row per speed), min_pressure.json (the rows and every solve
     of the searches) and min_pressure.png into ``out_dir``, each file atomically."""
-    out_dir = Path(out_dir)
+    out_dir = make_result_dir(out_dir, problem=prob.name, kind="min-pressure", force=force)
     rows = [r["row"] for r in results]
     log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
     csv_name, json_name, png_name = MIN_PRESSURE_FILES

@@ -40,6 +40,7 @@ from camless.campaigns.sweep import Outcome, Stored, SweepResult
 from camless.errors import InputError
 from camless.io import ecu, report
 from camless.io import results as export
+from camless.io.folders import make_result_dir
 from camless.optimisation import seed
 from camless.physics.timing import (cam_time_area, ceiling_time_area, max_piston_speed,
                                     window_time)
@@ -113,8 +114,9 @@ class FolderStore:
     a remote scheduler the folder must be on a file system the workers share).
     """
 
-    def __init__(self, out: str | Path):
+    def __init__(self, out: str | Path, force: bool = False):
         self.out = Path(out)
+        self.force = force
         self.prob: Problem | None = None
         self.fp: str | None = None
         self.rpms: list[float] = []
@@ -125,13 +127,7 @@ class FolderStore:
     # --- the SpeedStore protocol ---------------------------------------------------------
     def begin(self, prob: Problem, rpms: Sequence[float], intervals: int | None, sample: float,
               options: dict, resume: bool) -> None:
-        if self.out.exists() and not self.out.is_dir():
-            raise InputError("exists and is not a folder", str(self.out), "choose another --out")
-        try:
-            self.out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise InputError(f"cannot create the sweep folder ({exc.strerror or exc})",
-                             str(self.out), "choose a writable --out") from None
+        make_result_dir(self.out, problem=prob.name, kind="sweep", force=self.force)
         self.prob, self.rpms, self.options = prob, list(rpms), dict(options)
         self.fp = fingerprint(prob, intervals, sample)
         self.stored = self._stored_entries() if resume else {}
@@ -155,7 +151,8 @@ class FolderStore:
         files[RECORD] = _json_text(rec)
         if rec["valid"]:
             files[WARM] = seed.dumps(opt.seed)
-        export.write_result_dir(speed_dir(self.out, outcome.rpm, failed=not rec["valid"]), files)
+        export.write_result_dir(speed_dir(self.out, outcome.rpm, failed=not rec["valid"]), files,
+                                problem=outcome.prob.name, kind="sweep speed")
         stale = speed_dir(self.out, outcome.rpm, failed=True)
         if rec["valid"] and stale.is_dir():
             shutil.rmtree(stale, ignore_errors=True)

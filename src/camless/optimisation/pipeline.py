@@ -47,12 +47,10 @@ EXTRA_LEVELS = 1
 MIN_LIFT_TOL = 1e-3  # a peak lift this share below min_lift still meets it
 DWELL_MAX_ITER = 300  # Ipopt iterations of the buffer-phase attempt (no retries: it is optional)
 DWELL_MIN_SHARE = 0.3  # share of the window near the buffer that makes a buffer phase worth a try
-DWELL_MAX_WALL_S = 10.0  # Ipopt wall time of the buffer-phase attempt [s]
 # Ipopt iterations of a buffer-phase solve warm-started from a neighbour's buffer-phase optimum
 # (26-70 along the 10 MPa sweep from 500 rpm below at 1500-3000 rpm): one that needs more is
 # cheaper replaced by the cold start
 DWELL_WARM_MAX_ITER = 120
-DWELL_WARM_MAX_WALL_S = 3.0  # its wall time [s], for the same reason
 DEFAULT_SAMPLE = 10e-6  # s, the controller's current sample grid
 
 
@@ -138,7 +136,7 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     if warm is not None and warm.mesh.n_dwell and _rest_share(warm, prob) >= DWELL_MIN_SHARE:
         # a neighbour resting on the buffer: the buffer phase straight from its optimum
         rested = _buffer_phase(prob, warm, sim, intervals, sample, progress, solves,
-                               DWELL_WARM_MAX_ITER, DWELL_WARM_MAX_WALL_S)
+                               DWELL_WARM_MAX_ITER)
         if rested is not None and hovers_at_buffer(rested[0]):
             b_res, b_val, b_table, b_phasing = rested
             return _checked(prob, b_res, b_val, solves, step, b_table, b_phasing)
@@ -262,11 +260,11 @@ def _rest_share(res: OcpResult, prob: Problem) -> float:
     return 1.0 - strokes / window_time(prob.scenario.window_deg, prob.scenario.rpm)
 
 
-def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=DWELL_MAX_ITER,
-                  max_wall=DWELL_MAX_WALL_S):
+def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=DWELL_MAX_ITER):
     """Solve with the buffer phase from the optimum ``res`` (this point's uniform-mesh optimum
-    or a neighbour's buffer-phase optimum; each solve at most ``max_iter`` iterations and
-    ``max_wall`` [s], no retries: the step is optional) and validate it. If it converges but
+    or a neighbour's buffer-phase optimum; each solve at most ``max_iter`` iterations - an
+    iteration cap, not a wall-time one, so that the choice does not depend on the machine's
+    speed or load - no retries: the step is optional) and validate it. If it converges but
     fails validation, solve once more from the exact run of its table: a trajectory with real
     contact (an optimum started from a hovering solution can hover below the buffer before its
     arrival, where the exact valve hits the buffer early).
@@ -278,7 +276,7 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     for attempt in range(2):
         try:  # from a solution or its exact run: no cold start
             rested = _solve(solves, prob, 0, from_solution=True, intervals=intervals,
-                            dwell=True, retry=False, max_iter=max_iter, max_wall=max_wall,
+                            dwell=True, retry=False, max_iter=max_iter,
                             **start)
         except (SolverError, InfeasibleError):
             return None

@@ -315,12 +315,54 @@ def chain_count(workers: int | None, scheduler: str | None) -> int:
     return int(workers)
 
 
+@dataclass
+class _Tracker:
+    """The sweep process's view of the running chains: the finished records, kept in the
+    store's manifest as they come, and the caller's progress callback."""
+
+    store: SpeedStore
+    rpms: list[float]
+    run_id: str
+    on_progress: Callable | None
+    records: dict[float, dict] = field(default_factory=dict)
+
+    def note(self, rpm: float | None, text: str) -> None:
+        if self.on_progress:
+            self.on_progress(len(self.records), len(self.rpms), rpm, text)
+
+    def chain_progress(self, rpm: float, text: str, rec: dict | None) -> None:
+        """run_chain's progress in this process: ``rec`` once the speed is stored."""
+        if rec is not None:
+            self.records[rpm] = rec
+            self.store.note_manifest(self.records, complete=False)
+        self.note(rpm, f"{rpm:g} rpm: {text}")
+
+    def refresh(self) -> None:
+        """Chains in other processes: the speeds this run has stored since the last look."""
+        found = {r: rec for r in self.rpms if r not in self.records
+                 for rec in [self.store.finished(r, self.run_id)] if rec is not None}
+        if found:
+            self.records.update(found)
+            self.store.note_manifest(self.records, complete=False)
+            self.note(None, f"{len(self.records)}/{len(self.rpms)} speeds done")
+
+
+def _run_chains(specs: list[ChainSpec], scheduler: str | None, track: _Tracker) -> list[list]:
+    if len(specs) == 1 and scheduler is None:
+        specs[0].progress = track.chain_progress
+        return [run_chain(specs[0])]
+    if scheduler is None:
+        return _run_processes(specs, track.refresh)
+    return _run_dask(specs, scheduler, track.refresh)
+
+
 def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
               workers: int | None = None, scheduler: str | None = None, resume: bool = False,
               intervals: int | None = None, sample: float = DEFAULT_SAMPLE,
               on_progress: Callable | None = None, map_step_deg: float = 1.0) -> SweepResult:
-    """Run the sweep into ``store`` and write its aggregate files. ``on_progress(done, total,
-    rpm, text)`` is called as speeds advance.
+    """Run the sweep into ``store`` and write its aggregate files. ``workers``: the number of
+    chains (default: chain_count's). ``on_progress(done, total, rpm, text)`` is called as
+    speeds advance.
 
     Raises KeyboardInterrupt through (after noting the finished speeds in the manifest).
     """
@@ -336,46 +378,18 @@ def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
     store.begin(prob, rpms, intervals, sample, options, resume)
     specs = [ChainSpec(prob, part, store, intervals, sample, resume, run_id)
              for part in chunks(rpms, n_chains)]
-    records: dict[float, dict] = {}
-
-    def note(rpm, text):
-        if on_progress:
-            on_progress(len(records), len(rpms), rpm, text)
-
-    def register(found: dict[float, dict]) -> None:
-        if set(found) - set(records):
-            records.update(found)
-            store.note_manifest(records, complete=False)
-            note(None, f"{len(records)}/{len(rpms)} speeds done")
-
-    def refresh():
-        register({r: rec for r in rpms if r not in records
-                  for rec in [store.finished(r, run_id)] if rec is not None})
-
-    store.note_manifest(records, complete=False)
+    track = _Tracker(store, rpms, run_id, on_progress)
+    store.note_manifest(track.records, complete=False)
     try:
-        if len(specs) == 1 and scheduler is None:
-            def step_progress(rpm, text, rec):
-                if rec is not None:
-                    records[rpm] = rec
-                    store.note_manifest(records, complete=False)
-                note(rpm, f"{rpm:g} rpm: {text}")
-
-            specs[0].progress = step_progress
-            results = [run_chain(specs[0])]
-        elif scheduler is None:
-            results = _run_processes(specs, refresh)
-        else:
-            results = _run_dask(specs, scheduler, refresh)
+        results = _run_chains(specs, scheduler, track)
     except KeyboardInterrupt:
         try:
-            refresh()
-            store.note_manifest(records, complete=False)
+            track.refresh()
+            store.note_manifest(track.records, complete=False)
         finally:
             raise
-    for part in results:
-        for rec in part:
-            records[float(rec["rpm"])] = rec
+    records = dict(track.records)
+    records.update({float(rec["rpm"]): rec for part in results for rec in part})
     res = SweepResult(prob, store.out, rpms, records)
     store.write_outputs(res, map_step_deg)
     store.note_manifest(records, complete=True)

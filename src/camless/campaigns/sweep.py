@@ -179,13 +179,10 @@ class ChainSpec:
 
 def _row(prob: Problem, opt: Optimum) -> dict:
     """The sweep's figures of one solved speed (SI; exact simulation unless named _nlp)."""
-    sim, nlp = opt.validation.sim.figures, opt.result.figures
-    return dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, window_s=sim["window_s"],
-                ta_ratio=sim["ta_ratio"], ta_ratio_nlp=nlp["ta_ratio"],
-                ta_ceiling_ratio=sim["ta_m2s"] / nlp["ta_ceiling_m2s"],
-                seat_velocity_mps=sim["seat_velocity_mps"],
-                buffer_velocity_mps=sim["buffer_velocity_mps"],
-                min_pressure_Pa=sim["min_pressure_Pa"], max_lift_m=sim["max_lift_m"],
+    f = opt.figures
+    keys = ("window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio", "seat_velocity_mps",
+            "buffer_velocity_mps", "min_pressure_Pa", "max_lift_m")
+    return dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, **{k: f[k] for k in keys},
                 iterations=iterations(opt),
                 solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves),
                 retime_s=None if opt.phasing is None else float(opt.phasing.delta_s))

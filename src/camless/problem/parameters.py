@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from camless.errors import InputError
+from camless.problem.oil import Oil, read_oil
+from camless.problem.uncertainty import Uncertainty, read_uncertainty
 
 _UREG = None
 
@@ -193,6 +195,8 @@ class Problem:
     scenario: Scenario
     ocp: dict[str, float]
     notes: dict[str, dict[str, str]]
+    oil: Oil | None = None  # [oil], camless.problem.oil
+    uncertainty: Uncertainty | None = None  # [uncertainty], camless.problem.uncertainty
 
     def with_operating_point(self, rpm: float | None = None, p_0: float | None = None,
                              v_seat_max: float | None = None,
@@ -488,7 +492,7 @@ def _toml_error(exc: Exception, text: str, where: str) -> InputError:
 
 def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     """Build a checked Problem from parsed TOML data."""
-    known = {"name", "description", "drive", "scenario", "ocp"}
+    known = {"name", "description", "drive", "scenario", "ocp", "oil", "uncertainty"}
     for key in data:
         if key not in known:
             raise _unknown(key, known, path)
@@ -549,7 +553,8 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     if not isinstance(data.get("description", ""), str):
         raise InputError(f"'description' must be a string, got {data['description']!r}", path)
     prob = Problem(name=name, path=path, drive=drive, flow_force=flow_force, scenario=scenario,
-                   ocp=ocp, notes=notes)
+                   ocp=ocp, notes=notes, oil=read_oil(data.get("oil"), path, parse_quantity),
+                   uncertainty=read_uncertainty(data.get("uncertainty"), path, parse_quantity, DRIVE))
     check_consistency(prob, where=path)
     return prob
 

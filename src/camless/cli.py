@@ -9,6 +9,7 @@ Every command runs inside :func:`_guarded`, the one place that turns a
 from __future__ import annotations
 
 import functools
+import json
 import math
 import time
 from pathlib import Path
@@ -19,7 +20,15 @@ from rich.console import Console
 from rich.table import Table
 
 from camless.errors import CamlessError, InputError
+from camless.io.results import write_result_dir
+from camless.io.robustness import result_files as robustness_files
+from camless.physics.oil import at_temperature
+from camless.problem.oil import parse_temperature
 from camless.problem.parameters import Problem, load_problem, parse_quantity
+from camless.problem.uncertainty import CASES
+from camless.robustness.montecarlo import monte_carlo
+from camless.simulation.baseline import step_baseline
+from camless.simulation.current import read_command
 
 app = typer.Typer(
     name="camless",
@@ -123,6 +132,18 @@ RpmOpt = Annotated[Optional[str], typer.Option(
 PressureOpt = Annotated[Optional[str], typer.Option(
     "--supply-pressure", help="supply pressure p_0, absolute, with unit: \"6MPa\", \"6 MPa\", "
     "\"60 bar\" (default: the problem file's)", show_default=False)]
+OilTempOpt = Annotated[Optional[str], typer.Option(
+    "--oil-temperature", help="oil temperature, e.g. 70 or \"70 degC\" (bare number: C); the "
+    "[oil] table's drive values are scaled to it (default: the [oil] table's T_ref)",
+    show_default=False)]
+
+
+def oil_point(prob: Problem, oil_temperature: str | None) -> Problem:
+    """The problem at the oil temperature given on the command line (None: the file's)."""
+    if oil_temperature is None:
+        return prob
+    return at_temperature(prob, parse_temperature(oil_temperature, "--oil-temperature",
+                                                  parse_quantity))
 
 
 @command()
@@ -130,6 +151,7 @@ def simulate(
     problem: ProblemArg,
     rpm: RpmOpt = None,
     supply_pressure: PressureOpt = None,
+    oil_temperature: OilTempOpt = None,
     command_: Annotated[str, typer.Option(
         "--command", help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
         "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
@@ -150,7 +172,7 @@ def simulate(
     from camless.physics.timing import ceiling_time_area, max_piston_speed
     from camless.simulation.checks import check_run
 
-    prob = operating_point(load_problem(problem), rpm, supply_pressure)
+    prob = operating_point(oil_point(load_problem(problem), oil_temperature), rpm, supply_pressure)
     d, sc = prob.drive, prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
     wall = time.perf_counter()
@@ -424,6 +446,7 @@ def optimise(
     buffer_velocity: BufferOpt = None,
     intervals: IntervalsOpt = None,
     sample: SampleOpt = "10 us",
+    oil_temperature: OilTempOpt = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
         "atomically, and only by a validated optimum", show_default=False)] = None,
@@ -438,7 +461,8 @@ def optimise(
     from camless.errors import ValidationFailed
     from camless.optimisation.pipeline import optimise as run_optimise
 
-    prob = limits_point(load_problem(problem), rpm, supply_pressure, seat_velocity, buffer_velocity)
+    prob = limits_point(oil_point(load_problem(problem), oil_temperature), rpm, supply_pressure,
+                        seat_velocity, buffer_velocity)
     dt = parse_sample(sample)
     sc = prob.scenario
     out_dir = default_out_dir(prob) if out is None else out
@@ -520,6 +544,7 @@ def sweep(
         "(same problem and options)")] = False,
     intervals: IntervalsOpt = None,
     sample: SampleOpt = "10 us",
+    oil_temperature: OilTempOpt = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
         show_default=False)] = None,
@@ -534,8 +559,8 @@ def sweep(
     """
     from camless.campaigns.sweep import parse_rpm_list, run_sweep
 
-    prob = limits_point(load_problem(problem), None, supply_pressure, seat_velocity,
-                        buffer_velocity)
+    prob = limits_point(oil_point(load_problem(problem), oil_temperature), None, supply_pressure,
+                        seat_velocity, buffer_velocity)
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
     sc = prob.scenario
@@ -593,6 +618,7 @@ def min_pressure(
     sample: SampleOpt = "10 us",
     no_step: Annotated[bool, typer.Option(
         "--no-step", help="skip the step command's required pressure")] = False,
+    oil_temperature: OilTempOpt = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="folder for min_pressure.csv / .json / .png (default: "
         "results/<problem>/min_pressure_R<R>/)", show_default=False)] = None,
@@ -609,7 +635,8 @@ def min_pressure(
     from camless.campaigns.pressure import curve_csv, plot_curve, pressure_curve
     from camless.campaigns.sweep import parse_rpm_list
 
-    prob = limits_point(load_problem(problem), None, None, seat_velocity, buffer_velocity)
+    prob = limits_point(oil_point(load_problem(problem), oil_temperature), None, None,
+                        seat_velocity, buffer_velocity)
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
     p_tol = parse_pressure(tol, "--tol")
@@ -738,6 +765,112 @@ def _plot_lift_compare(path, prob: Problem, opt) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="lower center")
     fig.savefig(path, format="png")
+
+
+# ---------------------------------------------------------------------------------------------
+# robustness of a current table (camless.robustness, camless.io.robustness)
+def robustness_command(prob: Problem, command_: str):
+    """The current table of --command ('step', a CSV file, or a result folder's current.csv)
+    and its label for titles and folder names."""
+    if command_ == "step":
+        with err_console.status("tuning the step command's switching times ..."):
+            return step_baseline(prob).table, "step"
+    path = Path(command_)
+    if path.is_dir():
+        if not (path / "current.csv").is_file():
+            raise InputError("the folder holds no current.csv", str(path),
+                             "give a result folder of 'camless optimise' or a CSV file")
+        return read_command(path / "current.csv", prob), path.name
+    return read_command(path, prob), path.stem
+
+
+@command()
+def robustness(
+    problem: ProblemArg,
+    command_: Annotated[str, typer.Option(
+        "--command", help="coil current: 'step', a CSV table (t_s / t_ms / t_us and current_A / "
+        "current_mA) or a result folder holding current.csv", show_default=False)],
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    oil_temperature: OilTempOpt = None,
+    case: Annotated[str, typer.Option(
+        "--case", help="uncertainty case: 'scheduled' ([uncertainty]: what a controller "
+        "scheduling on oil temperature and rail pressure cannot see) or 'unscheduled' "
+        "([uncertainty.unscheduled] over it)")] = "scheduled",
+    samples: Annotated[int, typer.Option("--samples", min=1, max=1_000_000,
+                                         help="Monte Carlo samples")] = 200,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="seed of the quasi-random "
+                                      "sequence; the same seed draws the same samples")] = 0,
+    workers: Annotated[int, typer.Option("--workers", min=1, max=64,
+                                         help="parallel processes")] = 1,
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", help="address of a dask.distributed scheduler (e.g. "
+        "tcp://127.0.0.1:8786) to run the samples on (needs camless[dask])",
+        show_default=False)] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="result folder (default: results/<problem>/robustness/<rpm>rpm_<p0>MPa_"
+        "<command>_<case>/); replaced atomically", show_default=False)] = None,
+) -> None:
+    """Monte Carlo of a current table over the problem's declared [uncertainty], each sample
+    run by the exact simulator.
+
+    Prints and writes the soft-landing rate with its 95 % interval, percentiles, check pass
+    rates, the worst sample, a one-at-a-time table and sensitivity indices: robustness.json,
+    samples.csv, impact_histograms.png, landing_fan.png, tornado.png (docs/robustness.md).
+    """
+    base = load_problem(problem)
+    if base.uncertainty is None:
+        raise InputError("the problem file declares no [uncertainty] table", base.path,
+                         "add one, see problems/intake_4ws2em10.toml and docs/robustness.md")
+    spreads = base.uncertainty.case(case)
+    prob = operating_point(oil_point(base, oil_temperature), rpm, supply_pressure)
+    table, label = robustness_command(prob, command_)
+    sc = prob.scenario
+    out_dir = out if out is not None else (Path("results") / prob.name / "robustness" /
+                                           f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}")
+    with _progress_bar() as bar:
+        task = bar.add_task(f"{samples} samples, {case}", total=1)
+        mc = monte_carlo(prob, table, spreads, samples, seed, workers, scheduler,
+                         on_progress=lambda done, total: bar.update(task, completed=done,
+                                                                    total=total))
+    title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} "
+             "spread")
+    files = robustness_files(prob, mc, title, command=command_, case=case)
+    with err_console.status("writing results ..."):
+        export_dir = write_result_dir(out_dir, files)
+    _print_robustness(title, files["robustness.json"])
+    out_console.print(f"results: {export_dir}/ (robustness.json, samples.csv, "
+                      "impact_histograms.png, landing_fan.png, tornado.png)", markup=False)
+
+
+def _print_robustness(title: str, text: str) -> None:
+    rep = json.loads(text)
+    sl = rep["soft_landing"]
+    pc = rep["percentiles"]
+    pct = lambda v, k=1.0, d=3: "-" if v is None else f"{v * k:.{d}f}"  # noqa: E731
+    rows = [("soft landing", f"{sl['rate']:.1%}",
+             f"{sl['k']} of {sl['n']}, 95 % CI {sl['low']:.1%} .. {sl['high']:.1%}"),
+            ("all checks", f"{rep['all_checks']['rate']:.1%}", "window, impacts, stroke, pressure")]
+    for key, name, k, unit in (("seat_velocity_mps", "seat velocity", 1, "m/s"),
+                               ("buffer_velocity_mps", "buffer velocity", 1, "m/s"),
+                               ("ta_ratio", "TA/TA_cam", 1, ""),
+                               ("liftoff_s", "lift-off", 1e3, "ms"),
+                               ("seating_s", "seating", 1e3, "ms")):
+        p = pc[key]
+        rows.append((f"{name} p50 / p95 / p99", " / ".join(pct(p[q], k) for q in
+                                                           ("p50", "p95", "p99")),
+                     unit + (f", {p['missing']} missing" if p["missing"] else "")))
+    for name, c in rep["checks"].items():
+        rows.append((f"pass: {name}", f"{c['rate']:.1%}", ""))
+    lead = [r for r in rep["sensitivity"]["indices"] if r["S1"]][:4]
+    rows.append(("leading sensitivities (S1, seat v)", ", ".join(
+        f"{r['input']} {r['S1']:.2f}" for r in lead) or "-", ""))
+    top = rep["one_at_a_time"][:3]
+    rows.append(("one at a time, largest", ", ".join(r["input"] for r in top), "seat v swing"))
+    rows.append(("worst sample", str(rep["worst"]["sample"]), "inputs in robustness.json"))
+    rows.append(("exact simulation p50", pct(rep["sim_wall_s"]["p50"], 1e3, 0), "ms per run"))
+    rows.append(("wall time", pct(rep["wall_s"], 1, 1), "s"))
+    _print_wide(_table(title, rows))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -43,6 +43,7 @@ import numpy as np
 
 from camless.errors import CamlessError, InfeasibleError, InputError, SolverError
 from camless.problem.parameters import Problem
+from camless.robustness.parallel import dask_client, process_pool, stop_pool
 
 RECORD = "record.json"
 WARM = "warm.pkl"
@@ -399,9 +400,8 @@ def run_sweep(prob: Problem, rpms: Sequence[float], out: str | Path, workers: in
 
 def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]]:
     import concurrent.futures as cf
-    import multiprocessing as mp
 
-    ex = cf.ProcessPoolExecutor(max_workers=len(specs), mp_context=mp.get_context("spawn"))
+    ex = process_pool(len(specs))
     try:
         futs = [ex.submit(run_chain, s) for s in specs]
         pending = set(futs)
@@ -410,27 +410,16 @@ def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]
             refresh()
         results = [f.result() for f in futs]
     except BaseException:
-        procs = list(getattr(ex, "_processes", {}).values())  # the pool's own children
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
+        stop_pool(ex)
         raise
     ex.shutdown(wait=True)
     return results
 
 
 def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list[list[dict]]:
-    try:
-        from distributed import Client, wait
-    except ImportError:
-        raise InputError("--scheduler needs dask.distributed", "--scheduler",
-                         "pip install 'camless[dask]'") from None
-    try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f"cannot connect to the dask scheduler ({exc})", "--scheduler",
-                         "give the scheduler's address, e.g. tcp://127.0.0.1:8786") from None
+    client = dask_client(scheduler)
+    from distributed import wait
+
     try:
         futs = [client.submit(run_chain, s, pure=False, key=f"camless-chain-{k}-{s.run_id}")
                 for k, s in enumerate(specs)]

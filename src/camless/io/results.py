@@ -26,6 +26,7 @@ import numpy as np
 
 from camless.errors import InputError
 from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
+from camless.physics.oil import oil_summary
 from camless.problem.parameters import DRIVE, SCENARIO, Problem
 
 FileContent = bytes | str | Callable[[Path], Any]
@@ -222,6 +223,7 @@ def summary(prob: Problem, figures: Mapping[str, Any], events: list[dict] | None
                            "camless_version": _version()}
     out.update(figures)
     out.update(extra)
+    out["oil"] = oil_summary(prob)  # temperature and properties of the [oil] (None without)
     out["parameters"] = prob.resolved()
     out["parameter_units"] = parameter_units()
     out["events"] = list(events or [])

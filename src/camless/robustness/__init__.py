@@ -1,0 +1,1 @@
+"""Robustness of a current table: Monte Carlo over the declared uncertainty (docs/robustness.md)."""

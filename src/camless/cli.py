@@ -801,6 +801,9 @@ def robustness(
                                          help="Monte Carlo samples")] = 200,
     seed: Annotated[int, typer.Option("--seed", min=0, help="seed of the quasi-random "
                                       "sequence; the same seed draws the same samples")] = 0,
+    one_at_a_time: Annotated[bool, typer.Option(
+        "--one-at-a-time/--no-one-at-a-time", help="also run every input at its low and high "
+        "bound alone (two runs per input: the tornado chart)")] = True,
     workers: Annotated[int, typer.Option("--workers", min=1, max=64,
                                          help="parallel processes")] = 1,
     scheduler: Annotated[Optional[str], typer.Option(
@@ -831,6 +834,7 @@ def robustness(
     with _progress_bar() as bar:
         task = bar.add_task(f"{samples} samples, {case}", total=1)
         mc = monte_carlo(prob, table, spreads, samples, seed, workers, scheduler,
+                         oat=one_at_a_time,
                          on_progress=lambda done, total: bar.update(task, completed=done,
                                                                     total=total))
     title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} "
@@ -839,8 +843,7 @@ def robustness(
     with err_console.status("writing results ..."):
         export_dir = write_result_dir(out_dir, files)
     _print_robustness(title, files["robustness.json"])
-    out_console.print(f"results: {export_dir}/ (robustness.json, samples.csv, "
-                      "impact_histograms.png, landing_fan.png, tornado.png)", markup=False)
+    out_console.print(f"results: {export_dir}/ ({', '.join(files)})", markup=False)
 
 
 def _print_robustness(title: str, text: str) -> None:

@@ -6,7 +6,8 @@
 * samples.csv: one row per sample, its inputs (SI, unit in the column name) and figures;
 * impact_histograms.png (seat and buffer impact velocities against their limits),
   landing_fan.png (lift and velocity of the first samples near the buffer and the seat),
-  tornado.png (seat velocity with each input at its low and high bound).
+  tornado.png (seat velocity with each input at its low and high bound; with the
+  one-at-a-time runs only).
 
 The folder is written by :func:`camless.io.results.write_result_dir`: whole or not at all.
 """
@@ -79,13 +80,15 @@ def report(prob: Problem, mc: MonteCarlo, **extra) -> dict:
 def result_files(prob: Problem, mc: MonteCarlo, title: str, **extra) -> dict:
     """The files of a robustness folder (name -> content or writer)."""
     rep = report(prob, mc, **extra)
-    return {
+    files = {
         "robustness.json": json.dumps(rep, indent=2, allow_nan=False) + "\n",
         "samples.csv": samples_csv(mc),
         "impact_histograms.png": lambda p: plot_histograms(p, prob, mc, rep, title),
         "landing_fan.png": lambda p: plot_fan(p, prob, mc, title),
-        "tornado.png": lambda p: plot_tornado(p, prob, rep, title),
     }
+    if mc.oat:
+        files["tornado.png"] = lambda p: plot_tornado(p, prob, rep, title)
+    return files
 
 
 def _figure(size):

@@ -89,6 +89,8 @@ def entry(raw: Any, where: str, extra: tuple[str, ...] = ()) -> tuple[Any, dict]
 
 def parse_temperature(text: Any, where: str, parse: Parse) -> float:
     """An oil temperature [K] from "70 degC", "343 K" or a bare number (degrees Celsius)."""
+    if isinstance(text, str) and re.fullmatch(r"\s*[+-]?\d+(\.\d*)?\s*", text):
+        text = float(text)
     if isinstance(text, (int, float)) and not isinstance(text, bool):
         value = float(text) + KELVIN_AT_0C
     else:

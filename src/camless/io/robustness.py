@@ -116,7 +116,7 @@ def plot_histograms(path: Path, prob: Problem, mc: MonteCarlo, rep: dict, title:
         ax.axvline(mc.nominal.figures[key], color="k", ls="--", lw=1, label="nominal drive")
         within = float(np.mean(ok <= limit)) if ok.size else 0.0
         ax.set(xlabel=f"{label} impact velocity [m/s]", ylabel="samples",
-               title=f"{label}: {within:.0%} within the limit"
+               title=f"{label}: {within:.1%} within the limit"
                      + (f", {v.size - ok.size} not seated" if v.size - ok.size else ""))
         ax.legend(fontsize=8)
     fig.suptitle(f"{title}\nsoft landing {sl['rate']:.1%} of {sl['n']} "

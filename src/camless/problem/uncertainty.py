@@ -125,6 +125,26 @@ def _quantities(raw: Any, unit: str, where: str, parse: Parse) -> tuple[float, f
 
 def _spread(name: str, raw: Any, where: str, parse: Parse, unit: str, positive: bool) -> Spread:
     """One entry, checked: exactly one spread, a source, bounds that keep positive values so."""
+    kind, source = _entry_kind(name, raw, where)
+    lo, hi, sigma = _read_values(name, kind, raw[kind], where, parse, unit)
+    dist = {"rel": "uniform", "abs": "uniform", "sigma_rel": "normal", "sigma": "normal",
+            "range": "range"}[kind]
+    relative = kind in ("rel", "sigma_rel")
+    if name == "p_0_ripple":
+        if dist != "uniform" or lo != -hi:
+            raise InputError("the ripple is an amplitude: give rel = fraction of p_0 or abs = "
+                             "\"... MPa\" (one number)", where)
+        dist = "sine"
+    if positive:
+        _check_positive(name, dist, relative, lo, hi, sigma, where)
+    freq = None
+    if "frequency" in raw:
+        freq = parse(raw["frequency"], "Hz", f"{where} frequency")
+    return Spread(name, dist, relative, lo, hi, sigma, source, freq, unit)
+
+
+def _entry_kind(name: str, raw: Any, where: str) -> tuple[str, str]:
+    """The one spread key of an entry and its source; the input-specific refusals."""
     if not isinstance(raw, dict):
         raise InputError(f"expected an inline table such as {{ rel = 0.1, source = \"...\" }}, "
                          f"got {raw!r}", where)
@@ -141,47 +161,37 @@ def _spread(name: str, raw: Any, where: str, parse: Parse, unit: str, positive: 
         raise InputError("entry has no 'source' (a reference or the reason for this spread)",
                          where, 'add source = "..."')
     kind = given[0]
-    val = raw[kind]
     if kind in ("rel", "sigma_rel") and name in _ABS_ONLY:
         raise InputError(f"{name} has no nominal value to be relative to", where,
                          'give abs = "..." or sigma = "..." with a unit')
     if name == "oil_temperature" and kind in ("rel", "sigma_rel"):
         raise InputError("a relative spread of a temperature is not defined", where,
                          'give abs = "5 K", sigma = "2 K" or range = ["40 degC", "100 degC"]')
-    if name == "oil_temperature" and kind in ("abs", "sigma") and "degC" in str(val):
-        raise InputError(f"{val!r}: a temperature difference is given in K", where,
+    if name == "oil_temperature" and kind in ("abs", "sigma") and "degC" in str(raw[kind]):
+        raise InputError(f"{raw[kind]!r}: a temperature difference is given in K", where,
                          'e.g. abs = "5 K"')
-    lo = hi = sigma = 0.0
+    return kind, source.strip()
+
+
+def _read_values(name: str, kind: str, val: Any, where: str, parse: Parse,
+                 unit: str) -> tuple[float, float, float]:
+    """(low, high, sigma) of a spread value (fractions for rel / sigma_rel, else SI)."""
     if kind == "rel":
-        lo, hi = _numbers(val, where)
-    elif kind == "abs":
-        lo, hi = _quantities(val, unit, where, parse)
-    elif kind == "sigma_rel":
-        sigma = _numbers(val, where)[1]
-    elif kind == "sigma":
+        return (*_numbers(val, where), 0.0)
+    if kind == "abs":
+        return (*_quantities(val, unit, where, parse), 0.0)
+    if kind == "sigma_rel":
+        return 0.0, 0.0, _numbers(val, where)[1]
+    if kind == "sigma":
         sigma = parse(val, unit, where)
         if sigma < 0:
             raise InputError(f"sigma must not be negative, got {val!r}", where)
-    else:  # range: absolute bounds of the value
-        if not (isinstance(val, list) and len(val) == 2):
-            raise InputError(f"range must be a list [low, high], got {val!r}", where)
-        conv = (lambda v: parse_temperature(v, where, parse)) if name == "oil_temperature" \
-            else (lambda v: parse(v, unit, where))
-        lo, hi = _bounds([conv(v) for v in val], val, where)
-    dist = {"rel": "uniform", "abs": "uniform", "sigma_rel": "normal", "sigma": "normal",
-            "range": "range"}[kind]
-    relative = kind in ("rel", "sigma_rel")
-    if name == "p_0_ripple":
-        if dist != "uniform" or lo != -hi:
-            raise InputError("the ripple is an amplitude: give rel = fraction of p_0 or abs = "
-                             "\"... MPa\" (one number)", where)
-        dist = "sine"
-    if positive:
-        _check_positive(name, dist, relative, lo, hi, sigma, where)
-    freq = None
-    if "frequency" in raw:
-        freq = parse(raw["frequency"], "Hz", f"{where} frequency")
-    return Spread(name, dist, relative, lo, hi, sigma, source.strip(), freq, unit)
+        return 0.0, 0.0, sigma
+    if not (isinstance(val, list) and len(val) == 2):  # range: absolute bounds of the value
+        raise InputError(f"range must be a list [low, high], got {val!r}", where)
+    conv = (lambda v: parse_temperature(v, where, parse)) if name == "oil_temperature" \
+        else (lambda v: parse(v, unit, where))
+    return (*_bounds([conv(v) for v in val], val, where), 0.0)
 
 
 def _check_positive(name, dist, relative, lo, hi, sigma, where) -> None:

@@ -23,12 +23,8 @@ soon as it is gone, and checks again right before it writes.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import ctypes
 import math
-import multiprocessing as mp
 import os
-import signal
-import threading
 import time
 import traceback
 import uuid
@@ -46,6 +42,7 @@ from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
 from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
+from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 
 __all__ = ["EXIT_CODES", "MAX_SPEEDS", "ChainSpec", "Outcome", "SpeedStore", "Stored",
            "SweepResult", "chunks", "parse_rpm_list", "run_chain", "run_sweep",
@@ -54,9 +51,6 @@ __all__ = ["EXIT_CODES", "MAX_SPEEDS", "ChainSpec", "Outcome", "SpeedStore", "St
 MAX_SPEEDS = 200  # speeds in one sweep: a range giving more is refused (bad input)
 DEFAULT_WORKERS = 1  # chains in this process
 DEFAULT_SCHEDULER_WORKERS = 2  # chains on a dask cluster when --workers is not given
-PARENT_POLL_S = 0.1  # how often a spawned worker checks that the sweep's process is alive
-EXIT_PARENT_GONE = 130  # a worker's exit status when the sweep's process has gone
-PR_SET_PDEATHSIG = 1  # Linux prctl option: a signal to the process when its parent dies
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,12 +237,6 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
     return Outcome(rpm, rec, prob, opt)
 
 
-def _stop_if_orphaned(parent_pid: int | None) -> None:
-    """A spawned worker whose sweep process has gone exits at once (it writes nothing more)."""
-    if parent_pid is not None and os.getppid() != parent_pid:
-        os._exit(EXIT_PARENT_GONE)
-
-
 def run_chain(spec: ChainSpec) -> list[dict]:
     """Solve the chain's speeds in ascending order, each warm-started from the last valid one.
 
@@ -268,7 +256,7 @@ def run_chain(spec: ChainSpec) -> list[dict]:
                 outcome.record["resume_note"] = note
                 if spec.progress:
                     spec.progress(rpm, note, None)
-            _stop_if_orphaned(spec.parent_pid)
+            stop_if_orphaned(spec.parent_pid)
             rec = spec.store.save(outcome)
             if outcome.record["valid"]:
                 warm = outcome.optimum.seed
@@ -393,35 +381,11 @@ def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
     return res
 
 
-# ---------------------------------------------------------------------------------------------
-# worker processes
-def _watch_parent(parent_pid: int) -> None:
-    """Pool initializer: the worker dies with the sweep's process (``parent_pid``).
-
-    On Linux the kernel kills it when the parent dies (PR_SET_PDEATHSIG); everywhere a daemon
-    thread polls the parent and exits the process once it has gone (the pre-write check in
-    run_chain covers a solve that holds the interpreter lock when the parent dies).
-    """
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the thread below alone
-        pass
-    _stop_if_orphaned(parent_pid)  # it may have died before this process started
-
-    def watch():
-        while True:
-            _stop_if_orphaned(parent_pid)
-            time.sleep(PARENT_POLL_S)
-
-    threading.Thread(target=watch, name="camless-parent-watch", daemon=True).start()
-
-
 def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]]:
     parent = os.getpid()
     for s in specs:
         s.parent_pid = parent
-    ex = cf.ProcessPoolExecutor(max_workers=len(specs), mp_context=mp.get_context("spawn"),
-                                initializer=_watch_parent, initargs=(parent,))
+    ex = process_pool(len(specs))
     try:
         futs = [ex.submit(run_chain, s) for s in specs]
         pending = set(futs)
@@ -430,27 +394,16 @@ def _run_processes(specs: list[ChainSpec], refresh: Callable) -> list[list[dict]
             refresh()
         results = [f.result() for f in futs]
     except BaseException:
-        procs = list(getattr(ex, "_processes", {}).values())  # the pool's own children
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
+        stop_pool(ex)
         raise
     ex.shutdown(wait=True)
     return results
 
 
 def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list[list[dict]]:
-    try:
-        from distributed import Client, wait  # noqa: PLC0415 - optional dependency
-    except ImportError:
-        raise InputError("--scheduler needs dask.distributed", "--scheduler",
-                         "pip install 'camless[dask]'") from None
-    try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f"cannot connect to the dask scheduler ({exc})", "--scheduler",
-                         "give the scheduler's address, e.g. tcp://127.0.0.1:8786") from None
+    client = dask_client(scheduler)
+    from distributed import wait  # noqa: PLC0415 - optional dependency
+
     try:
         futs = [client.submit(run_chain, s, pure=False, key=f"camless-chain-{k}-{s.run_id}")
                 for k, s in enumerate(specs)]

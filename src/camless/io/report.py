@@ -60,6 +60,16 @@ def min_pressure_out_dir(prob: Problem, target_ratio: float,
     return Path(root) / prob.name / f"min_pressure_R{target_ratio:g}"
 
 
+def robustness_out_dir(prob: Problem, command: Path, case: str,
+                       root: str | Path = RESULTS_ROOT) -> Path:
+    """``<root>/<problem name>/robustness/<rpm>rpm_<p0>MPa_<command>_<case>``: the folder of a
+    Monte Carlo run of a command ("step", a result folder or a CSV file, named by its stem)."""
+    sc = prob.scenario
+    label = command.name if command.is_dir() else command.stem
+    return (Path(root) / prob.name / "robustness" /
+            f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}")
+
+
 def failed_dir(out_dir: str | Path) -> Path:
     """``<out_dir>.failed``: where a result that fails its checks is written."""
     out_dir = Path(out_dir)

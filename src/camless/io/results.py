@@ -33,6 +33,7 @@ from camless.io.folders import (
 from camless.io.tables import array_table
 from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
 from camless.physics.timing import crank_angle
+from camless.physics.oil import oil_summary
 from camless.problem.parameters import DRIVE, SCENARIO, Problem
 from camless.simulation.current import current_rows
 
@@ -141,6 +142,7 @@ def summary(prob: Problem, figures: Mapping[str, Any], events: list[dict] | None
                            "camless_version": camless_version()}
     out.update(figures)
     out.update(extra)
+    out["oil"] = oil_summary(prob)  # temperature and properties of the [oil] (None without)
     out["parameters"] = prob.resolved()
     out["parameter_units"] = parameter_units()
     out["events"] = list(events or [])

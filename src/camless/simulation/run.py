@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from camless.errors import InputError
 from camless.physics.timing import ceiling_time_area, max_piston_speed
 from camless.problem.parameters import Problem
 from camless.simulation import baseline
@@ -73,6 +74,39 @@ def run_figures(prob: Problem, run: SimResult, checks: list[dict]) -> dict:
                max_piston_speed_mps=v_cap)
     fig["valid"] = all(c["ok"] for c in checks)
     return fig
+
+
+RESULT_TABLE = "current.csv"  # the current table of a result folder
+
+
+def command_table(prob: Problem, command: str | Path,
+                  progress: Callable[[str], None] | None = None) -> tuple[CurrentTable, str]:
+    """The current table of a command and its label for titles and folder names.
+
+    Args:
+        prob: the problem at its operating point.
+        command: "step" (the tuned step command), a CSV file of a current table, or a result
+            folder holding one (its ``current.csv``).
+        progress: called with a short text before the step command's tuning.
+
+    Returns:
+        (table, label): the label is "step", the folder's name or the file's stem.
+
+    Raises:
+        InputError: an unreadable or out-of-limits table, a folder without ``current.csv``.
+        InfeasibleError: the step command cannot be tuned to the window.
+    """
+    if str(command) == STEP:
+        if progress:
+            progress("tuning the step command's switching times")
+        return baseline.step_baseline(prob).table, STEP
+    path = Path(command)
+    if path.is_dir():
+        if not (path / RESULT_TABLE).is_file():
+            raise InputError(f"the folder holds no {RESULT_TABLE}", str(path),
+                             "give a result folder of 'camless optimise' or a CSV file")
+        return read_command(path / RESULT_TABLE, prob), path.name
+    return read_command(path, prob), path.stem
 
 
 def simulate_command(prob: Problem, command: str | Path | CurrentTable = STEP,

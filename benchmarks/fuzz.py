@@ -6,9 +6,9 @@ code (0, 2, 3, 4, 5) and one message, never exit 1 (a traceback) and never a han
 
 * problems: the valid base tests/bad_inputs/valid.toml with one to three values replaced (numbers
   with any unit, junk text, booleans, lists, tables, huge and tiny magnitudes, gas traces, [ocp]
-  counts), then the load path (``optimise`` with its solve stubbed, below) in 14 of 20 examples,
-  ``simulate --command valid.csv`` (one exact run) in 4, the tuned step command (``simulate``
-  alone) in 1 and ``calibrate`` in 1;
+  counts), then ``simulate --command valid.csv`` (one exact run) in 4 of 20 examples, the tuned
+  step command (``simulate`` alone) in 1, ``calibrate`` in 1 and the load path alone
+  (``optimise`` with its solve stubbed, below) in the other 14;
 * tables: current tables (headers, units, rows of numbers and junk, at and beyond i_max) for
   ``simulate --command``;
 * options: ``--rpm`` and ``--supply-pressure`` strings for ``simulate --command valid.csv``, and
@@ -177,13 +177,13 @@ def tables(draw) -> str:
     usual = draw(st.integers(0, 3)) < 3
     times = sorted(draw(st.lists(st.floats(-3e-3, 20e-3, allow_nan=False), min_size=n,
                                  max_size=n, unique=draw(st.integers(0, 4)) > 0)))
-    if usual:  # the usual span: from before lift-off to after the window
+    if usual:  # the usual span, from the holding state before lift-off to after the window
         times = [-2e-3] + times + [16e-3]
     cur = st.one_of(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(-0.0301, 0.0301),
                     magnitudes())
     rows = []
-    for t in times:
-        c = draw(cur)
+    for k, t in enumerate(times):
+        c = -3e-3 if usual and k == 0 else draw(cur)
         cell_t = draw(st.one_of(st.just(repr(t * scale_t)), JUNK)) if draw(
             st.integers(0, 19)) == 0 else repr(t * scale_t)
         rows.append(f"{cell_t},{c * scale_i!r}" + draw(st.sampled_from(["", "", "", ",5", ";"])))
@@ -294,9 +294,9 @@ def main() -> int:
         def problem_case(case):
             data, which = case
             p = fz.work / "p.toml"
-            argv = (["optimise", str(p)] if which < 14 else ["simulate", str(p)] if which == 14
-                    else ["calibrate", str(p)] if which == 15
-                    else ["simulate", str(p), "--command", str(fz.work / "c.csv")])
+            argv = (["simulate", str(p), "--command", str(fz.work / "c.csv")] if which < 4
+                    else ["simulate", str(p)] if which == 4 else ["calibrate", str(p)]
+                    if which == 5 else ["optimise", str(p)])
             fz.run("problems", argv, {"p.toml": toml_text(data), "c.csv": csv_text})
 
         def table_case(text):

@@ -1,7 +1,8 @@
 """Fuzz the command line with hypothesis: problem-file values, current tables, option strings.
 
-Every example runs one ``camless`` command in-process (typer's CliRunner) under a 60 s alarm and
-records its exit code. The contract (README, camless.errors): every input ends with a documented
+Every example runs one ``camless`` command in-process (typer's CliRunner) under a limit of 60 s of
+CPU time (and 600 s of wall time, for an example blocked without computing) and records its exit
+code. The contract (README, camless.errors): every input ends with a documented
 code (0, 2, 3, 4, 5) and one message, never exit 1 (a traceback) and never a hang.
 
 * problems: the valid base tests/bad_inputs/valid.toml with one to three values replaced (numbers
@@ -51,7 +52,8 @@ ROOT = Path(__file__).resolve().parents[1]
 BASE_TOML = ROOT / "tests" / "bad_inputs" / "valid.toml"
 BASE_CSV = ROOT / "tests" / "bad_inputs" / "valid.csv"
 BASE = tomllib.loads(BASE_TOML.read_text(encoding="utf-8"))
-TIMEOUT_S = 60
+TIMEOUT_S = 60  # s of CPU time of one example (ITIMER_PROF): a shared machine's load does not count
+WALL_LIMIT_S = 600  # s of wall time: an example blocked without using the CPU (a FIFO read)
 STUB_EXIT = 99  # optimise reached its solve: every option was accepted
 SHARES = {"problems": 0.5, "tables": 0.25, "options": 0.25}
 
@@ -221,8 +223,8 @@ def _alarm(signum, frame):
 class Fuzz:
     """Runs examples and counts their exit codes; keeps the first failing inputs."""
 
-    def __init__(self, work: Path):
-        self.work, self.runner = work, CliRunner()
+    def __init__(self, work: Path, log: Path | None = None):
+        self.work, self.runner, self.log = work, CliRunner(), log
         self.counts: dict[str, Counter] = {k: Counter() for k in SHARES}
         self.failures: list[dict] = []
         self.samples: dict[str, list[str]] = {}  # "phase exit": the first messages
@@ -236,7 +238,8 @@ class Fuzz:
         argv = argv + (["--out", str(self.work / "out")] if argv[0] in ("simulate", "optimise")
                        else [])
         t0 = time.perf_counter()
-        signal.alarm(TIMEOUT_S)
+        signal.setitimer(signal.ITIMER_PROF, TIMEOUT_S)
+        signal.alarm(WALL_LIMIT_S)
         try:
             res = self.runner.invoke(app, argv, catch_exceptions=True)
             code = res.exit_code
@@ -245,8 +248,10 @@ class Fuzz:
                 code = 1
                 detail = f"{type(res.exception).__name__}: {res.exception}"[:2000]
         except Hang:
-            code, detail = "hang", f"no answer after {TIMEOUT_S} s"
+            code, detail = "hang", (f"no answer after {TIMEOUT_S} s of CPU time or "
+                                    f"{WALL_LIMIT_S} s of wall time")
         finally:
+            signal.setitimer(signal.ITIMER_PROF, 0)
             signal.alarm(0)
         wall = time.perf_counter() - t0
         if wall > self.slowest[0]:
@@ -257,7 +262,11 @@ class Fuzz:
             seen.append(detail.strip().splitlines()[0][:300] if detail.strip() else "")
         if code in (1, "hang") and len(self.failures) < 50:
             self.failures.append(dict(phase=phase, argv=argv, files={k: (v[:4000] if isinstance(
-                v, str) else repr(v[:4000])) for k, v in files.items()}, exit=code, detail=detail))
+                v, str) else repr(v[:4000])) for k, v in files.items()}, exit=code, detail=detail,
+                wall_s=round(wall, 1)))
+            if self.log:  # as they happen: a run stopped early still shows them
+                self.log.with_suffix(".failures.jsonl").open("a").write(
+                    json.dumps(self.failures[-1]) + "\n")
         if self.n % 100 == 0:
             print(f"{self.n} examples: " + ", ".join(
                 f"{k} {dict(v)}" for k, v in self.counts.items()), flush=True)
@@ -278,11 +287,12 @@ def main() -> int:
     ap.add_argument("--log", type=Path, help="JSON file for the counts and the failing inputs")
     args = ap.parse_args()
     signal.signal(signal.SIGALRM, _alarm)
+    signal.signal(signal.SIGPROF, _alarm)
     camless.optimisation.pipeline.optimise = _stub_solve  # no NLP: the options are the subject
     camless.io.plots.plot_run = _stub_plot
     wall = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="camless-fuzz-") as tmp:
-        fz = Fuzz(Path(tmp))
+        fz = Fuzz(Path(tmp), args.log)
         csv_text = BASE_CSV.read_text(encoding="utf-8")
 
         def phase(name, strategy, body):

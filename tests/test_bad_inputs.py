@@ -106,6 +106,7 @@ PROBLEM_CASES: dict[str, list[str]] = {
                               "below the 1e-07 s"],
     "piston_damping_absurd": ["[drive] m = 0.09 kg, C = 1e+12 N*s/m", "m / C", "9e-14 s"],
     "armature_inertia_tiny": ["[drive] J_z = 1e-30 kg*m^2", "J_z / c_phi", "below the 1e-07 s"],
+    "flow_coefficient_above_one": ["[drive] c_q = 610", "0 < c_q <= 1"],
     "name_too_long": ["(282 characters)", "280 bytes long", "at most 255"],
     "not_utf8": ["not UTF-8", "line 43"],
     "empty": ["the file is empty"],
@@ -508,7 +509,8 @@ def test_the_slew_rate_bound_follows_the_speed(problem):
     assert exc.value.exit_code == 2 and "t_pre + window = 8.89 ms" in str(exc.value)
 
 
-@pytest.mark.parametrize("key, factor", [("m_s", 1e-3), ("J_z", 1e-12), ("C", 1e5), ("E_c", 1e8)])
+@pytest.mark.parametrize("key, factor", [("m_s", 1e-3), ("J_z", 1e-12), ("C", 1e5), ("E_c", 1e8),
+                                         ("x_max", 1e3)])
 def test_a_drive_time_scale_below_the_simulators_reach_is_refused(problem_data, key, factor):
     entry = problem_data["drive"][key]
     number, unit = entry["value"].split(" ", 1)
@@ -518,7 +520,7 @@ def test_a_drive_time_scale_below_the_simulators_reach_is_refused(problem_data, 
     assert exc.value.exit_code == 2
     # the shipped drive is 460 times above the limit
     shipped = load_problem(PROBLEM)
-    assert min(time_scales(shipped.drive))[0] > 400 * MIN_TIME_SCALE
+    assert min(time_scales(shipped.drive, shipped.scenario.p_0))[0] > 400 * MIN_TIME_SCALE
 
 
 def test_a_numeric_failure_of_the_simulator_names_what_to_change(problem, monkeypatch):

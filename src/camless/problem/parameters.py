@@ -680,7 +680,11 @@ def check_consistency(prob: Problem, where: str) -> None:
                 "shorten t_pre / t_post or lower the speed")
     for r in (s.rpm, *s.rpm_list):
         _check_slew_rate(d, s, r, where)
-    check_time_scales(d, where)
+    if not d["c_q"] <= 1.0:
+        raise InputError(f"[drive] c_q = {d['c_q']:g} must lie in 0 < c_q <= 1: a discharge "
+                         "coefficient is the fraction of the ideal orifice flow", where,
+                         "sharp-edged orifices have c_q = 0.6 .. 0.7")
+    check_time_scales(d, where, s.p_0)
     if not abs(s.i_hold) <= d["i_max"]:
         raise InputError(f"[scenario] |i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = "
                          f"{d['i_max']*1e3:g} mA", where)
@@ -723,8 +727,11 @@ def _duration(t: float) -> str:
 MIN_TIME_SCALE = 1e-7  # s: a mode above 1.6 MHz, far faster than any part of a servovalve drive
 
 
-def time_scales(d: dict[str, float]) -> list[tuple[float, str, tuple[str, ...]]]:
-    """The drive's fastest mechanical time scales [s]: (value, formula, the keys behind it)."""
+def time_scales(d: dict[str, float], p_0: float | None = None
+                ) -> list[tuple[float, str, tuple[str, ...]]]:
+    """The drive's fastest time scales [s]: (value, formula, the keys behind it); with the supply
+    pressure ``p_0`` [Pa] also the chamber's pressure time constant V_0 / (E_c G), G the flow
+    conductance of a fully open metering edge at half the supply drop."""
     K_a = d["k_s"] * d["l_s"] ** 2 + d["chi"] * math.pi * d["d_d"] ** 2 / 4 * d["l_h"] * d["k_phi"]
     V = min(d["V_A0"], d["V_B0"])
     out = [(math.sqrt(d["J_z"] / K_a), "sqrt(J_z / K_armature)", ("J_z", "k_s", "l_s", "k_phi")),
@@ -734,12 +741,17 @@ def time_scales(d: dict[str, float]) -> list[tuple[float, str, tuple[str, ...]]]
                                 ("m", "C", "piston")):
         if d[damping] > 0:
             out.append((d[mass] / d[damping], f"{mass} / {damping} ({what})", (mass, damping)))
+    if p_0 is not None and p_0 > d["p_z"]:
+        area = d["c_q"] * math.pi * d["d_s"] * d["x_max"]
+        G = area / math.sqrt(d["rho"] * (p_0 - d["p_z"]))  # dQ/dp at (p_0 - p_z) / 2 per edge
+        out.append((V / (d["E_c"] * G), "V_0 / (E_c G) (chamber pressure)",
+                    ("V_A0", "c_q", "d_s", "x_max", "E_c")))
     return out
 
 
-def check_time_scales(d: dict[str, float], where: str) -> None:
+def check_time_scales(d: dict[str, float], where: str, p_0: float | None = None) -> None:
     """InputError if a time scale of the drive is below MIN_TIME_SCALE (named, with its keys)."""
-    tau, formula, keys = min(time_scales(d))
+    tau, formula, keys = min(time_scales(d, p_0))
     if not tau >= MIN_TIME_SCALE:
         values = ", ".join(f"{k} = {d[k]:.3g} {DRIVE[k][0]}" for k in keys)
         raise InputError(

@@ -496,7 +496,7 @@ def _aux_on_grid(A_map, states, cur, pc, par) -> np.ndarray:
 def _integration_failed(t: float, why: str, prob: Problem) -> SolverError:
     """A numeric failure of the exact simulation as what the user can change: the fastest time
     scales of the drive (parameters.time_scales) and the pressures (p_0, gas trace)."""
-    tau, formula, _ = min(time_scales(prob.drive))
+    tau, formula, _ = min(time_scales(prob.drive, prob.scenario.p_0))
     return SolverError(
         f"exact simulation failed at t = {t * 1e3:.3f} ms: {why} (the drive's fastest time scale "
         f"is {formula} = {tau:.3g} s)", prob.path,

@@ -57,45 +57,106 @@ WALL_LIMIT_S = 600  # s of wall time: an example blocked without using the CPU (
 STUB_EXIT = 99  # optimise reached its solve: every option was accepted
 SHARES = {"problems": 0.5, "tables": 0.25, "options": 0.25}
 
-UNITS = ["", "MPa", "bar", "Pa", "kPa", "GPa", "m", "mm", "um", "cm^3", "m^2", "m^3/(s*Pa)", "g",
-         "kg", "ug", "N", "N/m", "N*m/A", "N*s/m", "N*m*s", "kg*m^2", "kg/m^3", "A", "mA", "A/s",
-         "s", "ms", "us", "deg", "rpm", "rps", "rev/s", "Hz", "1/s", "m/s", "gauge", "MPa gauge",
-         "barg", "abs", "psi", "degC", "(", "**2", "m^999", "MPaa", "m/s/s", "rad/s"]
+UNITS = [
+    "",
+    "MPa",
+    "bar",
+    "Pa",
+    "kPa",
+    "GPa",
+    "m",
+    "mm",
+    "um",
+    "cm^3",
+    "m^2",
+    "m^3/(s*Pa)",
+    "g",
+    "kg",
+    "ug",
+    "N",
+    "N/m",
+    "N*m/A",
+    "N*s/m",
+    "N*m*s",
+    "kg*m^2",
+    "kg/m^3",
+    "A",
+    "mA",
+    "A/s",
+    "s",
+    "ms",
+    "us",
+    "deg",
+    "rpm",
+    "rps",
+    "rev/s",
+    "Hz",
+    "1/s",
+    "m/s",
+    "gauge",
+    "MPa gauge",
+    "barg",
+    "abs",
+    "psi",
+    "degC",
+    "(",
+    "**2",
+    "m^999",
+    "MPaa",
+    "m/s/s",
+    "rad/s",
+]
 JUNK = st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=40)
 
 
 def magnitudes():
-    return st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                     st.sampled_from([0.0, -0.0, 1e-300, 1e300, 1e308, -1.0, 1e-30, 1e30, 1e9]),
-                     st.floats(-1e4, 1e4))
+    return st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.sampled_from([0.0, -0.0, 1e-300, 1e300, 1e308, -1.0, 1e-30, 1e30, 1e9]),
+        st.floats(-1e4, 1e4),
+    )
 
 
 def quantity_text():
     """Strings a user might write as a quantity, well-formed or not."""
     number = st.one_of(magnitudes().map(repr), st.sampled_from(["nan", "inf", "-inf", "1e", "."]))
     return st.one_of(
-        st.builds(lambda n, u, sep: f"{n}{sep}{u}", number, st.sampled_from(UNITS),
-                  st.sampled_from([" ", "", "  "])),
-        JUNK, st.builds(lambda k: "6 " + "M" * k + "Pa", st.integers(100, 20000)))
+        st.builds(
+            lambda n, u, sep: f"{n}{sep}{u}",
+            number,
+            st.sampled_from(UNITS),
+            st.sampled_from([" ", "", "  "]),
+        ),
+        JUNK,
+        st.builds(lambda k: "6 " + "M" * k + "Pa", st.integers(100, 20000)),
+    )
 
 
 def toml_values():
-    scalar = st.one_of(quantity_text(), magnitudes(), st.integers(-2**63, 2**63 - 1),
-                       st.booleans())
-    return st.one_of(scalar, st.lists(scalar, max_size=4),
-                     st.fixed_dictionaries({"value": quantity_text()}),
-                     st.dictionaries(st.sampled_from(["value", "meaning", "vlaue"]), scalar,
-                                     max_size=2))
+    scalar = st.one_of(
+        quantity_text(), magnitudes(), st.integers(-(2**63), 2**63 - 1), st.booleans()
+    )
+    return st.one_of(
+        scalar,
+        st.lists(scalar, max_size=4),
+        st.fixed_dictionaries({"value": quantity_text()}),
+        st.dictionaries(st.sampled_from(["value", "meaning", "vlaue"]), scalar, max_size=2),
+    )
 
 
 def gas_traces():
-    nums = st.one_of(magnitudes(), st.booleans(), st.text(max_size=4), st.lists(st.floats(),
-                                                                                   max_size=2))
-    return st.fixed_dictionaries({
-        "unit": st.one_of(st.sampled_from(["MPa", "bar", "kPa", "MPa gauge", "m", ""]), JUNK,
-                          st.integers()),
-        "crank_deg": st.lists(st.one_of(st.floats(-720, 720), nums), max_size=6),
-        "p_cyl": st.lists(nums, max_size=6)})
+    nums = st.one_of(
+        magnitudes(), st.booleans(), st.text(max_size=4), st.lists(st.floats(), max_size=2)
+    )
+    return st.fixed_dictionaries(
+        {
+            "unit": st.one_of(
+                st.sampled_from(["MPa", "bar", "kPa", "MPa gauge", "m", ""]), JUNK, st.integers()
+            ),
+            "crank_deg": st.lists(st.one_of(st.floats(-720, 720), nums), max_size=6),
+            "p_cyl": st.lists(nums, max_size=6),
+        }
+    )
 
 
 def scaled(draw, value):
@@ -103,8 +164,12 @@ def scaled(draw, value):
     if not isinstance(value, str) or not value.strip():
         return draw(magnitudes())
     number, _, unit = value.partition(" ")
-    factor = draw(st.one_of(st.floats(0.2, 5.0), st.sampled_from(
-        [1e-12, 1e-6, 1e-3, 0.01, 0.1, 10.0, 100.0, 1e3, 1e6, 1e12, -1.0, 0.0])))
+    factor = draw(
+        st.one_of(
+            st.floats(0.2, 5.0),
+            st.sampled_from([1e-12, 1e-6, 1e-3, 0.01, 0.1, 10.0, 100.0, 1e3, 1e6, 1e12, -1.0, 0.0]),
+        )
+    )
     try:
         return f"{float(number) * factor!r} {unit}".strip()
     except ValueError:
@@ -120,12 +185,16 @@ def problems(draw) -> dict:
         if table == "gas":
             data["scenario"]["gas"] = draw(gas_traces())
         elif table == "top":
-            data[draw(st.sampled_from(["name", "description", "extra"]))] = draw(st.one_of(
-                JUNK, st.text(min_size=200, max_size=400), toml_values()))
+            data[draw(st.sampled_from(["name", "description", "extra"]))] = draw(
+                st.one_of(JUNK, st.text(min_size=200, max_size=400), toml_values())
+            )
         else:
-            keys = sorted(set(data.get(table, {})) | {"intervals", "max_iter", "coarse_start",
-                                                        "homotopy_steps", "pre_intervals"}
-                          if table == "ocp" else data[table])
+            keys = sorted(
+                set(data.get(table, {}))
+                | {"intervals", "max_iter", "coarse_start", "homotopy_steps", "pre_intervals"}
+                if table == "ocp"
+                else data[table]
+            )
             key = draw(st.sampled_from(keys))
             roll = draw(st.integers(0, 9))  # hypothesis leans to small draws: scaling first
             if roll <= 5 and key in data.get(table, {}) and table != "ocp":
@@ -133,8 +202,11 @@ def problems(draw) -> dict:
             elif roll == 6 and key in data.get(table, {}):
                 del data[table][key]
             else:
-                value = draw(st.one_of(toml_values(), st.integers(-10, 10**12),
-                                       st.floats(-1e12, 1e12)) if table == "ocp" else toml_values())
+                value = draw(
+                    st.one_of(toml_values(), st.integers(-10, 10**12), st.floats(-1e12, 1e12))
+                    if table == "ocp"
+                    else toml_values()
+                )
                 data.setdefault(table, {})[key] = value
     return data
 
@@ -145,8 +217,11 @@ def toml_text(data: dict) -> str:
     for name, tab in data.items():
         if isinstance(tab, dict):
             lines += ["", f"[{name}]"]
-            lines += [f"{k} = {_toml(v)}" for k, v in tab.items()
-                      if not (isinstance(v, dict) and k == "gas")]
+            lines += [
+                f"{k} = {_toml(v)}"
+                for k, v in tab.items()
+                if not (isinstance(v, dict) and k == "gas")
+            ]
             if isinstance(tab.get("gas"), dict):
                 lines += ["", f"[{name}.gas]"]
                 lines += [f"{k} = {_toml(v)}" for k, v in tab["gas"].items()]
@@ -177,23 +252,36 @@ def tables(draw) -> str:
     scale_i = {"current_mA": 1e3}.get(i_col, 1.0)
     n = draw(st.integers(0, 40))
     usual = draw(st.integers(0, 3)) < 3
-    times = sorted(draw(st.lists(st.floats(-3e-3, 20e-3, allow_nan=False), min_size=n,
-                                 max_size=n, unique=draw(st.integers(0, 4)) > 0)))
+    times = sorted(
+        draw(
+            st.lists(
+                st.floats(-3e-3, 20e-3, allow_nan=False),
+                min_size=n,
+                max_size=n,
+                unique=draw(st.integers(0, 4)) > 0,
+            )
+        )
+    )
     if usual:  # the usual span, from the holding state before lift-off to after the window
         times = [-2e-3] + times + [16e-3]
-    cur = st.one_of(st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(-0.0301, 0.0301),
-                    magnitudes())
+    cur = st.one_of(
+        st.floats(-0.03, 0.03), st.floats(-0.03, 0.03), st.floats(-0.0301, 0.0301), magnitudes()
+    )
     rows = []
     for k, t in enumerate(times):
         c = -3e-3 if usual and k == 0 else draw(cur)
-        cell_t = draw(st.one_of(st.just(repr(t * scale_t)), JUNK)) if draw(
-            st.integers(0, 19)) == 0 else repr(t * scale_t)
+        cell_t = (
+            draw(st.one_of(st.just(repr(t * scale_t)), JUNK))
+            if draw(st.integers(0, 19)) == 0
+            else repr(t * scale_t)
+        )
         rows.append(f"{cell_t},{c * scale_i!r}" + draw(st.sampled_from(["", "", "", ",5", ";"])))
     return "\n".join([f"{t_col},{i_col}"] + rows) + "\n"
 
 
-OPTION_TEXT = st.one_of(quantity_text(), st.integers(-10**6, 10**6).map(str),
-                        st.floats().map(repr))
+OPTION_TEXT = st.one_of(
+    quantity_text(), st.integers(-(10**6), 10**6).map(str), st.floats().map(repr)
+)
 
 
 @st.composite
@@ -205,8 +293,14 @@ def options(draw) -> list[str]:
                 argv += [opt, draw(OPTION_TEXT)]
         return argv
     argv = ["optimise", str(BASE_TOML)]
-    for opt in ("--sample", "--seat-velocity", "--buffer-velocity", "--intervals", "--rpm",
-                "--supply-pressure"):
+    for opt in (
+        "--sample",
+        "--seat-velocity",
+        "--buffer-velocity",
+        "--intervals",
+        "--rpm",
+        "--supply-pressure",
+    ):
         if draw(st.integers(0, 2)) == 0:
             argv += [opt, draw(OPTION_TEXT)]
     return argv
@@ -235,8 +329,9 @@ class Fuzz:
         self.n += 1
         for name, text in files.items():
             (self.work / name).write_bytes(text if isinstance(text, bytes) else text.encode())
-        argv = argv + (["--out", str(self.work / "out")] if argv[0] in ("simulate", "optimise")
-                       else [])
+        argv = argv + (
+            ["--out", str(self.work / "out")] if argv[0] in ("simulate", "optimise") else []
+        )
         t0 = time.perf_counter()
         signal.setitimer(signal.ITIMER_PROF, TIMEOUT_S)
         signal.alarm(WALL_LIMIT_S)
@@ -248,8 +343,10 @@ class Fuzz:
                 code = 1
                 detail = f"{type(res.exception).__name__}: {res.exception}"[:2000]
         except Hang:
-            code, detail = "hang", (f"no answer after {TIMEOUT_S} s of CPU time or "
-                                    f"{WALL_LIMIT_S} s of wall time")
+            code, detail = (
+                "hang",
+                (f"no answer after {TIMEOUT_S} s of CPU time or {WALL_LIMIT_S} s of wall time"),
+            )
         finally:
             signal.setitimer(signal.ITIMER_PROF, 0)
             signal.alarm(0)
@@ -261,15 +358,29 @@ class Fuzz:
         if len(seen) < 8:
             seen.append(detail.strip().splitlines()[0][:300] if detail.strip() else "")
         if code in (1, "hang") and len(self.failures) < 50:
-            self.failures.append(dict(phase=phase, argv=argv, files={k: (v[:4000] if isinstance(
-                v, str) else repr(v[:4000])) for k, v in files.items()}, exit=code, detail=detail,
-                wall_s=round(wall, 1)))
+            self.failures.append(
+                dict(
+                    phase=phase,
+                    argv=argv,
+                    files={
+                        k: (v[:4000] if isinstance(v, str) else repr(v[:4000]))
+                        for k, v in files.items()
+                    },
+                    exit=code,
+                    detail=detail,
+                    wall_s=round(wall, 1),
+                )
+            )
             if self.log:  # as they happen: a run stopped early still shows them
                 self.log.with_suffix(".failures.jsonl").open("a").write(
-                    json.dumps(self.failures[-1]) + "\n")
+                    json.dumps(self.failures[-1]) + "\n"
+                )
         if self.n % 100 == 0:
-            print(f"{self.n} examples: " + ", ".join(
-                f"{k} {dict(v)}" for k, v in self.counts.items()), flush=True)
+            print(
+                f"{self.n} examples: "
+                + ", ".join(f"{k} {dict(v)}" for k, v in self.counts.items()),
+                flush=True,
+            )
 
 
 def _stub_solve(*args, **kwargs):
@@ -297,21 +408,35 @@ def main() -> int:
 
         def phase(name, strategy, body):
             n = max(1, round(SHARES[name] * args.examples))
-            cfg = settings(max_examples=n, deadline=None, database=None, derandomize=False,
-                           suppress_health_check=list(HealthCheck))
+            cfg = settings(
+                max_examples=n,
+                deadline=None,
+                database=None,
+                derandomize=False,
+                suppress_health_check=list(HealthCheck),
+            )
             cfg(given(strategy)(body))()
 
         def problem_case(case):
             data, which = case
             p = fz.work / "p.toml"
-            argv = (["simulate", str(p), "--command", str(fz.work / "c.csv")] if which < 4
-                    else ["simulate", str(p)] if which == 4 else ["calibrate", str(p)]
-                    if which == 5 else ["optimise", str(p)])
+            argv = (
+                ["simulate", str(p), "--command", str(fz.work / "c.csv")]
+                if which < 4
+                else ["simulate", str(p)]
+                if which == 4
+                else ["calibrate", str(p)]
+                if which == 5
+                else ["optimise", str(p)]
+            )
             fz.run("problems", argv, {"p.toml": toml_text(data), "c.csv": csv_text})
 
         def table_case(text):
-            fz.run("tables", ["simulate", str(BASE_TOML), "--command", str(fz.work / "c.csv")],
-                   {"c.csv": text})
+            fz.run(
+                "tables",
+                ["simulate", str(BASE_TOML), "--command", str(fz.work / "c.csv")],
+                {"c.csv": text},
+            )
 
         def option_case(argv):
             fz.run("options", argv, {})
@@ -322,13 +447,21 @@ def main() -> int:
     total = Counter()
     for c in fz.counts.values():
         total.update(c)
-    summary = dict(examples=fz.n, wall_s=round(time.perf_counter() - wall, 1),
-                   counts={k: dict(v) for k, v in fz.counts.items()}, total=dict(total),
-                   exit_1=total.get("1", 0), hangs=total.get("hang", 0),
-                   slowest_s=round(fz.slowest[0], 2), slowest_argv=fz.slowest[1],
-                   samples=fz.samples, failures=fz.failures)
-    print(json.dumps({k: v for k, v in summary.items() if k not in ("failures", "samples")},
-                     indent=1))
+    summary = dict(
+        examples=fz.n,
+        wall_s=round(time.perf_counter() - wall, 1),
+        counts={k: dict(v) for k, v in fz.counts.items()},
+        total=dict(total),
+        exit_1=total.get("1", 0),
+        hangs=total.get("hang", 0),
+        slowest_s=round(fz.slowest[0], 2),
+        slowest_argv=fz.slowest[1],
+        samples=fz.samples,
+        failures=fz.failures,
+    )
+    print(
+        json.dumps({k: v for k, v in summary.items() if k not in ("failures", "samples")}, indent=1)
+    )
     if args.log:
         args.log.write_text(json.dumps(summary, indent=1, default=str) + "\n")
     return 0 if summary["exit_1"] == 0 and summary["hangs"] == 0 else 1

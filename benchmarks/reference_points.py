@@ -20,8 +20,11 @@ from camless.optimisation.pipeline import optimise
 from camless.problem.parameters import load_problem
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "intake_4ws2em10.toml"
-POINTS = ([(r, 6) for r in (1000, 2000, 3000, 3100, 4000, 5000)]
-          + [(r, 10) for r in (1000, 2000, 3000, 4000, 5000, 6000)] + [(1500, 10), (3500, 10)])
+POINTS = (
+    [(r, 6) for r in (1000, 2000, 3000, 3100, 4000, 5000)]
+    + [(r, 10) for r in (1000, 2000, 3000, 4000, 5000, 6000)]
+    + [(1500, 10), (3500, 10)]
+)
 
 
 def main(args: list[str]) -> None:
@@ -45,13 +48,18 @@ def main(args: list[str]) -> None:
         n_valid += opt.valid
         ta_sum += f["ta_ratio"] if opt.valid else 0.0
         ph = "" if opt.phasing is None else f", re-timed {opt.phasing.delta_s * 1e6:+.1f} us"
-        print(f"{rpm} rpm {p0} MPa: {'VALID' if opt.valid else 'invalid'}, TA/TA_cam "
-              f"{f['ta_ratio']:.4f}, seat {f['seat_velocity_mps'] or -1:.3f} m/s, buffer "
-              f"{f['buffer_velocity_mps']:.3f} m/s, solves (intervals, level, iterations) "
-              f"{[(x['intervals'], x['level'], x['iterations']) for x in opt.solves]}, "
-              f"{s:.1f} s{ph}; failed {[c['name'] for c in opt.validation.failed()]}", flush=True)
-    print(f"overrides {over}: {n_valid}/{len(POINTS)} valid, NLP solves {solve_s:.1f} s, sum of "
-          f"the valid TA/TA_cam {ta_sum:.4f}, wall {time.time() - wall0:.0f} s")
+        print(
+            f"{rpm} rpm {p0} MPa: {'VALID' if opt.valid else 'invalid'}, TA/TA_cam "
+            f"{f['ta_ratio']:.4f}, seat {f['seat_velocity_mps'] or -1:.3f} m/s, buffer "
+            f"{f['buffer_velocity_mps']:.3f} m/s, solves (intervals, level, iterations) "
+            f"{[(x['intervals'], x['level'], x['iterations']) for x in opt.solves]}, "
+            f"{s:.1f} s{ph}; failed {[c['name'] for c in opt.validation.failed()]}",
+            flush=True,
+        )
+    print(
+        f"overrides {over}: {n_valid}/{len(POINTS)} valid, NLP solves {solve_s:.1f} s, sum of "
+        f"the valid TA/TA_cam {ta_sum:.4f}, wall {time.time() - wall0:.0f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -52,8 +52,8 @@ sys.path.insert(0, str(HERE))
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
-from camless.optimisation import ocp  # noqa: E402
 from camless.io.results import json_safe  # noqa: E402
+from camless.optimisation import ocp  # noqa: E402
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, optimise, validated_table  # noqa: E402
 from camless.problem.parameters import load_problem  # noqa: E402
 from camless.simulation.simulator import Simulator  # noqa: E402
@@ -88,8 +88,9 @@ def bench_memory() -> dict:
     import subprocess
 
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", ONE_SOLVE, str(PROBLEM)], capture_output=True,
-                         text=True, check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", ONE_SOLVE, str(PROBLEM)], capture_output=True, text=True, check=True
+    ).stdout.split()
     return dict(peak_MB=float(out[0]), valid=out[1] == "True", wall_s=time.perf_counter() - t0)
 
 
@@ -99,20 +100,35 @@ def run_optimise(prob, **kw) -> dict:
     try:
         o = optimise(prob, **kw)
     except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
-        return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}",
-                    wall_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0)
+        return dict(
+            error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}",
+            wall_s=time.perf_counter() - w0,
+            cpu_s=time.process_time() - c0,
+        )
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     f, fs = o.result.figures, o.validation.sim.figures
     return dict(
-        wall_s=wall, cpu_s=cpu, solve_s=sum(s["wall_s"] for s in o.solves),
+        wall_s=wall,
+        cpu_s=cpu,
+        solve_s=sum(s["wall_s"] for s in o.solves),
         iterations=sum(s["iterations"] for s in o.solves),
-        solves=[dict(level=s["level"], iterations=s["iterations"], status=s["status"],
-                     wall_s=s["wall_s"]) for s in o.solves],
+        solves=[
+            dict(
+                level=s["level"], iterations=s["iterations"], status=s["status"], wall_s=s["wall_s"]
+            )
+            for s in o.solves
+        ],
         cold_fallback=kw.get("warm") is not None and any(not s["warm"] for s in o.solves),
-        valid=o.valid, failed=[c["name"] for c in o.validation.failed()],
-        ta_nlp=f["ta_ratio"], ta_sim=fs["ta_ratio"], ta_agreement=fs["ta_m2s"] / f["ta_m2s"] - 1,
-        seat_velocity_mps=fs["seat_velocity_mps"], buffer_velocity_mps=fs["buffer_velocity_mps"],
-        retimed_us=None if o.phasing is None else o.phasing.delta_s * 1e6, _opt=o)
+        valid=o.valid,
+        failed=[c["name"] for c in o.validation.failed()],
+        ta_nlp=f["ta_ratio"],
+        ta_sim=fs["ta_ratio"],
+        ta_agreement=fs["ta_m2s"] / f["ta_m2s"] - 1,
+        seat_velocity_mps=fs["seat_velocity_mps"],
+        buffer_velocity_mps=fs["buffer_velocity_mps"],
+        retimed_us=None if o.phasing is None else o.phasing.delta_s * 1e6,
+        _opt=o,
+    )
 
 
 def stats(values) -> dict:
@@ -134,8 +150,12 @@ def bench_build(base) -> dict:
     tr = ocp.transcription(mesh, prob.flow_force, prob.drive["A_port"] > 0)
     t_mx = time.perf_counter() - t0
     max_iter = int(prob.ocp["max_iter"])
-    opt_sets = {"cold": None, "near": ocp.NEAR_OPTS, "warm": ocp.WARM_OPTS,
-                "homotopy": ocp.HOMOTOPY_OPTS}
+    opt_sets = {
+        "cold": None,
+        "near": ocp.NEAR_OPTS,
+        "warm": ocp.WARM_OPTS,
+        "homotopy": ocp.HOMOTOPY_OPTS,
+    }
     builds = {}
     for name, extra in opt_sets.items():
         t0 = time.perf_counter()
@@ -145,11 +165,17 @@ def bench_build(base) -> dict:
     hess = solver.get_function("nlp_hess_l").sparsity_out(0).nnz()
     lbx, ubx = ocp.bounds(tr, prob)
     free = int(np.sum(lbx < ubx))
-    return dict(mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
-                          degree=mesh.degree),
-                variables=tr.n_w, free_variables=free, constraints=tr.n_g, jac_g_nonzeros=jac,
-                hess_lag_nonzeros=hess, transcription_s=t_mx, ipopt_instances_s=builds,
-                build_s=t_mx + sum(builds.values()))
+    return dict(
+        mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post, degree=mesh.degree),
+        variables=tr.n_w,
+        free_variables=free,
+        constraints=tr.n_g,
+        jac_g_nonzeros=jac,
+        hess_lag_nonzeros=hess,
+        transcription_s=t_mx,
+        ipopt_instances_s=builds,
+        build_s=t_mx + sum(builds.values()),
+    )
 
 
 def bench_cold(base, reps: int) -> dict:
@@ -160,19 +186,28 @@ def bench_cold(base, reps: int) -> dict:
         runs = []
         for k in range(reps):
             r = run_optimise(prob, sim=sim)
-            log(f"  cold {rpm} rpm run {k + 1}/{reps}: "
-                + (r.get("error") or f"solve {r['solve_s']:.2f} s, optimise {r['wall_s']:.2f} s, "
-                   f"{r['iterations']} iterations, valid {r['valid']}"))
+            log(
+                f"  cold {rpm} rpm run {k + 1}/{reps}: "
+                + (
+                    r.get("error")
+                    or f"solve {r['solve_s']:.2f} s, optimise {r['wall_s']:.2f} s, "
+                    f"{r['iterations']} iterations, valid {r['valid']}"
+                )
+            )
             runs.append(r)
         ok = [r for r in runs if "error" not in r]
-        out[f"{rpm}rpm_{p0/1e6:g}MPa"] = dict(
-            rpm=rpm, p_0_Pa=p0, runs=[public(r) for r in runs],
+        out[f"{rpm}rpm_{p0 / 1e6:g}MPa"] = dict(
+            rpm=rpm,
+            p_0_Pa=p0,
+            runs=[public(r) for r in runs],
             solve_s=stats(r["solve_s"] for r in ok) if ok else None,
             optimise_s=stats(r["wall_s"] for r in ok) if ok else None,
             cpu_s=stats(r["cpu_s"] for r in ok) if ok else None,
             iterations=stats(r["iterations"] for r in ok) if ok else None,
             valid=all(r.get("valid") for r in runs),
-            ta_sim=ok[0]["ta_sim"] if ok else None, _last=ok[-1] if ok else None)
+            ta_sim=ok[0]["ta_sim"] if ok else None,
+            _last=ok[-1] if ok else None,
+        )
     return out
 
 
@@ -186,8 +221,9 @@ def bench_sim(base, optimum) -> dict:
         t0 = time.perf_counter()
         sim.run(table)
         t.append(time.perf_counter() - t0)
-    return dict(table_rows=len(table.t), **{f"{k}_s": v for k, v in stats(t).items() if k != "n"},
-                n=len(t))
+    return dict(
+        table_rows=len(table.t), **{f"{k}_s": v for k, v in stats(t).items() if k != "n"}, n=len(t)
+    )
 
 
 def bench_sweep(base, speeds) -> dict:
@@ -198,29 +234,47 @@ def bench_sweep(base, speeds) -> dict:
         r = run_optimise(prob, warm=None if prev is None else prev.seed)
         if "error" not in r and r["valid"]:
             prev = r["_opt"]  # as camless sweep: the chain goes on from the last valid speed
-        log(f"  warm chain {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
-            f"{r['iterations']} iterations, valid {r['valid']}, cold fallback {r['cold_fallback']}"))
+        log(
+            f"  warm chain {rpm} rpm: "
+            + (
+                r.get("error")
+                or f"{r['wall_s']:.2f} s, "
+                f"{r['iterations']} iterations, valid {r['valid']}, cold fallback {r['cold_fallback']}"
+            )
+        )
         warm_runs.append(dict(rpm=rpm, **public(r)))
     warm_s, warm_build = time.perf_counter() - t0, ocp.instance_build_seconds() - b0
     cold_runs = []
     t0, b0 = time.perf_counter(), ocp.instance_build_seconds()
     for rpm in speeds:
         r = run_optimise(base.with_operating_point(rpm=rpm, p_0=10e6))
-        log(f"  cold {rpm} rpm: " + (r.get("error") or f"{r['wall_s']:.2f} s, "
-            f"{r['iterations']} iterations, valid {r['valid']}"))
+        log(
+            f"  cold {rpm} rpm: "
+            + (
+                r.get("error")
+                or f"{r['wall_s']:.2f} s, {r['iterations']} iterations, valid {r['valid']}"
+            )
+        )
         cold_runs.append(dict(rpm=rpm, **public(r)))
     cold_s, cold_build = time.perf_counter() - t0, ocp.instance_build_seconds() - b0
-    return dict(p_0_Pa=10e6, speeds=list(speeds), warm_s=warm_s, cold_s=cold_s,
-                warm_valid=sum(bool(r.get("valid")) for r in warm_runs),
-                cold_valid=sum(bool(r.get("valid")) for r in cold_runs),
-                warm_solve_s=sum(r.get("solve_s", 0.0) for r in warm_runs),
-                cold_solve_s=sum(r.get("solve_s", 0.0) for r in cold_runs),
-                # one-time Ipopt instance builds inside those solve times (the warm chain runs
-                # first, so it builds the buffer-phase and other option sets' instances)
-                warm_build_s=warm_build, cold_build_s=cold_build,
-                warm_iterations=sum(r.get("iterations", 0) for r in warm_runs),
-                cold_iterations=sum(r.get("iterations", 0) for r in cold_runs),
-                warm=warm_runs, cold=cold_runs)
+    return dict(
+        p_0_Pa=10e6,
+        speeds=list(speeds),
+        warm_s=warm_s,
+        cold_s=cold_s,
+        warm_valid=sum(bool(r.get("valid")) for r in warm_runs),
+        cold_valid=sum(bool(r.get("valid")) for r in cold_runs),
+        warm_solve_s=sum(r.get("solve_s", 0.0) for r in warm_runs),
+        cold_solve_s=sum(r.get("solve_s", 0.0) for r in cold_runs),
+        # one-time Ipopt instance builds inside those solve times (the warm chain runs
+        # first, so it builds the buffer-phase and other option sets' instances)
+        warm_build_s=warm_build,
+        cold_build_s=cold_build,
+        warm_iterations=sum(r.get("iterations", 0) for r in warm_runs),
+        cold_iterations=sum(r.get("iterations", 0) for r in cold_runs),
+        warm=warm_runs,
+        cold=cold_runs,
+    )
 
 
 def continued(prob, sim, n: int, guess) -> dict:
@@ -241,11 +295,17 @@ def continued(prob, sim, n: int, guess) -> dict:
     except Exception as exc:  # noqa: BLE001 - a benchmark reports, it does not stop
         return dict(error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
     fs = val.sim.figures
-    return dict(solve_s=sum(x["wall_s"] for x in solves), wall_s=time.perf_counter() - t0,
-                iterations=sum(x["iterations"] for x in solves), valid=val.valid,
-                failed=[c["name"] for c in val.failed()], ta_nlp=res.figures["ta_ratio"],
-                ta_sim=fs["ta_ratio"], ta_agreement=fs["ta_m2s"] / res.figures["ta_m2s"] - 1,
-                _res=res)
+    return dict(
+        solve_s=sum(x["wall_s"] for x in solves),
+        wall_s=time.perf_counter() - t0,
+        iterations=sum(x["iterations"] for x in solves),
+        valid=val.valid,
+        failed=[c["name"] for c in val.failed()],
+        ta_nlp=res.figures["ta_ratio"],
+        ta_sim=fs["ta_ratio"],
+        ta_agreement=fs["ta_m2s"] / res.figures["ta_m2s"] - 1,
+        _res=res,
+    )
 
 
 MESH_POINTS = ((3000, 6), (1500, 10), (4000, 10))  # (rpm, MPa) of the mesh study
@@ -269,42 +329,92 @@ def bench_mesh_point(base, rpm: float, p0_MPa: float, meshes) -> dict:
         b0 = tr.build_s
         r = run_optimise(prob, sim=sim, intervals=n)
         build = t_mx + tr.build_s - b0
-        log(f"  {rpm:g}/{p0_MPa:g} mesh {n} cold: " + (r.get("error") or f"solve {r['solve_s']:.1f}"
-            f" s, TA NLP {r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"))
+        log(
+            f"  {rpm:g}/{p0_MPa:g} mesh {n} cold: "
+            + (
+                r.get("error")
+                or f"solve {r['solve_s']:.1f}"
+                f" s, TA NLP {r['ta_nlp']:.4f} exact {r['ta_sim']:.4f}, valid {r['valid']}"
+            )
+        )
         if prev is None:
-            c = {k: r[k] for k in ("solve_s", "iterations", "valid", "failed", "ta_nlp", "ta_sim",
-                                   "ta_agreement") if k in r} if "error" not in r else dict(r)
+            c = (
+                {
+                    k: r[k]
+                    for k in (
+                        "solve_s",
+                        "iterations",
+                        "valid",
+                        "failed",
+                        "ta_nlp",
+                        "ta_sim",
+                        "ta_agreement",
+                    )
+                    if k in r
+                }
+                if "error" not in r
+                else dict(r)
+            )
             c["_res"] = r["_opt"].result if "error" not in r else None
         else:
             c = continued(prob, sim, n, prev)
-        log(f"  {rpm:g}/{p0_MPa:g} mesh {n} continued: " + (c.get("error") or f"solve "
-            f"{c['solve_s']:.1f} s, TA NLP {c['ta_nlp']:.4f} exact {c['ta_sim']:.4f}, valid "
-            f"{c['valid']}"))
+        log(
+            f"  {rpm:g}/{p0_MPa:g} mesh {n} continued: "
+            + (
+                c.get("error")
+                or f"solve "
+                f"{c['solve_s']:.1f} s, TA NLP {c['ta_nlp']:.4f} exact {c['ta_sim']:.4f}, valid "
+                f"{c['valid']}"
+            )
+        )
         if c.get("_res") is not None:
             prev = c["_res"]
-        rows.append(dict(intervals=n, variables=tr.n_w, constraints=tr.n_g, build_s=build,
-                         **public(r), continued=public(c)))
+        rows.append(
+            dict(
+                intervals=n,
+                variables=tr.n_w,
+                constraints=tr.n_g,
+                build_s=build,
+                **public(r),
+                continued=public(c),
+            )
+        )
     # the reference: the best validated TA on the finest mesh that has one (400 intervals; if
     # both its solves fail, the next finer, and the table says which)
     finest, ref = max(meshes), None
     for n in sorted(meshes, reverse=True):
-        fine = [x for r in rows if r["intervals"] == n for x in (r, r["continued"])
-                if "error" not in x and x["valid"]]
+        fine = [
+            x
+            for r in rows
+            if r["intervals"] == n
+            for x in (r, r["continued"])
+            if "error" not in x and x["valid"]
+        ]
         if fine:
             finest, ref = n, max(fine, key=lambda x: x["ta_sim"])
             break
     for r in rows:
         for x in (r, r["continued"]):
-            x["ta_sim_vs_finest"] = (x["ta_sim"] / ref["ta_sim"] - 1
-                                     if ref is not None and "error" not in x else None)
-    return dict(rpm=rpm, p_0_Pa=p0_MPa * 1e6, rows=rows, finest=finest,
-                reference_ta_sim=None if ref is None else ref["ta_sim"])
+            x["ta_sim_vs_finest"] = (
+                x["ta_sim"] / ref["ta_sim"] - 1 if ref is not None and "error" not in x else None
+            )
+    return dict(
+        rpm=rpm,
+        p_0_Pa=p0_MPa * 1e6,
+        rows=rows,
+        finest=finest,
+        reference_ta_sim=None if ref is None else ref["ta_sim"],
+    )
 
 
 def within_tol(x: dict) -> bool:
     """A mesh study entry that is valid and within MESH_TA_TOL of its point's reference."""
-    return ("error" not in x and bool(x.get("valid")) and x.get("ta_sim_vs_finest") is not None
-            and abs(x["ta_sim_vs_finest"]) <= MESH_TA_TOL)
+    return (
+        "error" not in x
+        and bool(x.get("valid"))
+        and x.get("ta_sim_vs_finest") is not None
+        and abs(x["ta_sim_vs_finest"]) <= MESH_TA_TOL
+    )
 
 
 def bench_mesh(base, meshes, points=MESH_POINTS) -> dict:
@@ -323,15 +433,22 @@ def bench_mesh(base, meshes, points=MESH_POINTS) -> dict:
         ocp.IPOPT_OPTS.update(saved)
 
     def coarsest(col):
-        ok = [n for n in sorted(meshes)
-              if all(within_tol(col(r)) for st in studies for r in st["rows"] if r["intervals"] == n)]
+        ok = [
+            n
+            for n in sorted(meshes)
+            if all(within_tol(col(r)) for st in studies for r in st["rows"] if r["intervals"] == n)
+        ]
         return min(ok) if ok and all(st["reference_ta_sim"] is not None for st in studies) else None
 
-    return dict(points=studies, finest=max(st["finest"] for st in studies), tol=MESH_TA_TOL,
-                solve_cap_s=MESH_SOLVE_CAP_S,
-                coarsest_within_tol=coarsest(lambda r: r),
-                coarsest_continued=coarsest(lambda r: r["continued"]),
-                default_intervals=int(base.ocp["intervals"]))
+    return dict(
+        points=studies,
+        finest=max(st["finest"] for st in studies),
+        tol=MESH_TA_TOL,
+        solve_cap_s=MESH_SOLVE_CAP_S,
+        coarsest_within_tol=coarsest(lambda r: r),
+        coarsest_continued=coarsest(lambda r: r["continued"]),
+        default_intervals=int(base.ocp["intervals"]),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -340,15 +457,28 @@ def fmt(v, spec=".2f", unit=""):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true",
-                    help="2 cold repeats, 5 sweep speeds, meshes 25/50/60/100 at 3000 rpm / 6 MPa "
-                    "only, 2 min shooting cap")
-    ap.add_argument("--out", default=str(HERE.parent / "results" / "benchmark" / "results.json"),
-                    help="JSON of every figure; the table goes beside it as .txt")
-    ap.add_argument("--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS))
-    ap.add_argument("--table-from", metavar="JSON",
-                    help="only print (and write beside it as .txt) the table of a saved run")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="2 cold repeats, 5 sweep speeds, meshes 25/50/60/100 at 3000 rpm / 6 MPa "
+        "only, 2 min shooting cap",
+    )
+    ap.add_argument(
+        "--out",
+        default=str(HERE.parent / "results" / "benchmark" / "results.json"),
+        help="JSON of every figure; the table goes beside it as .txt",
+    )
+    ap.add_argument(
+        "--only", default=",".join(SECTIONS), help="comma list of " + ",".join(SECTIONS)
+    )
+    ap.add_argument(
+        "--table-from",
+        metavar="JSON",
+        help="only print (and write beside it as .txt) the table of a saved run",
+    )
     a = ap.parse_args()
     if a.table_from:
         src = Path(a.table_from)
@@ -357,10 +487,16 @@ def main() -> None:
     only = set(a.only.split(","))
     q = a.quick
     base = load_problem(PROBLEM)
-    res: dict = dict(quick=q, machine=dict(python=platform.python_version(), casadi=ca.__version__,
-                                           cpus=__import__("os").cpu_count(),
-                                           platform=platform.platform()),
-                     started=time.strftime("%Y-%m-%d %H:%M:%S"))
+    res: dict = dict(
+        quick=q,
+        machine=dict(
+            python=platform.python_version(),
+            casadi=ca.__version__,
+            cpus=__import__("os").cpu_count(),
+            platform=platform.platform(),
+        ),
+        started=time.strftime("%Y-%m-%d %H:%M:%S"),
+    )
     t_all = time.perf_counter()
     log("build ...")
     res["build"] = bench_build(base)
@@ -378,8 +514,11 @@ def main() -> None:
         res["sweep"] = bench_sweep(base, range(1000, 7001, 1500 if q else 500))
     if "mesh" in only:
         log("mesh convergence ...")
-        res["mesh"] = bench_mesh(base, (25, 50, 60, 100) if q else (25, 40, 50, 60, 100, 200, 400),
-                                 MESH_POINTS[:1] if q else MESH_POINTS)
+        res["mesh"] = bench_mesh(
+            base,
+            (25, 50, 60, 100) if q else (25, 40, 50, 60, 100, 200, 400),
+            MESH_POINTS[:1] if q else MESH_POINTS,
+        )
     if "shooting" in only and optimum is not None:
         from single_shooting import single_shooting
 
@@ -418,24 +557,31 @@ def targets(res: dict) -> dict:
         # NLP solve time of the whole warm chain (cold fallbacks and one-time Ipopt instance
         # builds included) against one cold solve's; the table gives the builds apart, and the
         # wall time of the chain (step commands, validations)
-        t[f"{len(sw['speeds'])}-speed warm sweep < 5 x cold solve"] = dict(value=sw["warm_solve_s"] / cold,
-                                                         met=sw["warm_solve_s"] < 5 * cold)
+        t[f"{len(sw['speeds'])}-speed warm sweep < 5 x cold solve"] = dict(
+            value=sw["warm_solve_s"] / cold, met=sw["warm_solve_s"] < 5 * cold
+        )
     sim = res.get("simulation")
     if sim and cold is not None:
-        t["one exact simulation < cold solve / 3"] = dict(value=sim["median_s"] / cold,
-                                                          met=sim["median_s"] < cold / 3)
+        t["one exact simulation < cold solve / 3"] = dict(
+            value=sim["median_s"] / cold, met=sim["median_s"] < cold / 3
+        )
     ss = res.get("single_shooting")
     if ss:
         t[">= 20 x faster than single shooting at >= its validated TA"] = dict(
             value=1.0 / ss["wall_ratio_tool_over_baseline"],
-            met=(ss["wall_ratio_tool_over_baseline"] <= 1 / 20 and res["cold"]["3000rpm_6MPa"]["valid"]
-                 and (not ss["valid"] or ss["ta_ratio_tool_over_baseline"] >= 1.0)))
+            met=(
+                ss["wall_ratio_tool_over_baseline"] <= 1 / 20
+                and res["cold"]["3000rpm_6MPa"]["valid"]
+                and (not ss["valid"] or ss["ta_ratio_tool_over_baseline"] >= 1.0)
+            ),
+        )
     one = res["memory_one_solve"]["peak_MB"]
     t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
     m = res.get("mesh")
     if m and m["coarsest_within_tol"] is not None:
         t[f"default intervals = coarsest within 0.5 % of {m['finest']} intervals"] = dict(
-            value=m["coarsest_within_tol"], met=m["coarsest_within_tol"] == m["default_intervals"])
+            value=m["coarsest_within_tol"], met=m["coarsest_within_tol"] == m["default_intervals"]
+        )
     return t
 
 
@@ -447,53 +593,88 @@ def _short(error: str | None, n: int = 80) -> str | None:
     kind, _, text = error.partition(": ")
     text = text.split(".toml: ", 1)[-1]
     text = f"{kind}: {text}"
-    return text if len(text) <= n else text[:n - 3] + "..."
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 def report(res: dict) -> str:
     rows = []
     b = res["build"]
-    rows.append(("NLP (default mesh)", f"{b['variables']} variables ({b['free_variables']} free), "
-                 f"{b['constraints']} constraints", f"{b['jac_g_nonzeros']} Jacobian nonzeros, "
-                 f"{b['hess_lag_nonzeros']} Hessian"))
-    rows.append(("one-time build", f"{b['build_s']:.2f} s", "transcription "
-                 f"{b['transcription_s']:.2f} s + Ipopt instances "
-                 + ", ".join(f"{k} {v:.2f}" for k, v in b["ipopt_instances_s"].items())))
+    rows.append(
+        (
+            "NLP (default mesh)",
+            f"{b['variables']} variables ({b['free_variables']} free), "
+            f"{b['constraints']} constraints",
+            f"{b['jac_g_nonzeros']} Jacobian nonzeros, {b['hess_lag_nonzeros']} Hessian",
+        )
+    )
+    rows.append(
+        (
+            "one-time build",
+            f"{b['build_s']:.2f} s",
+            "transcription "
+            f"{b['transcription_s']:.2f} s + Ipopt instances "
+            + ", ".join(f"{k} {v:.2f}" for k, v in b["ipopt_instances_s"].items()),
+        )
+    )
     for key, c in res.get("cold", {}).items():
         if c["solve_s"] is None:
             rows.append((f"cold {key}", "failed", c["runs"][0].get("error", "")))
             continue
         s, o, it = c["solve_s"], c["optimise_s"], c["iterations"]
-        rows.append((f"cold solve {key}", f"median {s['median']:.2f} s (min {s['min']:.2f}, max "
-                     f"{s['max']:.2f}, n={s['n']})", f"Ipopt iterations median {it['median']:.0f} "
-                     f"({it['min']:.0f}..{it['max']:.0f}); valid {c['valid']}, TA/TA_cam "
-                     f"{fmt(c['ta_sim'], '.4f')}"))
-        rows.append((f"cold optimise {key}", f"median {o['median']:.2f} s (min {o['min']:.2f}, "
-                     f"max {o['max']:.2f})", "step command + solve + validation"))
+        rows.append(
+            (
+                f"cold solve {key}",
+                f"median {s['median']:.2f} s (min {s['min']:.2f}, max {s['max']:.2f}, n={s['n']})",
+                f"Ipopt iterations median {it['median']:.0f} "
+                f"({it['min']:.0f}..{it['max']:.0f}); valid {c['valid']}, TA/TA_cam "
+                f"{fmt(c['ta_sim'], '.4f')}",
+            )
+        )
+        rows.append(
+            (
+                f"cold optimise {key}",
+                f"median {o['median']:.2f} s (min {o['min']:.2f}, max {o['max']:.2f})",
+                "step command + solve + validation",
+            )
+        )
     if "simulation" in res:
         s = res["simulation"]
-        rows.append(("one exact simulation", f"median {s['median_s']*1e3:.0f} ms",
-                     f"min {s['min_s']*1e3:.0f}, max {s['max_s']*1e3:.0f} ms, {s['table_rows']}-row table"))
+        rows.append(
+            (
+                "one exact simulation",
+                f"median {s['median_s'] * 1e3:.0f} ms",
+                f"min {s['min_s'] * 1e3:.0f}, max {s['max_s'] * 1e3:.0f} ms, {s['table_rows']}-row table",
+            )
+        )
     if "sweep" in res:
         s = res["sweep"]
         n = len(s["speeds"])
-        rows.append((f"{n}-speed sweep, 10 MPa", f"solve: warm chain {s['warm_solve_s']:.1f} s, "
-                     f"cold {s['cold_solve_s']:.1f} s", f"of which one-time Ipopt builds "
-                     f"{s['warm_build_s']:.1f} s / {s['cold_build_s']:.1f} s; "
-                     f"wall (step commands, validation): "
-                     f"{s['warm_s']:.1f} s / {s['cold_s']:.1f} s; valid {s['warm_valid']}/{n} warm, "
-                     f"{s['cold_valid']}/{n} cold; iterations {s['warm_iterations']} / "
-                     f"{s['cold_iterations']}; cold fallbacks "
-                     f"{sum(bool(r.get('cold_fallback')) for r in s['warm'])}"))
+        rows.append(
+            (
+                f"{n}-speed sweep, 10 MPa",
+                f"solve: warm chain {s['warm_solve_s']:.1f} s, cold {s['cold_solve_s']:.1f} s",
+                f"of which one-time Ipopt builds "
+                f"{s['warm_build_s']:.1f} s / {s['cold_build_s']:.1f} s; "
+                f"wall (step commands, validation): "
+                f"{s['warm_s']:.1f} s / {s['cold_s']:.1f} s; valid {s['warm_valid']}/{n} warm, "
+                f"{s['cold_valid']}/{n} cold; iterations {s['warm_iterations']} / "
+                f"{s['cold_iterations']}; cold fallbacks "
+                f"{sum(bool(r.get('cold_fallback')) for r in s['warm'])}",
+            )
+        )
         c3 = (res.get("cold", {}).get("3000rpm_6MPa", {}).get("solve_s") or {}).get("median")
         if c3:
             # other readings of the sweep figure, for context (the target is the row below)
-            rows.append((f"{n}-speed sweep, other ratios",
-                         f"{(s['warm_solve_s'] - s['warm_build_s']) / c3:.1f} x cold solve",
-                         f"without the one-time builds (as the cold median); warm chain / mean "
-                         f"cold solve of the same speeds {s['warm_solve_s'] * n / s['cold_solve_s']:.1f}; "
-                         f"iterations {s['warm_iterations'] / res['cold']['3000rpm_6MPa']['iterations']['median']:.1f} "
-                         f"x the cold solve's"))
+            rows.append(
+                (
+                    f"{n}-speed sweep, other ratios",
+                    f"{(s['warm_solve_s'] - s['warm_build_s']) / c3:.1f} x cold solve",
+                    f"without the one-time builds (as the cold median); warm chain / mean "
+                    f"cold solve of the same speeds {s['warm_solve_s'] * n / s['cold_solve_s']:.1f}; "
+                    f"iterations {s['warm_iterations'] / res['cold']['3000rpm_6MPa']['iterations']['median']:.1f} "
+                    f"x the cold solve's",
+                )
+            )
     if "mesh" in res:
         m = res["mesh"]
         for st in m["points"]:
@@ -502,37 +683,73 @@ def report(res: dict) -> str:
                 c = r["continued"]
                 cold = _short(r.get("error")) or (
                     f"cold: solve {r['solve_s']:.1f} s, {r['iterations']} it, TA {r['ta_nlp']:.4f} / "
-                    f"{r['ta_sim']:.4f} (NLP / exact, {r['ta_agreement']*100:+.2f} %), vs ref "
-                    f"{fmt(r.get('ta_sim_vs_finest'), '+.2%')}, valid {r['valid']}")
+                    f"{r['ta_sim']:.4f} (NLP / exact, {r['ta_agreement'] * 100:+.2f} %), vs ref "
+                    f"{fmt(r.get('ta_sim_vs_finest'), '+.2%')}, valid {r['valid']}"
+                )
                 cont = _short(c.get("error")) or (
                     f"continued: {c['solve_s']:.1f} s, TA {c['ta_nlp']:.4f} / {c['ta_sim']:.4f} "
-                    f"({c['ta_agreement']*100:+.2f} %), vs ref "
-                    f"{fmt(c.get('ta_sim_vs_finest'), '+.2%')}, valid {c['valid']}")
+                    f"({c['ta_agreement'] * 100:+.2f} %), vs ref "
+                    f"{fmt(c.get('ta_sim_vs_finest'), '+.2%')}, valid {c['valid']}"
+                )
                 rows.append((f"mesh {pt} {r['intervals']} ({r['variables']} var)", cold, cont))
-            rows.append((f"mesh {pt} reference", fmt(st["reference_ta_sim"], ".4f"),
-                         f"best validated TA/TA_cam on {st['finest']} intervals (cold or continued)"))
-        rows.append(("mesh: coarsest within 0.5 %", fmt(m["coarsest_within_tol"], "d"),
-                     f"valid and within 0.5 % of the reference at every point, cold column "
-                     f"(continued column: {fmt(m['coarsest_continued'], 'd')}); default [ocp] "
-                     f"intervals = {m['default_intervals']}"))
+            rows.append(
+                (
+                    f"mesh {pt} reference",
+                    fmt(st["reference_ta_sim"], ".4f"),
+                    f"best validated TA/TA_cam on {st['finest']} intervals (cold or continued)",
+                )
+            )
+        rows.append(
+            (
+                "mesh: coarsest within 0.5 %",
+                fmt(m["coarsest_within_tol"], "d"),
+                f"valid and within 0.5 % of the reference at every point, cold column "
+                f"(continued column: {fmt(m['coarsest_continued'], 'd')}); default [ocp] "
+                f"intervals = {m['default_intervals']}",
+            )
+        )
     if "single_shooting" in res:
         s = res["single_shooting"]
-        rows.append(("single shooting 3000/6 (SLSQP)", f"{s['wall_s']:.1f} s, TA/TA_cam "
-                     f"{s['ta_ratio']:.4f}, valid {s['valid']}", f"{s['simulations']} simulations, "
-                     f"{s['iterations']} iterations; {s['status']}; {s['returned']}"
-                     + (f"; fails {s['failed']}" if s["failed"] else "")))
-        ta_cmp = (f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x" if s["valid"] else
-                  "the baseline found no valid table (its TA is not a validated TA)")
-        rows.append(("tool / single shooting", f"wall {s['wall_ratio_tool_over_baseline']:.4f}x "
-                     f"({1 / s['wall_ratio_tool_over_baseline']:.0f} times faster)",
-                     f"{ta_cmp}; tool: cold optimise median, validated TA/TA_cam "
-                     f"{fmt(s['tool_ta_sim'], '.4f')}"))
+        rows.append(
+            (
+                "single shooting 3000/6 (SLSQP)",
+                f"{s['wall_s']:.1f} s, TA/TA_cam {s['ta_ratio']:.4f}, valid {s['valid']}",
+                f"{s['simulations']} simulations, "
+                f"{s['iterations']} iterations; {s['status']}; {s['returned']}"
+                + (f"; fails {s['failed']}" if s["failed"] else ""),
+            )
+        )
+        ta_cmp = (
+            f"validated TA {s['ta_ratio_tool_over_baseline']:.3f}x"
+            if s["valid"]
+            else "the baseline found no valid table (its TA is not a validated TA)"
+        )
+        rows.append(
+            (
+                "tool / single shooting",
+                f"wall {s['wall_ratio_tool_over_baseline']:.4f}x "
+                f"({1 / s['wall_ratio_tool_over_baseline']:.0f} times faster)",
+                f"{ta_cmp}; tool: cold optimise median, validated TA/TA_cam "
+                f"{fmt(s['tool_ta_sim'], '.4f')}",
+            )
+        )
     m1 = res["memory_one_solve"]
-    rows.append(("peak memory, one solve", f"{m1['peak_MB']:.0f} MB", "VmHWM of a fresh process "
-                 f"doing one cold optimise at 3000 rpm / 6 MPa (valid {m1['valid']})"))
-    rows.append(("peak memory, this benchmark", f"{res['peak_memory_MB']:.0f} MB",
-                 f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB; "
-                 "all meshes' transcriptions stay cached"))
+    rows.append(
+        (
+            "peak memory, one solve",
+            f"{m1['peak_MB']:.0f} MB",
+            "VmHWM of a fresh process "
+            f"doing one cold optimise at 3000 rpm / 6 MPa (valid {m1['valid']})",
+        )
+    )
+    rows.append(
+        (
+            "peak memory, this benchmark",
+            f"{res['peak_memory_MB']:.0f} MB",
+            f"after the cold solves {fmt(res.get('peak_memory_after_cold_MB'), '.0f')} MB; "
+            "all meshes' transcriptions stay cached",
+        )
+    )
     for name, t in res["targets"].items():
         rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
     w0 = max(len(r[0]) for r in rows)

@@ -31,11 +31,11 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize
 
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
+from camless.physics.timing import window_time
 from camless.simulation.baseline import step_baseline
+from camless.simulation.checks import SPOOL_TOL, check_run
 from camless.simulation.current import CurrentTable
 from camless.simulation.simulator import Simulator
-from camless.physics.timing import window_time
-from camless.simulation.checks import SPOOL_TOL, check_run
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "intake_4ws2em10.toml"
 
@@ -44,9 +44,16 @@ class _Cap(Exception):
     """The evaluation or wall-time cap was reached."""
 
 
-def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals: int = 20000,
-                    sample: float = DEFAULT_SAMPLE, fd_step: float = 1e-3, n_out: int = 400,
-                    progress=None) -> dict:
+def single_shooting(
+    prob,
+    n_knots: int = 16,
+    max_wall: float = 600.0,
+    max_evals: int = 20000,
+    sample: float = DEFAULT_SAMPLE,
+    fd_step: float = 1e-3,
+    n_out: int = 400,
+    progress=None,
+) -> dict:
     """Run the baseline at the problem's operating point; return its figures and costs."""
     d, sc, o = prob.drive, prob.scenario, prob.ocp
     T = window_time(sc.window_deg, sc.rpm)
@@ -81,8 +88,9 @@ def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals:
             run = sim.run(table(x), n_out=n_out)
             f = dict(run.figures)
             st = f["seating_s"]
-            f["relifts"] = sum(1 for e in run.events
-                               if e["kind"] == "liftoff" and st is not None and e["t"] > st)
+            f["relifts"] = sum(
+                1 for e in run.events if e["kind"] == "liftoff" and st is not None and e["t"] > st
+            )
         except Exception:  # noqa: BLE001 - a failed simulation is an infeasible point
             f = None
         cache[key] = dict(f=f, g=_constraints(f, slew(x)))
@@ -98,17 +106,19 @@ def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals:
         st = f["seating_s"]
         vs = f["seat_velocity_mps"]
         relifts = f["relifts"] if st is not None else 1
-        return np.array([
-            (tol - abs(lo)) / tol if lo is not None else -10.0,
-            (tol - abs(st - T)) / tol if st is not None else -10.0,
-            (sc.v_seat_max - vs) / sc.v_seat_max if vs is not None else -10.0,
-            (sc.v_buffer_max - f["buffer_velocity_mps"]) / sc.v_buffer_max,
-            (f["min_pressure_Pa"] - d["p_min"]) / d["p_z"],
-            (d["p_max"] - f["max_pressure_Pa"]) / d["p_max"],
-            (d["x_max"] * (1 + SPOOL_TOL) - f["max_spool_m"]) / d["x_max"],
-            -float(relifts),
-            (d["di_dt_max"] - rate) / d["di_dt_max"],
-        ])
+        return np.array(
+            [
+                (tol - abs(lo)) / tol if lo is not None else -10.0,
+                (tol - abs(st - T)) / tol if st is not None else -10.0,
+                (sc.v_seat_max - vs) / sc.v_seat_max if vs is not None else -10.0,
+                (sc.v_buffer_max - f["buffer_velocity_mps"]) / sc.v_buffer_max,
+                (f["min_pressure_Pa"] - d["p_min"]) / d["p_z"],
+                (d["p_max"] - f["max_pressure_Pa"]) / d["p_max"],
+                (d["x_max"] * (1 + SPOOL_TOL) - f["max_spool_m"]) / d["x_max"],
+                -float(relifts),
+                (d["di_dt_max"] - rate) / d["di_dt_max"],
+            ]
+        )
 
     def objective(x):
         f = evaluate(x)["f"]
@@ -119,20 +129,29 @@ def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals:
         state["last"] = np.array(x, dtype=float)
         if progress:
             f = evaluate(x)["f"]
-            progress(f"iteration {state['iters']}: TA/TA_cam "
-                     f"{(f or {}).get('ta_ratio', float('nan')):.4f}, {state['evals']} simulations")
+            progress(
+                f"iteration {state['iters']}: TA/TA_cam "
+                f"{(f or {}).get('ta_ratio', float('nan')):.4f}, {state['evals']} simulations"
+            )
 
     status = "finished"
     try:
-        res = minimize(objective, x0, method="SLSQP", bounds=[(-1.0, 1.0)] * n_knots,
-                       constraints=[{"type": "ineq", "fun": lambda x: evaluate(x)["g"]}],
-                       callback=callback,
-                       options={"maxiter": 10000, "ftol": 1e-6, "eps": fd_step})
+        res = minimize(
+            objective,
+            x0,
+            method="SLSQP",
+            bounds=[(-1.0, 1.0)] * n_knots,
+            constraints=[{"type": "ineq", "fun": lambda x: evaluate(x)["g"]}],
+            callback=callback,
+            options={"maxiter": 10000, "ftol": 1e-6, "eps": fd_step},
+        )
         status = f"SLSQP: {res.message}"
         state["last"] = res.x
     except _Cap:
-        status = (f"stopped at the cap ({state['evals']} simulations, "
-                  f"{time.perf_counter() - wall0:.0f} s; limit {max_wall:g} s / {max_evals})")
+        status = (
+            f"stopped at the cap ({state['evals']} simulations, "
+            f"{time.perf_counter() - wall0:.0f} s; limit {max_wall:g} s / {max_evals})"
+        )
     wall = time.perf_counter() - wall0
     x_best = state["best"] if state["best"] is not None else state["last"]
     returned = "best feasible point seen" if state["best"] is not None else "last iterate"
@@ -140,21 +159,36 @@ def single_shooting(prob, n_knots: int = 16, max_wall: float = 600.0, max_evals:
     checks = check_run(prob, final)
     start = step.sim.figures
     return dict(
-        rpm=sc.rpm, p_0_Pa=sc.p_0, n_knots=n_knots, wall_s=wall, step_baseline_s=t_step,
-        simulations=state["evals"], iterations=state["iters"], status=status, returned=returned,
-        valid=all(c["ok"] for c in checks), failed=[c["name"] for c in checks if not c["ok"]],
-        ta_ratio=final.figures["ta_ratio"], start_ta_ratio=start["ta_ratio"],
+        rpm=sc.rpm,
+        p_0_Pa=sc.p_0,
+        n_knots=n_knots,
+        wall_s=wall,
+        step_baseline_s=t_step,
+        simulations=state["evals"],
+        iterations=state["iters"],
+        status=status,
+        returned=returned,
+        valid=all(c["ok"] for c in checks),
+        failed=[c["name"] for c in checks if not c["ok"]],
+        ta_ratio=final.figures["ta_ratio"],
+        start_ta_ratio=start["ta_ratio"],
         seat_velocity_mps=final.figures["seat_velocity_mps"],
         buffer_velocity_mps=final.figures["buffer_velocity_mps"],
-        checks=checks, knots_s=knots, knots_A=x_best * i_max, max_wall_s=max_wall,
-        max_evals=max_evals)
+        checks=checks,
+        knots_s=knots,
+        knots_A=x_best * i_max,
+        max_wall_s=max_wall,
+        max_evals=max_evals,
+    )
 
 
 def main() -> None:
     from camless.io.results import json_safe
     from camless.problem.parameters import load_problem
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--rpm", type=float, default=3000.0)
     ap.add_argument("--supply-pressure", type=float, default=6e6, help="Pa (absolute)")
     ap.add_argument("--knots", type=int, default=16)
@@ -163,8 +197,10 @@ def main() -> None:
     a = ap.parse_args()
     prob = load_problem(PROBLEM).with_operating_point(rpm=a.rpm, p_0=a.supply_pressure)
     r = single_shooting(prob, n_knots=a.knots, max_wall=a.max_wall, progress=print)
-    print(f"{r['status']}; {r['returned']}: TA/TA_cam {r['ta_ratio']:.4f}, valid {r['valid']} "
-          f"{r['failed']}, {r['simulations']} simulations, {r['wall_s']:.1f} s")
+    print(
+        f"{r['status']}; {r['returned']}: TA/TA_cam {r['ta_ratio']:.4f}, valid {r['valid']} "
+        f"{r['failed']}, {r['simulations']} simulations, {r['wall_s']:.1f} s"
+    )
     if a.json:
         Path(a.json).write_text(json.dumps(json_safe(r), indent=2) + "\n")
 

@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from camless.optimisation import ocp
 from camless.io.results import json_safe
+from camless.optimisation import ocp
 from camless.optimisation.pipeline import optimise
 from camless.problem.parameters import load_problem
 
@@ -47,8 +47,9 @@ def chain(base) -> list:
     """The benchmark's warm chain: [(rpm, Optimum)]."""
     out, prev = [], None
     for rpm in SPEEDS:
-        opt = optimise(base.with_operating_point(rpm=rpm, p_0=P_0),
-                       warm=None if prev is None else prev.seed)
+        opt = optimise(
+            base.with_operating_point(rpm=rpm, p_0=P_0), warm=None if prev is None else prev.seed
+        )
         if opt.valid:
             prev = opt
         out.append((rpm, opt))
@@ -75,10 +76,12 @@ def from_own_optimum(res, multipliers: bool) -> tuple[int, float, str]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default=str(HERE.parent / "results" / "benchmark"
-                                         / "warm_start_floor.json"))
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--out", default=str(HERE.parent / "results" / "benchmark" / "warm_start_floor.json")
+    )
     args = ap.parse_args()
     base = load_problem(HERE.parent / "problems" / "intake_4ws2em10.toml")
     t_start = time.perf_counter()
@@ -95,19 +98,39 @@ def main() -> None:
         cold_start = any(not s.get("warm", False) for s in opt.solves)
         p_it, p_s, p_st = from_own_optimum(res, multipliers=False)
         d_it, d_s, d_st = from_own_optimum(res, multipliers=True)
-        rows.append(dict(rpm=rpm, valid=opt.valid, buffer_phase=res.mesh.n_dwell > 0,
-                         chain_cold=cold_start, chain_iterations=its, chain_solve_s=solve_s,
-                         primal_iterations=p_it, primal_s=p_s, primal_status=p_st,
-                         primal_dual_iterations=d_it, primal_dual_s=d_s, primal_dual_status=d_st))
+        rows.append(
+            dict(
+                rpm=rpm,
+                valid=opt.valid,
+                buffer_phase=res.mesh.n_dwell > 0,
+                chain_cold=cold_start,
+                chain_iterations=its,
+                chain_solve_s=solve_s,
+                primal_iterations=p_it,
+                primal_s=p_s,
+                primal_status=p_st,
+                primal_dual_iterations=d_it,
+                primal_dual_s=d_s,
+                primal_dual_status=d_st,
+            )
+        )
     chain_s = sum(r["chain_solve_s"] for r in rows)
     kept = sum(r["chain_solve_s"] for r in rows if r["chain_cold"])
     floor = sum(r["primal_s"] for r in rows if not r["chain_cold"])
     floor_pd = sum(r["primal_dual_s"] for r in rows if not r["chain_cold"])
-    res = dict(started=started, cold_solve_3000rpm_6MPa_s=cold, rows=rows, chain_solve_s=chain_s,
-               chain_ratio=chain_s / cold, cold_starts_s=kept, warm_floor_s=floor,
-               lower_bound_ratio=(kept + floor) / cold, warm_floor_primal_dual_s=floor_pd,
-               lower_bound_primal_dual_ratio=(kept + floor_pd) / cold,
-               total_s=time.perf_counter() - t_start)
+    res = dict(
+        started=started,
+        cold_solve_3000rpm_6MPa_s=cold,
+        rows=rows,
+        chain_solve_s=chain_s,
+        chain_ratio=chain_s / cold,
+        cold_starts_s=kept,
+        warm_floor_s=floor,
+        lower_bound_ratio=(kept + floor) / cold,
+        warm_floor_primal_dual_s=floor_pd,
+        lower_bound_primal_dual_ratio=(kept + floor_pd) / cold,
+        total_s=time.perf_counter() - t_start,
+    )
 
     lines = []
 
@@ -119,17 +142,24 @@ def main() -> None:
     for r in rows:
         mesh = "buffer phase" if r["buffer_phase"] else "uniform"
         chain_txt = f"{r['chain_iterations']} it {r['chain_solve_s']:.2f} s" + (
-            " (cold)" if r["chain_cold"] else "")
-        say(f"{r['rpm']:>5} {mesh:>13} {chain_txt:>18} "
+            " (cold)" if r["chain_cold"] else ""
+        )
+        say(
+            f"{r['rpm']:>5} {mesh:>13} {chain_txt:>18} "
             f"{r['primal_iterations']:>9} it {r['primal_s']:.2f} s "
-            f"{r['primal_dual_iterations']:>7} it {r['primal_dual_s']:.2f} s")
+            f"{r['primal_dual_iterations']:>7} it {r['primal_dual_s']:.2f} s"
+        )
     say(f"cold solve 3000 rpm / 6 MPa (median of 3): {cold:.2f} s")
     say(f"chain (no builds): {chain_s:.2f} s = {res['chain_ratio']:.1f} cold solves")
-    say(f"lower bound: its cold starts {kept:.2f} s + the other speeds from their own optimum "
-        f"(primal) {floor:.2f} s = {res['lower_bound_ratio']:.1f} cold solves (target: 5)")
-    say(f"the same with the own optimum's multipliers as well (no start from a neighbour has "
+    say(
+        f"lower bound: its cold starts {kept:.2f} s + the other speeds from their own optimum "
+        f"(primal) {floor:.2f} s = {res['lower_bound_ratio']:.1f} cold solves (target: 5)"
+    )
+    say(
+        f"the same with the own optimum's multipliers as well (no start from a neighbour has "
         f"them): {kept:.2f} + {floor_pd:.2f} s = {res['lower_bound_primal_dual_ratio']:.1f} "
-        f"cold solves")
+        f"cold solves"
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(json_safe(res), indent=1) + "\n", encoding="utf-8")

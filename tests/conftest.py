@@ -30,4 +30,3 @@ def problem():
 def problem_data() -> dict:
     """A fresh deep copy of the problem file's parsed TOML, free to modify."""
     return copy.deepcopy(_RAW)
-

@@ -51,8 +51,13 @@ def test_the_example_optimises_plots_and_exports(example):
     folder = work / "results" / "3000rpm_6MPa"
     assert ns["folder"] == Path("results/3000rpm_6MPa")
     names = {p.name for p in folder.iterdir()}
-    assert {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json",
-            "lift.png"} <= names
+    assert {
+        "current.csv",
+        "trajectory.csv",
+        "nlp_trajectory.csv",
+        "summary.json",
+        "lift.png",
+    } <= names
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     assert summary["valid"] is True
     assert summary["ta_ratio"] == pytest.approx(opt.figures["ta_ratio"], rel=1e-12)
@@ -67,7 +72,8 @@ def test_optimum_figures_put_the_nlp_beside_the_exact_run(example):
     assert f["ta_ratio_nlp"] == opt.result.figures["ta_ratio"]
     assert f["ta_ratio_step"] == opt.step.sim.figures["ta_ratio"]
     assert f["soft_landing_cost"] == pytest.approx(
-        1 - f["ta_m2s"] / opt.step.sim.figures["ta_m2s"], rel=1e-12)
+        1 - f["ta_m2s"] / opt.step.sim.figures["ta_m2s"], rel=1e-12
+    )
     assert f["valid"] is opt.valid and opt.prob is opt.result.prob
 
 
@@ -79,10 +85,15 @@ def test_simulate_a_table_returns_a_checked_command_run(example, tmp_path):
     assert isinstance(run, CommandRun) and run.step is None and run.valid
     assert run.figures["ta_ratio"] == pytest.approx(opt.figures["ta_ratio"], rel=1e-6)
     assert run.figures["ta_ceiling_ratio"] == pytest.approx(
-        run.figures["ta_m2s"] / run.figures["ta_ceiling_m2s"])
+        run.figures["ta_m2s"] / run.figures["ta_ceiling_m2s"]
+    )
     out = camless.write_result(tmp_path / "run", run)
-    assert {p.name for p in out.iterdir()} >= {"trajectory.csv", "current.csv", "summary.json",
-                                              "lift.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "trajectory.csv",
+        "current.csv",
+        "summary.json",
+        "lift.png",
+    }
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["command"] == "current table" and summary["limits"] == run.checks
     assert camless.plot(run, tmp_path / "run.png").stat().st_size > 0
@@ -94,15 +105,28 @@ def test_the_public_names_are_exported_and_documented():
         obj = getattr(camless, name)
         assert getattr(obj, "__doc__", None), f"camless.{name} has no docstring"
     doc = API_DOC.read_text(encoding="utf-8")
-    for name in ("load_problem", "simulate", "optimise", "sweep", "required_pressure",
-                 "pressure_curve", "write_result", "plot", "Optimum", "CommandRun", "SimResult"):
+    for name in (
+        "load_problem",
+        "simulate",
+        "optimise",
+        "sweep",
+        "required_pressure",
+        "pressure_curve",
+        "write_result",
+        "plot",
+        "Optimum",
+        "CommandRun",
+        "SimResult",
+    ):
         assert name in camless.__all__ and f"`{name}" in doc, name
 
 
 def test_write_result_puts_a_failed_optimum_beside_the_folder(example, tmp_path):
     opt = example[1]["opt"]
-    checks = [dict(c, ok=False) if c["name"] == "seat impact velocity" else c
-              for c in opt.validation.checks]
+    checks = [
+        dict(c, ok=False) if c["name"] == "seat impact velocity" else c
+        for c in opt.validation.checks
+    ]
     bad = dataclasses.replace(opt, validation=Validation(False, checks, opt.validation.sim))
     (tmp_path / "op").mkdir()
     (tmp_path / "op" / "summary.json").write_text("earlier result\n")
@@ -121,4 +145,5 @@ def test_write_result_refuses_what_is_no_result(tmp_path):
 def test_folder_names_and_titles_have_one_format(problem):
     assert failed_dir(Path("results/a/3000rpm_6MPa")) == Path("results/a/3000rpm_6MPa.failed")
     assert result_title(problem, "optimum", 1.23456, False) == (
-        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (INVALID)")
+        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (INVALID)"
+    )

@@ -99,8 +99,10 @@ def camless_imports() -> list[Import]:
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 for target in _targets(node, module, is_package):
                     if target != module:
-                        found.setdefault((module, target, node.lineno),
-                                         Import(module, target, path, node.lineno, func))
+                        found.setdefault(
+                            (module, target, node.lineno),
+                            Import(module, target, path, node.lineno, func),
+                        )
     return list(found.values())
 
 
@@ -133,16 +135,25 @@ def _check(title: str, lines: list[str]) -> None:
 
 
 def test_camless_modules_are_imported_at_module_top():
-    bad = [f"{i.where()}: {i.importer} imports {i.imported} inside {i.in_function}()"
-           for i in IMPORTS if i.in_function is not None]
+    bad = [
+        f"{i.where()}: {i.importer} imports {i.imported} inside {i.in_function}()"
+        for i in IMPORTS
+        if i.in_function is not None
+    ]
     _check("camless imports inside functions; move them to the module top", bad)
 
 
 def test_every_module_belongs_to_a_layer():
-    bad = [f"{path.relative_to(ROOT)}: {m}" for m, path in MODULES.items()
-           if m != PACKAGE and layer_of(m) is None]
-    _check("modules in no layer; add them to LAYERS, the import-linter "
-                            "contract and docs/architecture.md", bad)
+    bad = [
+        f"{path.relative_to(ROOT)}: {m}"
+        for m, path in MODULES.items()
+        if m != PACKAGE and layer_of(m) is None
+    ]
+    _check(
+        "modules in no layer; add them to LAYERS, the import-linter "
+        "contract and docs/architecture.md",
+        bad,
+    )
 
 
 def test_no_layer_imports_a_higher_one():
@@ -152,14 +163,20 @@ def test_no_layer_imports_a_higher_one():
             continue  # the package root re-exports the public API from every layer
         lo, hi = layer_of(i.importer), layer_of(i.imported)
         if i.imported == PACKAGE:
-            bad.append(f"{i.where()}: {i.importer} imports the package root (the public API "
-                       "sits above every layer; import the defining module)")
-        elif lo is not None and hi is not None and (
-                hi < lo or (hi == lo and _sibling(i.importer) != _sibling(i.imported))):
-            bad.append(f"{i.where()}: {i.importer} (layer {_name(lo)}) imports "
-                       f"{i.imported} (layer {_name(hi)})")
-    _check("imports against the layers (a lower layer never imports a higher "
-                            "one)", bad)
+            bad.append(
+                f"{i.where()}: {i.importer} imports the package root (the public API "
+                "sits above every layer; import the defining module)"
+            )
+        elif (
+            lo is not None
+            and hi is not None
+            and (hi < lo or (hi == lo and _sibling(i.importer) != _sibling(i.imported)))
+        ):
+            bad.append(
+                f"{i.where()}: {i.importer} (layer {_name(lo)}) imports "
+                f"{i.imported} (layer {_name(hi)})"
+            )
+    _check("imports against the layers (a lower layer never imports a higher one)", bad)
 
 
 def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
@@ -212,8 +229,11 @@ def test_no_import_cycles():
             edges.setdefault(i.importer, set()).add(i.imported)
     bad = []
     for comp in _cycles(edges):
-        links = [f"{i.importer} -> {i.imported} ({i.where()})" for i in IMPORTS
-                 if i.importer in comp and i.imported in comp]
+        links = [
+            f"{i.importer} -> {i.imported} ({i.where()})"
+            for i in IMPORTS
+            if i.importer in comp and i.imported in comp
+        ]
         bad.append(" <-> ".join(comp) + ":\n    " + "\n    ".join(links))
     _check("import cycles among camless modules", bad)
 

@@ -28,11 +28,11 @@ import camless.physics.calibration
 import camless.simulation.current
 import camless.simulation.simulator as simulator
 from camless.cli import app
+from camless.errors import InfeasibleError, InputError, SolverError
+from camless.physics.timing import window_time
+from camless.problem.parameters import MIN_TIME_SCALE, load_problem, problem_from_dict, time_scales
 from camless.simulation.baseline import step_baseline
 from camless.simulation.current import CurrentTable, check_span, read_command, read_current_csv
-from camless.errors import InfeasibleError, InputError, SolverError
-from camless.problem.parameters import MIN_TIME_SCALE, load_problem, problem_from_dict, time_scales
-from camless.physics.timing import window_time
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = ROOT / "tests" / "bad_inputs"
@@ -66,8 +66,12 @@ PROBLEM_CASES: dict[str, list[str]] = {
     "p_min_above_return": ["[drive] p_min = 0.2 MPa", "p_z = 0.1 MPa"],
     "window_longer_than_cycle": ["[scenario] window_deg = 800 deg", "720 deg"],
     "window_zero": ["[scenario] window_deg", "must be positive", "'0 deg'"],
-    "event_longer_than_cycle": ["t_pre + window + t_post", "30 + 13.8 + 2 ms", "one engine cycle",
-                                "40 ms"],
+    "event_longer_than_cycle": [
+        "t_pre + window + t_post",
+        "30 + 13.8 + 2 ms",
+        "one engine cycle",
+        "40 ms",
+    ],
     "bare_number_mass": ["[drive] m", "0.09", "no unit", "mass"],
     "boolean_value": ["[drive] chi", "boolean true"],
     "list_value": ["[drive] k_i", "['0.9596 N*m/A']"],
@@ -100,10 +104,19 @@ PROBLEM_CASES: dict[str, list[str]] = {
     "gas_unit_not_a_string": ["[scenario.gas]", "'unit' must be a pressure unit", "got 1"],
     "ocp_intervals_huge": ["[ocp] intervals", "1e+09 is outside 5 .. 2000"],
     "ocp_max_iter_huge": ["[ocp] max_iter", "1e+300 is outside 1 .. 100000"],
-    "slew_rate_tiny": ["cannot reach i_max within the window", "di_dt_max = 1e-06 A/s",
-                       "3.3e+04 s", "t_pre + window = 15.8 ms", "at least 2.09 A/s"],
-    "spool_mass_micrograms": ["[drive] m_s = 3e-08 kg", "m_s / c_s", "4.62e-11 s",
-                              "below the 1e-07 s"],
+    "slew_rate_tiny": [
+        "cannot reach i_max within the window",
+        "di_dt_max = 1e-06 A/s",
+        "3.3e+04 s",
+        "t_pre + window = 15.8 ms",
+        "at least 2.09 A/s",
+    ],
+    "spool_mass_micrograms": [
+        "[drive] m_s = 3e-08 kg",
+        "m_s / c_s",
+        "4.62e-11 s",
+        "below the 1e-07 s",
+    ],
     "piston_damping_absurd": ["[drive] m = 0.09 kg, C = 1e+12 N*s/m", "m / C", "9e-14 s"],
     "armature_inertia_tiny": ["[drive] J_z = 1e-30 kg*m^2", "J_z / c_phi", "below the 1e-07 s"],
     "flow_coefficient_above_one": ["[drive] c_q = 610", "0 < c_q <= 1"],
@@ -150,84 +163,167 @@ OPTION_CASES: list[tuple[str, list[str], list[str]]] = [
     ("rpm_word", ["simulate", P, "--rpm", "fast"], ["--rpm", "'fast'"]),
     ("rpm_nan", ["simulate", P, "--rpm", "nan"], ["--rpm", "not finite"]),
     ("rpm_empty", ["simulate", P, "--rpm", ""], ["--rpm", "''"]),
-    ("p0_no_unit", ["simulate", P, "--supply-pressure", "6"], ["--supply-pressure", "no unit",
-                                                                "6 MPa"]),
-    ("p0_metres", ["simulate", P, "--supply-pressure", "6m"], ["--supply-pressure", "[length]",
-                                                                "pressure"]),
+    (
+        "p0_no_unit",
+        ["simulate", P, "--supply-pressure", "6"],
+        ["--supply-pressure", "no unit", "6 MPa"],
+    ),
+    (
+        "p0_metres",
+        ["simulate", P, "--supply-pressure", "6m"],
+        ["--supply-pressure", "[length]", "pressure"],
+    ),
     ("p0_negative", ["simulate", P, "--supply-pressure", "-6 MPa"], ["p_0 = -6 MPa", "p_z"]),
     ("p0_zero", ["simulate", P, "--supply-pressure", "0 MPa"], ["p_0 = 0 MPa", "p_z"]),
-    ("p0_below_return", ["simulate", P, "--supply-pressure", "0.5 bar"], ["p_0 = 0.05 MPa",
-                                                                          "return pressure"]),
-    ("p0_above_p_max", ["simulate", P, "--supply-pressure", "40MPa"], ["p_0 = 40 MPa",
-                                                                        "p_max = 31.5 MPa"]),
-    ("p0_infinite", ["simulate", P, "--supply-pressure", "inf MPa"], ["--supply-pressure",
-                                                                      "not finite"]),
-    ("p0_expression", ["simulate", P, "--supply-pressure", "10**10**10 Pa"],
-     ["--supply-pressure", "not a unit"]),
-    ("p0_code", ["simulate", P, "--supply-pressure", "__import__('os')"],
-     ["--supply-pressure", "does not start with a number"]),
-    ("p0_parenthesis", ["simulate", P, "--supply-pressure", "6 (MPa"], ["--supply-pressure",
-                                                                        "unbalanced"]),
-    ("p0_gauge", ["simulate", P, "--supply-pressure", "6 MPa gauge"],
-     ["--supply-pressure", "pressures are absolute", "p_abs = p_gauge + 0.1013 MPa",
-      "6 MPa gauge is 6.1013 MPa absolute"]),
-    ("p0_barg", ["simulate", P, "--supply-pressure", "60 barg"],
-     ["--supply-pressure", "pressures are absolute", "60 barg is 6.1013 MPa absolute"]),
-    ("p0_abs", ["simulate", P, "--supply-pressure", "6 MPa abs"],
-     ["--supply-pressure", "absolute already", '"6 MPa"']),
-    ("p0_100kB", ["simulate", P, "--supply-pressure", "6 " + "M" * 100_000 + "Pa"],
-     ["--supply-pressure", "'6 MMMMM", "(100006 characters)", "too long for a quantity",
-      "at most 200 characters"]),
-    ("problem_missing", ["simulate", str(BAD / "none.toml")], ["problem file not found",
-                                                               "none.toml"]),
+    (
+        "p0_below_return",
+        ["simulate", P, "--supply-pressure", "0.5 bar"],
+        ["p_0 = 0.05 MPa", "return pressure"],
+    ),
+    (
+        "p0_above_p_max",
+        ["simulate", P, "--supply-pressure", "40MPa"],
+        ["p_0 = 40 MPa", "p_max = 31.5 MPa"],
+    ),
+    (
+        "p0_infinite",
+        ["simulate", P, "--supply-pressure", "inf MPa"],
+        ["--supply-pressure", "not finite"],
+    ),
+    (
+        "p0_expression",
+        ["simulate", P, "--supply-pressure", "10**10**10 Pa"],
+        ["--supply-pressure", "not a unit"],
+    ),
+    (
+        "p0_code",
+        ["simulate", P, "--supply-pressure", "__import__('os')"],
+        ["--supply-pressure", "does not start with a number"],
+    ),
+    (
+        "p0_parenthesis",
+        ["simulate", P, "--supply-pressure", "6 (MPa"],
+        ["--supply-pressure", "unbalanced"],
+    ),
+    (
+        "p0_gauge",
+        ["simulate", P, "--supply-pressure", "6 MPa gauge"],
+        [
+            "--supply-pressure",
+            "pressures are absolute",
+            "p_abs = p_gauge + 0.1013 MPa",
+            "6 MPa gauge is 6.1013 MPa absolute",
+        ],
+    ),
+    (
+        "p0_barg",
+        ["simulate", P, "--supply-pressure", "60 barg"],
+        ["--supply-pressure", "pressures are absolute", "60 barg is 6.1013 MPa absolute"],
+    ),
+    (
+        "p0_abs",
+        ["simulate", P, "--supply-pressure", "6 MPa abs"],
+        ["--supply-pressure", "absolute already", '"6 MPa"'],
+    ),
+    (
+        "p0_100kB",
+        ["simulate", P, "--supply-pressure", "6 " + "M" * 100_000 + "Pa"],
+        [
+            "--supply-pressure",
+            "'6 MMMMM",
+            "(100006 characters)",
+            "too long for a quantity",
+            "at most 200 characters",
+        ],
+    ),
+    (
+        "problem_missing",
+        ["simulate", str(BAD / "none.toml")],
+        ["problem file not found", "none.toml"],
+    ),
     ("problem_is_a_folder", ["simulate", str(BAD)], ["is a folder"]),
-    ("table_missing", ["simulate", P, "--command", str(BAD / "none.csv")], ["none.csv",
-                                                                             "not found"]),
+    (
+        "table_missing",
+        ["simulate", P, "--command", str(BAD / "none.csv")],
+        ["none.csv", "not found"],
+    ),
     ("table_is_a_folder", ["simulate", P, "--command", str(BAD)], ["is a folder"]),
     ("opt_rpm_hz", ["optimise", P, "--rpm", "50 Hz"], ["--rpm", "without an angle"]),
-    ("opt_p0_above_p_max", ["optimise", P, "--supply-pressure", "400 bar"], ["p_0 = 40 MPa",
-                                                                              "p_max"]),
-    ("opt_seat_negative", ["optimise", P, "--seat-velocity", "-0.05"], ["--seat-velocity",
-                                                                        "must be positive"]),
-    ("opt_seat_zero", ["optimise", P, "--seat-velocity", "0"], ["--seat-velocity",
-                                                                "must be positive"]),
-    ("opt_seat_metres", ["optimise", P, "--seat-velocity", "0.05 m"], ["--seat-velocity",
-                                                                       "[length]"]),
-    ("opt_buffer_word", ["optimise", P, "--buffer-velocity", "gentle"], ["--buffer-velocity",
-                                                                         "'gentle'"]),
-    ("opt_buffer_absurd", ["optimise", P, "--buffer-velocity", "1e6 m/s"],
-     ["--buffer-velocity", "not a landing velocity"]),
+    (
+        "opt_p0_above_p_max",
+        ["optimise", P, "--supply-pressure", "400 bar"],
+        ["p_0 = 40 MPa", "p_max"],
+    ),
+    (
+        "opt_seat_negative",
+        ["optimise", P, "--seat-velocity", "-0.05"],
+        ["--seat-velocity", "must be positive"],
+    ),
+    (
+        "opt_seat_zero",
+        ["optimise", P, "--seat-velocity", "0"],
+        ["--seat-velocity", "must be positive"],
+    ),
+    (
+        "opt_seat_metres",
+        ["optimise", P, "--seat-velocity", "0.05 m"],
+        ["--seat-velocity", "[length]"],
+    ),
+    (
+        "opt_buffer_word",
+        ["optimise", P, "--buffer-velocity", "gentle"],
+        ["--buffer-velocity", "'gentle'"],
+    ),
+    (
+        "opt_buffer_absurd",
+        ["optimise", P, "--buffer-velocity", "1e6 m/s"],
+        ["--buffer-velocity", "not a landing velocity"],
+    ),
     ("opt_sample_ns", ["optimise", P, "--sample", "1 ns"], ["--sample", "1 us .. 1 ms"]),
     ("opt_sample_s", ["optimise", P, "--sample", "1 s"], ["--sample", "1 us .. 1 ms"]),
     ("opt_sample_metres", ["optimise", P, "--sample", "10 m"], ["--sample", "[length]"]),
     ("opt_intervals", ["optimise", P, "--intervals", "2"], ["--intervals", "5"]),
-    ("opt_bad_problem", ["optimise", str(BAD / "rpm_in_hz.toml")], ["rpm_in_hz.toml",
-                                                                    "[scenario] rpm"]),
+    (
+        "opt_bad_problem",
+        ["optimise", str(BAD / "rpm_in_hz.toml")],
+        ["rpm_in_hz.toml", "[scenario] rpm"],
+    ),
     ("cal_flow_in_bar", ["calibrate", P, "--rated-flow", "10 bar"], ["--rated-flow", "flow"]),
-    ("cal_bad_problem", ["calibrate", str(BAD / "negative_mass.toml")], ["negative_mass.toml",
-                                                                         "[drive] m"]),
+    (
+        "cal_bad_problem",
+        ["calibrate", str(BAD / "negative_mass.toml")],
+        ["negative_mass.toml", "[drive] m"],
+    ),
 ]
 # options that calibrate checks itself, after loading the problem: run with its real report
 CALIBRATE_CASES = {
-    "cal_flow_negative": (["calibrate", P, "--rated-flow", "-10 l/min"],
-                          ["--rated-flow", "must be positive", "'-10 l/min'"]),
-    "cal_flow_zero": (["calibrate", P, "--rated-flow", "0 l/min"],
-                      ["--rated-flow", "must be positive"]),  # was a ZeroDivisionError
+    "cal_flow_negative": (
+        ["calibrate", P, "--rated-flow", "-10 l/min"],
+        ["--rated-flow", "must be positive", "'-10 l/min'"],
+    ),
+    "cal_flow_zero": (
+        ["calibrate", P, "--rated-flow", "0 l/min"],
+        ["--rated-flow", "must be positive"],
+    ),  # was a ZeroDivisionError
 }
 
 
 @pytest.fixture
 def tripwire(monkeypatch, tmp_path):
     """Solvers replaced by a tripwire; the working folder is an empty temporary one."""
-    import camless.simulation.baseline
     import camless.optimisation.pipeline
+    import camless.simulation.baseline
     import camless.simulation.simulator
 
     def solve(*args, **kwargs):
         raise AssertionError("reached a solve: the input was not rejected")
 
-    for mod, name in ((camless.simulation.baseline, "step_baseline"), (camless.optimisation.pipeline, "optimise"),
-                      (camless.physics.calibration, "report"), (camless.simulation.simulator.Simulator, "run")):
+    for mod, name in (
+        (camless.simulation.baseline, "step_baseline"),
+        (camless.optimisation.pipeline, "optimise"),
+        (camless.physics.calibration, "report"),
+        (camless.simulation.simulator.Simulator, "run"),
+    ):
         monkeypatch.setattr(mod, name, solve)
     work = tmp_path / "work"
     work.mkdir()
@@ -245,8 +341,9 @@ def _check_rejected(argv: list[str], work: Path, expect: list[str], with_out: bo
         args += ["--json", str(work / "cal.json")]
     res = runner.invoke(app, args)
     msg = res.stderr
-    assert res.exception is None or isinstance(res.exception, SystemExit), \
+    assert res.exception is None or isinstance(res.exception, SystemExit), (
         f"{type(res.exception).__name__}: {res.exception}"
+    )
     assert res.exit_code == 2, (res.exit_code, res.output)
     assert "Traceback" not in res.output
     assert res.stdout == "", res.stdout  # nothing printed as a result
@@ -262,8 +359,10 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, str]]:
     out = {}
     for p in sorted(folder.rglob("*")):
         if p.is_file():
-            out[str(p.relative_to(folder))] = (p.stat().st_mtime_ns,
-                                               hashlib.sha256(p.read_bytes()).hexdigest())
+            out[str(p.relative_to(folder))] = (
+                p.stat().st_mtime_ns,
+                hashlib.sha256(p.read_bytes()).hexdigest(),
+            )
         else:
             out[str(p.relative_to(folder))] = (0, "folder")
     return out
@@ -284,8 +383,9 @@ def test_bad_current_table(name, tripwire):
     assert f"{f.name}:" in msg
 
 
-@pytest.mark.parametrize("argv, expect", [c[1:] for c in OPTION_CASES],
-                         ids=[c[0] for c in OPTION_CASES])
+@pytest.mark.parametrize(
+    "argv, expect", [c[1:] for c in OPTION_CASES], ids=[c[0] for c in OPTION_CASES]
+)
 def test_bad_command_line(argv, expect, tripwire):
     _check_rejected(argv, tripwire, expect)
 
@@ -298,11 +398,16 @@ def test_bad_command_line_checked_by_the_command(case, tripwire, monkeypatch):
     _check_rejected(argv, tripwire, expect, with_out=False)
 
 
-@pytest.mark.parametrize("argv", [["simulate", str(BAD / "rpm_in_hz.toml")],
-                                  ["simulate", P, "--supply-pressure", "40MPa"],
-                                  ["simulate", P, "--command", str(BAD / "nan_current.csv")],
-                                  ["optimise", P, "--sample", "1 ns"]],
-                         ids=["problem", "pressure", "table", "optimise"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", str(BAD / "rpm_in_hz.toml")],
+        ["simulate", P, "--supply-pressure", "40MPa"],
+        ["simulate", P, "--command", str(BAD / "nan_current.csv")],
+        ["optimise", P, "--sample", "1 ns"],
+    ],
+    ids=["problem", "pressure", "table", "optimise"],
+)
 def test_no_default_result_folder_appears(argv, tripwire):
     """Without --out the default folder (results/... under the working folder) stays absent."""
     _check_rejected(argv, tripwire, [], with_out=False)
@@ -313,8 +418,11 @@ def test_the_corpus_is_covered_and_one_fault_per_file():
     """Every file of the corpus is a case; each bad problem file is the valid base with at most
     three lines added or changed (one fault), and the valid bases pass every check."""
     files = {p.name for p in BAD.iterdir()}
-    cases = ({f"{n}.toml" for n in PROBLEM_CASES} | {f"{n}.csv" for n in TABLE_CASES}
-             | {"valid.toml", "valid.csv"})
+    cases = (
+        {f"{n}.toml" for n in PROBLEM_CASES}
+        | {f"{n}.csv" for n in TABLE_CASES}
+        | {"valid.toml", "valid.csv"}
+    )
     assert files == cases
     assert len(PROBLEM_CASES) + len(TABLE_CASES) + len(OPTION_CASES) >= 30
     base = (BAD / "valid.toml").read_text(encoding="utf-8").splitlines()
@@ -336,9 +444,11 @@ def test_the_corpus_is_covered_and_one_fault_per_file():
 # --- the span of a current table (checked by read_command) ----------------------------------------
 def test_read_command_checks_the_span(problem):
     T = window_time(problem.scenario.window_deg, problem.scenario.rpm)
-    for name, text in (("starts_after_liftoff", "starts at t = 1 ms"),
-                       ("ends_before_window_end", "before the window end"),
-                       ("longer_than_a_cycle", "longer than one engine cycle")):
+    for name, text in (
+        ("starts_after_liftoff", "starts at t = 1 ms"),
+        ("ends_before_window_end", "before the window end"),
+        ("longer_than_a_cycle", "longer than one engine cycle"),
+    ):
         read_current_csv(BAD / f"{name}.csv", problem.drive["i_max"])  # a fine table otherwise
         with pytest.raises(InputError, match=text) as exc:
             read_command(BAD / f"{name}.csv", problem)
@@ -353,8 +463,9 @@ def test_read_command_checks_the_span(problem):
 def test_csv_reader_accepts_a_byte_order_mark_and_comments(tmp_path, problem):
     f = tmp_path / "bom.csv"
     text = (BAD / "valid.csv").read_text(encoding="utf-8")
-    f.write_bytes(b"\xef\xbb\xbf" + text.replace("t_s,current_A", "t_s,current_A\n\n# note")
-                  .encode())
+    f.write_bytes(
+        b"\xef\xbb\xbf" + text.replace("t_s,current_A", "t_s,current_A\n\n# note").encode()
+    )
     a = read_command(f, problem)
     b = read_command(BAD / "valid.csv", problem)
     np.testing.assert_array_equal(a.t, b.t)
@@ -376,17 +487,26 @@ def test_current_at_i_max_within_a_ppm_is_accepted(tmp_path, problem):
 
 
 # --- a real process: exit code and stderr as a shell sees them ------------------------------------
-@pytest.mark.parametrize("argv, expect", [
-    (["simulate", str(BAD / "duplicate_key.toml")], "duplicate key 'm' in [drive]"),
-    (["simulate", P, "--command", str(BAD / "current_kA.csv")], "current_kA"),
-    (["simulate", P, "--rpm", "50 Hz"], "--rpm"),
-], ids=["problem", "table", "option"])
+@pytest.mark.parametrize(
+    "argv, expect",
+    [
+        (["simulate", str(BAD / "duplicate_key.toml")], "duplicate key 'm' in [drive]"),
+        (["simulate", P, "--command", str(BAD / "current_kA.csv")], "current_kA"),
+        (["simulate", P, "--rpm", "50 Hz"], "--rpm"),
+    ],
+    ids=["problem", "table", "option"],
+)
 def test_a_real_process_exits_2_with_one_message(argv, expect, tmp_path):
     exe = Path(sys.executable).with_name("camless")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "camless.cli"]
-    proc = subprocess.run(cmd + argv + ["--out", str(tmp_path / "out")], capture_output=True,
-                          text=True, timeout=120, cwd=tmp_path,
-                          env=dict(os.environ, COLUMNS="200"))
+    proc = subprocess.run(
+        cmd + argv + ["--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env=dict(os.environ, COLUMNS="200"),
+    )
     assert proc.returncode == 2, proc.stderr
     assert expect in proc.stderr and "Traceback" not in proc.stderr + proc.stdout
     assert proc.stdout == "" and list(tmp_path.iterdir()) == []
@@ -397,36 +517,50 @@ def test_a_real_process_exits_2_with_one_message(argv, expect, tmp_path):
 def earlier_result(tmp_path_factory):
     """A real, valid result folder: the valid table simulated at 3000 rpm and 6 MPa (~1 s)."""
     out = tmp_path_factory.mktemp("earlier") / "3000rpm_6MPa"
-    res = runner.invoke(app, ["simulate", P, "--command", str(BAD / "valid.csv"),
-                              "--out", str(out)])
+    res = runner.invoke(
+        app, ["simulate", P, "--command", str(BAD / "valid.csv"), "--out", str(out)]
+    )
     assert res.exit_code == 0, res.output
     return out
 
 
 def _tree(folder: Path) -> dict[str, tuple[int, bytes]]:
-    return {str(p.relative_to(folder.parent)): (p.stat().st_mtime_ns, p.read_bytes())
-            for p in sorted(folder.parent.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder.parent)): (p.stat().st_mtime_ns, p.read_bytes())
+        for p in sorted(folder.parent.rglob("*"))
+        if p.is_file()
+    }
 
 
-@pytest.mark.parametrize("argv", [
-    ["simulate", str(BAD / "pressure_in_metres.toml")],
-    ["simulate", str(BAD / "duplicate_key.toml")],
-    ["simulate", P, "--supply-pressure", "40MPa"],
-    ["simulate", P, "--command", str(BAD / "nan_current.csv")],
-    ["optimise", P, "--seat-velocity", "-1"],
-    ["optimise", str(BAD / "rpm_in_hz.toml")],
-], ids=["unit", "toml", "pressure", "table", "optimise-option", "optimise-problem"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", str(BAD / "pressure_in_metres.toml")],
+        ["simulate", str(BAD / "duplicate_key.toml")],
+        ["simulate", P, "--supply-pressure", "40MPa"],
+        ["simulate", P, "--command", str(BAD / "nan_current.csv")],
+        ["optimise", P, "--seat-velocity", "-1"],
+        ["optimise", str(BAD / "rpm_in_hz.toml")],
+    ],
+    ids=["unit", "toml", "pressure", "table", "optimise-option", "optimise-problem"],
+)
 def test_a_bad_input_run_leaves_an_earlier_result_byte_identical(argv, earlier_result, tripwire):
     before = _tree(earlier_result)
-    assert {Path(k).name for k in before} == {"trajectory.csv", "current.csv", "summary.json",
-                                              "lift.png", ".camless-result.json"}
+    assert {Path(k).name for k in before} == {
+        "trajectory.csv",
+        "current.csv",
+        "summary.json",
+        "lift.png",
+        ".camless-result.json",
+    }
     res = runner.invoke(app, argv + ["--out", str(earlier_result)])
     assert res.exit_code == 2, res.output
     assert _tree(earlier_result) == before  # same files, bytes and times; no .failed, no temp
 
 
-def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(earlier_result,
-                                                                            monkeypatch):
+def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(
+    earlier_result, monkeypatch
+):
     """A run that fails after the simulation (here: Ctrl-C while plotting) replaces nothing."""
     import camless.io.plots
 
@@ -435,8 +569,9 @@ def test_a_run_failing_while_writing_leaves_an_earlier_result_byte_identical(ear
 
     monkeypatch.setattr(camless.io.plots, "plot_run", interrupt)
     before = _tree(earlier_result)
-    res = runner.invoke(app, ["simulate", P, "--command", str(BAD / "valid.csv"),
-                              "--out", str(earlier_result)])
+    res = runner.invoke(
+        app, ["simulate", P, "--command", str(BAD / "valid.csv"), "--out", str(earlier_result)]
+    )
     assert res.exit_code == 130, res.output
     assert _tree(earlier_result) == before
 
@@ -471,25 +606,39 @@ def test_a_current_table_over_the_row_limit_is_refused(tmp_path, tripwire, monke
     monkeypatch.setattr(camless.simulation.current, "MAX_TABLE_ROWS", 50)
     f = tmp_path / "long.csv"
     f.write_text("t_s,current_A\n" + "".join(f"{k * 1e-4 - 2e-3!r},-0.003\n" for k in range(200)))
-    _check_rejected(["simulate", P, "--command", str(f)], tripwire,
-                    ["long.csv", "more than 50 rows"])
+    _check_rejected(
+        ["simulate", P, "--command", str(f)], tripwire, ["long.csv", "more than 50 rows"]
+    )
 
 
 def test_a_100_kB_unit_string_in_a_problem_file_is_cut_in_the_message(tmp_path, tripwire):
     f = tmp_path / "long_unit.toml"
     text = (BAD / "valid.toml").read_text(encoding="utf-8")
     f.write_text(text.replace('p_0 = "6 MPa"', 'p_0 = "6 ' + "M" * 100_000 + 'Pa"'))
-    msg = _check_rejected(["simulate", str(f)], tripwire,
-                          ["[scenario] p_0", "too long for a quantity", "(100006 characters)"])
+    msg = _check_rejected(
+        ["simulate", str(f)],
+        tripwire,
+        ["[scenario] p_0", "too long for a quantity", "(100006 characters)"],
+    )
     assert len(msg) < 500
 
 
-@pytest.mark.parametrize("key, value, ok", [
-    ("coarse_start", 0, True), ("coarse_start", 3, False), ("coarse_start", 2001, False),
-    ("pre_intervals", 501, False), ("homotopy_steps", 11, False),
-    ("degree", 10, False), ("max_iter", 100_001, False), ("max_iter", 100_000, True),
-    ("intervals", 2000, True), ("intervals", 2001, False), ("intervals", 4, False),
-])
+@pytest.mark.parametrize(
+    "key, value, ok",
+    [
+        ("coarse_start", 0, True),
+        ("coarse_start", 3, False),
+        ("coarse_start", 2001, False),
+        ("pre_intervals", 501, False),
+        ("homotopy_steps", 11, False),
+        ("degree", 10, False),
+        ("max_iter", 100_001, False),
+        ("max_iter", 100_000, True),
+        ("intervals", 2000, True),
+        ("intervals", 2001, False),
+        ("intervals", 4, False),
+    ],
+)
 def test_every_ocp_count_is_bounded(problem_data, key, value, ok):
     problem_data.setdefault("ocp", {})[key] = value
     if ok:
@@ -509,8 +658,9 @@ def test_the_slew_rate_bound_follows_the_speed(problem):
     assert exc.value.exit_code == 2 and "t_pre + window = 8.89 ms" in str(exc.value)
 
 
-@pytest.mark.parametrize("key, factor", [("m_s", 1e-3), ("J_z", 1e-12), ("C", 1e5), ("E_c", 1e8),
-                                         ("x_max", 1e3)])
+@pytest.mark.parametrize(
+    "key, factor", [("m_s", 1e-3), ("J_z", 1e-12), ("C", 1e5), ("E_c", 1e8), ("x_max", 1e3)]
+)
 def test_a_drive_time_scale_below_the_simulators_reach_is_refused(problem_data, key, factor):
     entry = problem_data["drive"][key]
     number, unit = entry["value"].split(" ", 1)
@@ -526,6 +676,7 @@ def test_a_drive_time_scale_below_the_simulators_reach_is_refused(problem_data, 
 def test_a_numeric_failure_of_the_simulator_names_what_to_change(problem, monkeypatch):
     """An integrator failure reaches the user as its cause and the drive's fastest time scale,
     exit 4, not as scipy's own text."""
+
     def fails(*args, **kwargs):
         raise ValueError("f(a) and f(b) must have different signs")
 
@@ -541,6 +692,7 @@ def test_a_numeric_failure_of_the_simulator_names_what_to_change(problem, monkey
 def test_the_step_command_that_cannot_hold_the_valve_is_refused_with_the_figure(problem):
     """A drive that lifts off before the current switches (here a fake simulator) is refused as
     infeasible (exit 3) with the lift-off time, not by brentq's "f(a) and f(b)" text."""
+
     class EarlyLift:
         def run(self, table, **kwargs):
             return SimpleNamespace(figures=dict(liftoff_s=-1.5e-3, seating_s=None))

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camless.io import results as export
 from camless.cli import app, default_out_dir, parse_pressure, parse_rpm
-from camless.simulation.current import read_current_csv
 from camless.errors import InfeasibleError, InputError
+from camless.io import results as export
 from camless.physics.model import STATE_NAMES
+from camless.simulation.current import read_current_csv
 
 runner = CliRunner()
 FILES = {"trajectory.csv", "current.csv", "summary.json", "lift.png", export.MARKER}
@@ -38,8 +38,21 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
 def step_run(tmp_path_factory, problem_file):
     """One step-command simulation at 3000 rpm and 6 MPa through the CLI (the slow part)."""
     out = tmp_path_factory.mktemp("step") / "run"
-    res = runner.invoke(app, ["simulate", str(problem_file), "--rpm", "3000",
-                              "--supply-pressure", "6MPa", "--command", "step", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--supply-pressure",
+            "6MPa",
+            "--command",
+            "step",
+            "--out",
+            str(out),
+        ],
+    )
     return res, out
 
 
@@ -55,8 +68,16 @@ def test_simulate_step_writes_the_four_files(step_run):
 def test_summary_has_the_headline_figures_and_si_parameters(step_run, problem):
     _, out = step_run
     s = _strict_json(out / "summary.json")
-    for key in ("window_s", "ta_ratio", "ta_ceiling_ratio", "seat_velocity_mps",
-                "buffer_velocity_mps", "min_pressure_Pa", "parameters", "events"):
+    for key in (
+        "window_s",
+        "ta_ratio",
+        "ta_ceiling_ratio",
+        "seat_velocity_mps",
+        "buffer_velocity_mps",
+        "min_pressure_Pa",
+        "parameters",
+        "events",
+    ):
         assert key in s
     T = 248.0 / (6 * 3000.0)
     assert s["window_s"] == pytest.approx(T)
@@ -80,8 +101,20 @@ def test_trajectory_csv_has_si_columns_and_physical_values(step_run, problem):
     _, out = step_run
     header, a = _read_csv(out / "trajectory.csv")
     assert header[:3] == ["t_s", "crank_deg", "current_A"]
-    for col in ("phi_rad", "omega_radps", "x_m", "x_dot_mps", "p_A_Pa", "p_B_Pa", "y_m", "v_mps",
-                "Q_A_m3s", "Q_B_m3s", "F_net_N", "p_cyl_gauge_Pa"):
+    for col in (
+        "phi_rad",
+        "omega_radps",
+        "x_m",
+        "x_dot_mps",
+        "p_A_Pa",
+        "p_B_Pa",
+        "y_m",
+        "v_mps",
+        "Q_A_m3s",
+        "Q_B_m3s",
+        "F_net_N",
+        "p_cyl_gauge_Pa",
+    ):
         assert col in header
     c = {h: a[:, k] for k, h in enumerate(header)}
     d = problem.drive
@@ -103,9 +136,21 @@ def test_current_csv_round_trips_and_reproduces_the_run(step_run, problem_file, 
     assert header == ["t_s", "crank_deg", "current_A"]
     table = read_current_csv(out / "current.csv", 0.030)
     assert table.i.max() == pytest.approx(0.030) and table.i.min() == pytest.approx(-0.030)
-    res = runner.invoke(app, ["simulate", str(problem_file), "--rpm", "3000 rpm",
-                              "--supply-pressure", "60 bar", "--command",
-                              str(out / "current.csv"), "--out", str(tmp_path / "again")])
+    res = runner.invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--rpm",
+            "3000 rpm",
+            "--supply-pressure",
+            "60 bar",
+            "--command",
+            str(out / "current.csv"),
+            "--out",
+            str(tmp_path / "again"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     a_ = _strict_json(out / "summary.json")
     b_ = _strict_json(tmp_path / "again" / "summary.json")
@@ -115,8 +160,16 @@ def test_current_csv_round_trips_and_reproduces_the_run(step_run, problem_file, 
 
 def test_simulate_prints_the_figures(step_run):
     res, _ = step_run
-    for text in ("window T", "13.778", "TA / TA_cam", "seat impact velocity", "lowest chamber",
-                 "peak current", "30.00", "max spool position"):
+    for text in (
+        "window T",
+        "13.778",
+        "TA / TA_cam",
+        "seat impact velocity",
+        "lowest chamber",
+        "peak current",
+        "30.00",
+        "max spool position",
+    ):
         assert text in res.stdout
 
 
@@ -134,8 +187,9 @@ def test_bad_problem_file_gives_exit_2_and_writes_nothing(tmp_path, problem_file
 
 def test_pressure_in_metres_gives_exit_2_naming_the_dimension(tmp_path, problem_file):
     out = tmp_path / "out"
-    res = runner.invoke(app, ["simulate", str(problem_file), "--supply-pressure", "6m",
-                              "--out", str(out)])
+    res = runner.invoke(
+        app, ["simulate", str(problem_file), "--supply-pressure", "6m", "--out", str(out)]
+    )
     assert res.exit_code == 2
     assert "--supply-pressure" in res.stderr and "[length]" in res.stderr
     assert not out.exists()
@@ -193,8 +247,9 @@ def test_help_states_units():
 # --- calibrate ---------------------------------------------------------------------------------
 def test_calibrate_prints_and_writes_json(problem_file, tmp_path):
     js = tmp_path / "cal" / "cal.json"
-    res = runner.invoke(app, ["calibrate", str(problem_file), "--rated-flow", "10 l/min",
-                              "--json", str(js)])
+    res = runner.invoke(
+        app, ["calibrate", str(problem_file), "--rated-flow", "10 l/min", "--json", str(js)]
+    )
     assert res.exit_code == 0, res.output
     assert "rated flow" in res.stdout and "t90" in res.stdout
     data = _strict_json(js)
@@ -247,11 +302,26 @@ def test_result_dir_refuses_a_file_in_the_way(tmp_path):
 
 
 def test_json_safe_handles_nan_none_and_numpy():
-    data = export.json_safe({"a": math.nan, "b": np.float64(1.5), "c": np.arange(3),
-                             "d": None, "e": np.bool_(True), "f": (math.inf, np.int64(2)),
-                             "g": Path("x/y")})
+    data = export.json_safe(
+        {
+            "a": math.nan,
+            "b": np.float64(1.5),
+            "c": np.arange(3),
+            "d": None,
+            "e": np.bool_(True),
+            "f": (math.inf, np.int64(2)),
+            "g": Path("x/y"),
+        }
+    )
     assert json.loads(json.dumps(data, allow_nan=False)) == {
-        "a": None, "b": 1.5, "c": [0, 1, 2], "d": None, "e": True, "f": [None, 2], "g": "x/y"}
+        "a": None,
+        "b": 1.5,
+        "c": [0, 1, 2],
+        "d": None,
+        "e": True,
+        "f": [None, 2],
+        "g": "x/y",
+    }
 
 
 def test_trajectory_csv_accepts_an_nlp_like_trajectory():
@@ -274,7 +344,9 @@ def test_ci_runs_the_readme_commands():
     assert "\n" not in setup and setup.startswith("python3 -m venv .venv")
     ci = (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert "set -euo pipefail" in ci
-    commands = [ln for ln in ci if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
+    commands = [
+        ln for ln in ci if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))
+    ]
     # the README's two commands first, exactly; the checks of the package's shape after them
     assert commands[:2] == [setup, test]
     assert all(ln.startswith(".venv/bin/") for ln in commands[2:])

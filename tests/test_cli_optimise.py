@@ -19,15 +19,14 @@ from typer.testing import CliRunner
 
 import camless.optimisation.pipeline
 from camless.cli import app
-from camless.simulation.current import read_current_csv
 from camless.io.results import AUX_COLUMNS, MARKER, STATE_COLUMNS
-from camless.simulation.simulator import Simulator
-from camless.physics.timing import max_piston_speed, time_area, window_time
 from camless.optimisation.validate import Validation
+from camless.physics.timing import max_piston_speed, time_area, window_time
+from camless.simulation.current import read_current_csv
+from camless.simulation.simulator import Simulator
 
 runner = CliRunner()
-FILES = {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png",
-         MARKER}
+FILES = {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png", MARKER}
 
 
 def _strict_json(path: Path) -> dict:
@@ -63,8 +62,17 @@ def run3000(tmp_path_factory, problem_file):
     """camless optimise at 3000 rpm / 6 MPa, default --sample: (result, out dir, Optimum)."""
     out = tmp_path_factory.mktemp("opt3000") / "3000rpm_6MPa"
     res, opt = _invoke_keeping_the_optimum(
-        ["optimise", str(problem_file), "--rpm", "3000", "--supply-pressure", "6MPa",
-         "--out", str(out)])
+        [
+            "optimise",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--supply-pressure",
+            "6MPa",
+            "--out",
+            str(out),
+        ]
+    )
     return res, out, opt
 
 
@@ -72,9 +80,21 @@ def run3000(tmp_path_factory, problem_file):
 def run6000(tmp_path_factory, problem_file):
     """camless optimise at 6000 rpm / 10 MPa on a 20 us current grid: (result, out dir)."""
     out = tmp_path_factory.mktemp("opt6000") / "6000rpm_10MPa"
-    res = runner.invoke(app, ["optimise", str(problem_file), "--rpm", "6000 rpm",
-                              "--supply-pressure", "10 MPa", "--sample", "20 us",
-                              "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "optimise",
+            str(problem_file),
+            "--rpm",
+            "6000 rpm",
+            "--supply-pressure",
+            "10 MPa",
+            "--sample",
+            "20 us",
+            "--out",
+            str(out),
+        ],
+    )
     return res, out
 
 
@@ -87,8 +107,14 @@ def test_optimise_exits_0_and_writes_the_five_files(which, request):
     assert (out / "lift.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.parent.iterdir() if p.name != out.name]  # no temp, no .failed
     assert "VALID" in res.stdout and "FAILED" not in res.stdout
-    for text in ("TA / TA_cam", "seat impact velocity", "buffer impact velocity",
-                 "step command TA / TA_cam", "soft landing costs", "validation"):
+    for text in (
+        "TA / TA_cam",
+        "seat impact velocity",
+        "buffer impact velocity",
+        "step command TA / TA_cam",
+        "soft landing costs",
+        "validation",
+    ):
         assert text in res.stdout
 
 
@@ -124,15 +150,34 @@ def test_sample_option_changes_the_grid(run6000, problem):
 def test_summary_has_the_optimum_keys(run3000, problem):
     _, out, _ = run3000
     s = _strict_json(out / "summary.json")
-    for key in ("window_s", "ta_ratio", "ta_ceiling_ratio", "seat_velocity_mps",
-                "buffer_velocity_mps", "min_pressure_Pa", "valid", "parameters", "nlp",
-                "simulation", "solver", "smoothing", "validation", "ta_ratio_step",
-                "soft_landing_cost", "step_command", "events", "sample_s", "landing_phasing"):
+    for key in (
+        "window_s",
+        "ta_ratio",
+        "ta_ceiling_ratio",
+        "seat_velocity_mps",
+        "buffer_velocity_mps",
+        "min_pressure_Pa",
+        "valid",
+        "parameters",
+        "nlp",
+        "simulation",
+        "solver",
+        "smoothing",
+        "validation",
+        "ta_ratio_step",
+        "soft_landing_cost",
+        "step_command",
+        "events",
+        "sample_s",
+        "landing_phasing",
+    ):
         assert key in s, key
     assert s["valid"] is True and all(c["ok"] for c in s["validation"])
     ph = s["landing_phasing"]  # null, or the re-timing that the validated table carries
-    assert ph is None or (abs(ph["delta_s"]) <= 20e-6
-                          and ph["valid_range_s"][0] <= ph["delta_s"] <= ph["valid_range_s"][1])
+    assert ph is None or (
+        abs(ph["delta_s"]) <= 20e-6
+        and ph["valid_range_s"][0] <= ph["delta_s"] <= ph["valid_range_s"][1]
+    )
     assert s["parameters"]["k_i"] == pytest.approx(0.9596)
     assert s["parameters"]["x_max"] == pytest.approx(0.1205e-3)
     assert s["parameter_units"]["k_i"] == "N*m/A"
@@ -191,9 +236,21 @@ def test_exported_current_reproduces_the_summary(run3000, problem):
 
 def test_camless_simulate_accepts_the_optimums_current_csv(run3000, problem_file, tmp_path):
     _, out, _ = run3000
-    res = runner.invoke(app, ["simulate", str(problem_file), "--rpm", "3000",
-                              "--supply-pressure", "6MPa", "--command", str(out / "current.csv"),
-                              "--out", str(tmp_path / "again")])
+    res = runner.invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--supply-pressure",
+            "6MPa",
+            "--command",
+            str(out / "current.csv"),
+            "--out",
+            str(tmp_path / "again"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     a, b = _strict_json(out / "summary.json"), _strict_json(tmp_path / "again" / "summary.json")
     assert b["ta_ratio"] == pytest.approx(a["ta_ratio"], rel=1e-6)
@@ -204,8 +261,14 @@ def test_trajectories_are_physical_and_match_the_summary(run3000, problem):
     d = problem.drive
     s = _strict_json(out / "summary.json")
     header, a = _read_csv(out / "trajectory.csv")
-    assert header == ["t_s", "crank_deg", "current_A", *STATE_COLUMNS, *AUX_COLUMNS,
-                      "p_cyl_gauge_Pa"]
+    assert header == [
+        "t_s",
+        "crank_deg",
+        "current_A",
+        *STATE_COLUMNS,
+        *AUX_COLUMNS,
+        "p_cyl_gauge_Pa",
+    ]
     col = {h: a[:, k] for k, h in enumerate(header)}
     assert np.all(np.diff(col["t_s"]) > 0)
     assert col["y_m"].min() >= -1e-12 and col["y_m"].max() <= d["y_max"] * (1 + 1e-9)
@@ -221,11 +284,23 @@ def test_trajectories_are_physical_and_match_the_summary(run3000, problem):
 
 
 # --- (f) infeasible request -------------------------------------------------------------------------
-def test_impossible_request_exits_3_with_the_figure_and_writes_nothing(problem_file, problem,
-                                                                       tmp_path):
+def test_impossible_request_exits_3_with_the_figure_and_writes_nothing(
+    problem_file, problem, tmp_path
+):
     out = tmp_path / "impossible"
-    res = runner.invoke(app, ["optimise", str(problem_file), "--rpm", "12000",
-                              "--supply-pressure", "2MPa", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "optimise",
+            str(problem_file),
+            "--rpm",
+            "12000",
+            "--supply-pressure",
+            "2MPa",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 3, res.output
     assert "Traceback" not in res.output
     msg = res.stderr
@@ -241,8 +316,9 @@ def test_impossible_request_exits_3_with_the_figure_and_writes_nothing(problem_f
 
 
 # --- (h) a failed validation never writes into the target -------------------------------------------
-def test_failed_validation_exits_5_and_writes_only_beside_the_target(run3000, problem_file,
-                                                                     tmp_path, monkeypatch):
+def test_failed_validation_exits_5_and_writes_only_beside_the_target(
+    run3000, problem_file, tmp_path, monkeypatch
+):
     _, _, opt = run3000
     assert opt is not None and opt.valid
     checks = [dict(c) for c in opt.validation.checks]
@@ -254,8 +330,19 @@ def test_failed_validation_exits_5_and_writes_only_beside_the_target(run3000, pr
     out = tmp_path / "3000rpm_6MPa"
     out.mkdir()
     (out / "summary.json").write_text("earlier result\n")
-    res = runner.invoke(app, ["optimise", str(problem_file), "--rpm", "3000",
-                              "--supply-pressure", "6MPa", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "optimise",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--supply-pressure",
+            "6MPa",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 5, res.output
     assert "failed validation" in res.stderr and "seat impact velocity" in res.stderr
     assert "Traceback" not in res.output and "FAILED" in res.stdout

@@ -40,9 +40,23 @@ def lift_figure(tmp_path_factory, problem_file):
 @pytest.fixture(scope="module")
 def min_pressure(tmp_path_factory, problem_file):
     out = tmp_path_factory.mktemp("mp") / "curve"
-    res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "3000",
-                              "--target-ratio", f"{R:g}", "--tol", f"{TOL / 1e6:g} MPa",
-                              "--no-step", "--out", str(out)], env={"COLUMNS": "200"})
+    res = runner.invoke(
+        app,
+        [
+            "min-pressure",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--target-ratio",
+            f"{R:g}",
+            "--tol",
+            f"{TOL / 1e6:g} MPa",
+            "--no-step",
+            "--out",
+            str(out),
+        ],
+        env={"COLUMNS": "200"},
+    )
     return res, out
 
 
@@ -50,8 +64,14 @@ def test_lift_figure_writes_the_optimum_and_the_lift_comparison(lift_figure, pro
     res, out = lift_figure
     assert res.exit_code == 0, res.output
     names = {p.name for p in out.iterdir()}
-    assert {"current.csv", "trajectory.csv", "nlp_trajectory.csv", "summary.json", "lift.png",
-            "lift_vs_crank.png"} <= names
+    assert {
+        "current.csv",
+        "trajectory.csv",
+        "nlp_trajectory.csv",
+        "summary.json",
+        "lift.png",
+        "lift_vs_crank.png",
+    } <= names
     assert not out.with_name(out.name + ".failed").exists()
     assert _png_size(out / "lift_vs_crank.png") == (880, 528)  # 8 x 4.8 in at 110 dpi
     assert (out / "lift_vs_crank.png").stat().st_size > 20_000  # three curves, not a blank
@@ -68,8 +88,11 @@ def test_lift_figure_writes_the_optimum_and_the_lift_comparison(lift_figure, pro
 def test_min_pressure_writes_the_bracket_and_its_searches(min_pressure):
     res, out = min_pressure
     assert res.exit_code == 0, res.output
-    assert {p.name for p in out.iterdir()} >= {"min_pressure.csv", "min_pressure.json",
-                                               "min_pressure.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "min_pressure.csv",
+        "min_pressure.json",
+        "min_pressure.png",
+    }
     _png_size(out / "min_pressure.png")
     rows = list(csv.DictReader(io.StringIO((out / "min_pressure.csv").read_text())))
     assert len(rows) == 1

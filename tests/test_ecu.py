@@ -21,8 +21,9 @@ def test_crank_grid_covers_the_fastest_speed_in_whole_degrees():
 def test_sampling_holds_the_table_ends():
     t = CurrentTable(np.array([-1e-3, 0.0, 1e-3]), np.array([-0.003, 0.03, -0.003]))
     crank = np.array([-30.0, -18.0, 0.0, 9.0, 18.0, 40.0])  # at 3000 rpm, 1 ms = 18 deg
-    np.testing.assert_allclose(ecu.sample_table(t, 3000.0, crank),
-                               [-0.003, -0.003, 0.03, 0.0135, -0.003, -0.003])
+    np.testing.assert_allclose(
+        ecu.sample_table(t, 3000.0, crank), [-0.003, -0.003, 0.03, 0.0135, -0.003, -0.003]
+    )
     m = ecu.current_map({3000.0: t, 1500.0: t}, crank)
     assert m.shape == (6, 2)
     np.testing.assert_allclose(m[:, 1], ecu.sample_table(t, 3000.0, crank))  # ascending speed
@@ -39,8 +40,17 @@ def test_map_csv_round_trip(tmp_path):
 
 
 def test_dcm_text_has_the_format_2_kennfeld_layout():
-    txt = ecu.dcm_kennfeld("my map", [1, 2, 3, 4, 5, 6, 7], [-1.5, 0.0], np.arange(14.0).reshape(2, 7),
-                           "rpm", "deg", "A", description="d", comment=["hello"])
+    txt = ecu.dcm_kennfeld(
+        "my map",
+        [1, 2, 3, 4, 5, 6, 7],
+        [-1.5, 0.0],
+        np.arange(14.0).reshape(2, 7),
+        "rpm",
+        "deg",
+        "A",
+        description="d",
+        comment=["hello"],
+    )
     lines = txt.splitlines()
     assert lines[0] == "* hello"
     assert "KONSERVIERUNG_FORMAT 2.0" in lines

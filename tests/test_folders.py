@@ -64,8 +64,19 @@ def test_simulate_into_a_foreign_folder_exits_2_and_keeps_its_files(problem_file
     out = tmp_path / "folder-with-user-files"
     out.mkdir()
     (out / "notes.txt").write_text("keep me")
-    res = runner.invoke(app, ["simulate", str(problem_file), "--rpm", "3000",
-                              "--supply-pressure", "6MPa", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--supply-pressure",
+            "6MPa",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 2, res.output
     assert "not a camless result" in res.stderr and "Traceback" not in res.output
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
@@ -106,10 +117,14 @@ def test_a_marker_of_another_tool_or_not_json_is_not_ours(tmp_path, marker):
         folders.check_target(out)
 
 
-@pytest.mark.parametrize("name, data", [
-    ("summary.json", {"camless_version": "0.1", "parameters": {}, "parameter_units": {}}),
-    ("record.json", {"fingerprint": "ab", "run_id": "cd", "status": "valid"}),
-    ("manifest.json", {"fingerprint": "ab", "speeds": [], "options": {}})])
+@pytest.mark.parametrize(
+    "name, data",
+    [
+        ("summary.json", {"camless_version": "0.1", "parameters": {}, "parameter_units": {}}),
+        ("record.json", {"fingerprint": "ab", "run_id": "cd", "status": "valid"}),
+        ("manifest.json", {"fingerprint": "ab", "speeds": [], "options": {}}),
+    ],
+)
 def test_a_result_written_before_the_marker_is_replaced(tmp_path, name, data):
     out = tmp_path / "r"
     out.mkdir()
@@ -135,10 +150,13 @@ def test_a_symlinked_marker_is_not_ours(tmp_path):
 
 def test_files_and_impossible_places_are_refused(tmp_path):
     (tmp_path / "f").write_text("keep")
-    cases = {tmp_path / "f": "not a folder", tmp_path / "f" / "sub": "is a file",
-             Path("/proc/camless-test-out"): "nothing can be written",
-             tmp_path / ("n" * 240): "has 240 bytes; at most 215",
-             tmp_path / ("n" * 300) / "3000rpm": "has 300 bytes; at most 255"}
+    cases = {
+        tmp_path / "f": "not a folder",
+        tmp_path / "f" / "sub": "is a file",
+        Path("/proc/camless-test-out"): "nothing can be written",
+        tmp_path / ("n" * 240): "has 240 bytes; at most 215",
+        tmp_path / ("n" * 300) / "3000rpm": "has 300 bytes; at most 255",
+    }
     for path, msg in cases.items():
         with pytest.raises(InputError, match=msg) as err:
             folders.check_target(path)
@@ -181,13 +199,16 @@ def swap_mode(request, monkeypatch):
 
 
 # the steps of a swap over an existing result, by kind of swap
-STEPS = {"exchange": ("tmp written", "locked", "exchanged", "old removed"),
-         "two renames": ("tmp written", "locked", "old moved aside", "new moved in", "old removed")}
+STEPS = {
+    "exchange": ("tmp written", "locked", "exchanged", "old removed"),
+    "two renames": ("tmp written", "locked", "old moved aside", "new moved in", "old removed"),
+}
 
 
 @pytest.mark.parametrize("point", folders.FAULT_POINTS)
-def test_a_fault_at_any_step_leaves_the_old_or_the_new_result(tmp_path, monkeypatch, swap_mode,
-                                                              point):
+def test_a_fault_at_any_step_leaves_the_old_or_the_new_result(
+    tmp_path, monkeypatch, swap_mode, point
+):
     out = tmp_path / "r"
     export.write_result_dir(out, OLD)
 
@@ -224,8 +245,14 @@ def test_a_kill_at_any_step_is_recovered_by_the_next_write(tmp_path, swap_mode, 
     if point != "renamed":
         export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
-    proc = subprocess.run([sys.executable, "-c", _KILLER, str(out), point, swap_mode], env=env,
-                          capture_output=True, text=True, timeout=120, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILLER, str(out), point, swap_mode],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode in (0, 9), proc.stderr
     state = _content(out)
     if point == "old moved aside" and proc.returncode == 9:
@@ -252,8 +279,9 @@ def test_a_half_written_temporary_folder_of_a_killed_writer_is_deleted(tmp_path)
     out = tmp_path / "r"
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
-    proc = subprocess.run([sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120,
-                          check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120, check=False
+    )
     assert proc.returncode == 9 and _content(out) == "old"
     assert [n for n in _siblings(out) if ".tmp-" in n]  # the half folder of the dead writer
     export.write_result_dir(out, NEW)
@@ -265,8 +293,12 @@ def test_a_stale_old_folder_whose_target_is_missing_is_renamed_back(tmp_path, mo
     out = tmp_path / "r"
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
-    subprocess.run([sys.executable, "-c", _KILLER, str(out), "old moved aside", "two renames"],
-                   env=env, timeout=120, check=False)
+    subprocess.run(
+        [sys.executable, "-c", _KILLER, str(out), "old moved aside", "two renames"],
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert not out.exists() and any(".old-" in n for n in _siblings(out))
     folders.check_target(out)  # a missing target is fine
     export.write_result_dir(out, NEW)
@@ -330,8 +362,9 @@ def test_files_and_folders_follow_the_umask(tmp_path, umask, fmode, dmode):
     old = os.umask(umask)
     try:
         out = tmp_path / "r"
-        export.write_result_dir(out, {"a.txt": "x", "b.bin": b"y",
-                                      "c.png": lambda p: p.write_bytes(b"z")})
+        export.write_result_dir(
+            out, {"a.txt": "x", "b.bin": b"y", "c.png": lambda p: p.write_bytes(b"z")}
+        )
         export.write_result_dir(out, {"a.txt": "x"})
         sweep = folders.make_result_dir(tmp_path / "s", problem="p", kind="sweep")
         export.write_file_atomic(sweep / "manifest.json", "{}")
@@ -359,9 +392,12 @@ def test_make_result_dir_claims_once_and_refuses_a_foreign_folder(tmp_path):
 # --- CSV tables ----------------------------------------------------------------------------------
 def test_numeric_tables_round_trip_exactly(tmp_path):
     rng = np.random.default_rng(3)
-    vals = np.concatenate([rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-300, 300, (50, 3)),
-                           [[5e-324, -0.0, 1e308], [math.inf, -math.inf, math.nan],
-                            [0.1, 1 / 3, 3000.0]]])
+    vals = np.concatenate(
+        [
+            rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-300, 300, (50, 3)),
+            [[5e-324, -0.0, 1e308], [math.inf, -math.inf, math.nan], [0.1, 1 / 3, 3000.0]],
+        ]
+    )
     p = tmp_path / "t.csv"
     p.write_text(array_table(["x_m", "y_s", "z_Pa"], vals))
     header, back = read_table(p)
@@ -383,20 +419,24 @@ def test_the_ecu_map_uses_the_one_convention(tmp_path):
     crank = np.array([-84.0, 0.5, 1.0 / 3.0])
     vals = np.array([[0.1, 1e-17], [0.2, -0.03], [1 / 7, 2 / 7]])
     text = ecu.map_csv(crank, [1000.0, 1500.0], vals)
-    assert text == array_table(["crank_deg", "current_A_1000rpm", "current_A_1500rpm"],
-                               np.column_stack([crank, vals]))
+    assert text == array_table(
+        ["crank_deg", "current_A_1000rpm", "current_A_1500rpm"], np.column_stack([crank, vals])
+    )
     (tmp_path / "m.csv").write_text(text)
     c, r, v = ecu.read_map_csv(tmp_path / "m.csv")
     assert np.array_equal(c, crank) and r == [1000.0, 1500.0] and np.array_equal(v, vals)
 
 
 def test_cells_of_every_kind(tmp_path):
-    assert [cell(v) for v in (None, True, np.bool_(False), 3, np.int64(-2), 2.5, math.nan,
-                              -math.inf, "a")] == ["", "true", "false", "3", "-2", "2.5", "",
-                                                   "-inf", "a"]
+    assert [
+        cell(v)
+        for v in (None, True, np.bool_(False), 3, np.int64(-2), 2.5, math.nan, -math.inf, "a")
+    ] == ["", "true", "false", "3", "-2", "2.5", "", "-inf", "a"]
     text = csv_table(["rpm", "message"], [[3000, 'bad, "quoted"\nsecond line']])
     assert list(csv.reader(io.StringIO(text, newline=""))) == [
-        ["rpm", "message"], ["3000", 'bad, "quoted"\nsecond line']]
+        ["rpm", "message"],
+        ["3000", 'bad, "quoted"\nsecond line'],
+    ]
     with pytest.raises(ValueError, match="row 1 has 1 cells"):
         csv_table(["a", "b"], [[1]])
 
@@ -449,8 +489,12 @@ def test_a_dangling_link_is_written_where_it_points(tmp_path):
 
 
 def test_write_file_atomic_deletes_the_temporary_file_of_a_dead_writer(tmp_path):
-    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     dead = tmp_path / f".m.json.tmp-{folders._HOST}-{int(proc.stdout)}-0123abcd"
     dead.write_text("half")
     old = os.umask(0o022)
@@ -473,9 +517,15 @@ for k in range(int(sys.argv[3])):
 def test_two_processes_writing_one_folder_leave_one_complete_result(tmp_path):
     out = tmp_path / "r"
     env = dict(os.environ, PYTHONPATH=str(SRC))
-    procs = [subprocess.Popen([sys.executable, "-c", _REPEAT_WRITER, str(out), who, "100"],
-                              env=env, stderr=subprocess.PIPE, text=True)
-             for who in ("old", "new")]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _REPEAT_WRITER, str(out), who, "100"],
+            env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for who in ("old", "new")
+    ]
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err

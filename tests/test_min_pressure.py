@@ -51,8 +51,19 @@ def test_min_pressure_at_3000_rpm_meets_the_target_and_5_percent_less_does_not(p
 
 def test_min_pressure_refuses_an_impossible_target_before_any_work(tmp_path, problem_file):
     out = tmp_path / "mp"
-    res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "3000",
-                              "--target-ratio", "2.5", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "min-pressure",
+            str(problem_file),
+            "--rpm",
+            "3000",
+            "--target-ratio",
+            "2.5",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 2  # R >= 2 is impossible for any lift: refused before solving
     assert "--target-ratio: 2.5 is outside 0 < R < 2" in res.output
     assert not out.exists()
@@ -60,8 +71,19 @@ def test_min_pressure_refuses_an_impossible_target_before_any_work(tmp_path, pro
 
 def test_min_pressure_refuses_more_speeds_than_a_sweep_takes(tmp_path, problem_file):
     out = tmp_path / "mp"
-    res = runner.invoke(app, ["min-pressure", str(problem_file), "--rpm", "100:30000:0.001",
-                              "--target-ratio", "1", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "min-pressure",
+            str(problem_file),
+            "--rpm",
+            "100:30000:0.001",
+            "--target-ratio",
+            "1",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 2 and "more than 200 speeds" in res.output
     assert not out.exists()
 

@@ -23,8 +23,7 @@ def _centred(problem, p=3e6, y=0.0):
     return s
 
 
-@pytest.mark.parametrize("variant, w", [("exact", [0.0, 0.0]),
-                                        ("smooth", [0.02, 2e-3, 2e4, 2e-6])])
+@pytest.mark.parametrize("variant, w", [("exact", [0.0, 0.0]), ("smooth", [0.02, 2e-3, 2e4, 2e-6])])
 @pytest.mark.parametrize("y_frac", [0.0, 0.5])
 def test_zero_current_centred_spool_equal_pressures_is_at_rest(problem, variant, w, y_frac):
     """(a) Zero current, centred spool, p_A = p_B: no flow through either edge, no leakage, no
@@ -71,15 +70,17 @@ def test_hold_state_is_a_steady_state(problem):
     d, sc = problem.drive, problem.scenario
     s = model.hold_state(problem)
     rhs, aux = _eval("exact", problem, s, sc.i_hold, 0.0, [0.0, 0.0])
-    scale = np.array([
-        1e-3,                                          # phi' [rad/s] vs omega ~ 1e-3 rad/s
-        d["k_i"] * d["i_max"] / d["J_z"],              # omega' vs full torque / inertia
-        d["x_max"],                                    # x' [m/s]
-        d["k_s"] * d["x_max"] / d["m_s"],              # x_dot' vs full spring force / mass
-        d["E_c"] / d["V_A0"] * d["k_v"] * sc.p_0,      # p_A' vs the leakage-flow pressure rate
-        d["E_c"] / d["V_B0"] * d["k_v"] * sc.p_0,      # p_B'
-        d["y_max"],                                    # y'
-    ])
+    scale = np.array(
+        [
+            1e-3,  # phi' [rad/s] vs omega ~ 1e-3 rad/s
+            d["k_i"] * d["i_max"] / d["J_z"],  # omega' vs full torque / inertia
+            d["x_max"],  # x' [m/s]
+            d["k_s"] * d["x_max"] / d["m_s"],  # x_dot' vs full spring force / mass
+            d["E_c"] / d["V_A0"] * d["k_v"] * sc.p_0,  # p_A' vs the leakage-flow pressure rate
+            d["E_c"] / d["V_B0"] * d["k_v"] * sc.p_0,  # p_B'
+            d["y_max"],  # y'
+        ]
+    )
     free = slice(0, IX["v"])  # all rows but v'
     assert np.all(np.abs(rhs[free]) / scale < 1e-8), dict(zip(model.STATE_NAMES, rhs[free] / scale))
     assert rhs[IX["v"]] == pytest.approx(aux["F_net"] / d["m"], rel=1e-12)  # no friction at rest

@@ -32,8 +32,9 @@ def test_walther_returns_the_declared_viscosities(problem):
     assert 6.8e-6 < oilmod.kinematic_viscosity(oil, C + 70) < 46e-6
 
 
-@pytest.mark.parametrize("grade, nu40, nu100", [("ISO VG 32", 32e-6, 5.4e-6),
-                                                ("VG 68", 68e-6, 8.7e-6)])
+@pytest.mark.parametrize(
+    "grade, nu40, nu100", [("ISO VG 32", 32e-6, 5.4e-6), ("VG 68", 68e-6, 8.7e-6)]
+)
 def test_a_grade_stands_for_its_viscosities(problem_data, grade, nu40, nu100):
     oil = dict(problem_data["oil"])
     del oil["nu_40"], oil["nu_100"]
@@ -67,14 +68,17 @@ def test_no_oil_table_refuses_a_temperature(problem_data):
         oilmod.at_temperature(prob, C + 70)
 
 
-@pytest.mark.parametrize("key, value, match", [
-    ("nu_100", "60 mm^2/s", "must exceed nu_100"),
-    ("grade", "ISO VG 47", "unknown grade"),
-    ("T_ref", "400 degC", "outside"),
-    ("thermal_expansion", "0.5 1/K", "not an oil"),
-    ("E_c_temperature_coefficient", "0.01 1/K", "falls"),
-    ("nu_4O", "46 mm^2/s", "unknown key 'nu_4O'"),
-])
+@pytest.mark.parametrize(
+    "key, value, match",
+    [
+        ("nu_100", "60 mm^2/s", "must exceed nu_100"),
+        ("grade", "ISO VG 47", "unknown grade"),
+        ("T_ref", "400 degC", "outside"),
+        ("thermal_expansion", "0.5 1/K", "not an oil"),
+        ("E_c_temperature_coefficient", "0.01 1/K", "falls"),
+        ("nu_4O", "46 mm^2/s", "unknown key 'nu_4O'"),
+    ],
+)
 def test_bad_oil_entries(problem_data, key, value, match):
     problem_data["oil"][key] = value
     with pytest.raises(InputError, match=match) as err:
@@ -89,13 +93,35 @@ def test_parse_temperature(text):
 
 def test_simulate_records_the_oil_temperature(problem_file, tmp_path):
     out = tmp_path / "hot"
-    res = CliRunner().invoke(app, ["simulate", str(problem_file), "--command", str(OPTIMUM),
-                                   "--oil-temperature", "70", "--out", str(out)])
+    res = CliRunner().invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--command",
+            str(OPTIMUM),
+            "--oil-temperature",
+            "70",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["oil"]["temperature_C"] == pytest.approx(70)
     assert summary["parameters"]["C"] < 20.0  # thinner oil, less viscous friction
-    bad = CliRunner().invoke(app, ["simulate", str(problem_file), "--command", str(OPTIMUM),
-                                   "--oil-temperature", "900", "--out", str(tmp_path / "x")])
+    bad = CliRunner().invoke(
+        app,
+        [
+            "simulate",
+            str(problem_file),
+            "--command",
+            str(OPTIMUM),
+            "--oil-temperature",
+            "900",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+    )
     assert bad.exit_code == 2 and "--oil-temperature" in bad.output
     assert not (tmp_path / "x").exists()

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from camless.optimisation import ocp
-from camless.simulation.baseline import step_baseline
-from camless.physics.model import IX
 from camless.optimisation.pipeline import EXTRA_LEVELS, optimise
+from camless.physics.model import IX
+from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
 
 POINTS = {"3000rpm_6MPa": (3000.0, 6e6), "6000rpm_10MPa": (6000.0, 10e6)}
@@ -45,10 +45,17 @@ def point(request, optima):
 def test_optimum_is_validated_by_every_check(point):
     name, prob, opt = point
     names = {c["name"] for c in opt.validation.checks}
-    assert {"lift-off at the window start", "seating at the window end",
-            "stays seated after seating", "seat impact velocity", "buffer impact velocity",
-            "spool within its stroke", "no cavitation (p >= p_min)", "pressure below p_max",
-            "time-area agrees with the NLP"} <= names
+    assert {
+        "lift-off at the window start",
+        "seating at the window end",
+        "stays seated after seating",
+        "seat impact velocity",
+        "buffer impact velocity",
+        "spool within its stroke",
+        "no cavitation (p >= p_min)",
+        "pressure below p_max",
+        "time-area agrees with the NLP",
+    } <= names
     failed = [(c["name"], c["value"], c["limit"]) for c in opt.validation.checks if not c["ok"]]
     assert failed == [], f"{name}: {failed}"
     assert opt.valid
@@ -60,10 +67,14 @@ def test_optimum_is_validated_by_every_check(point):
     default = [s["level"] for s in opt.solves if s["intervals"] == prob.ocp["intervals"]]
     assert default == list(range(len(default))) and default[0] == 0
     refined = [s for s in opt.solves[1:] if s["intervals"] != prob.ocp["intervals"]]
-    assert len(refined) <= 1 and all(s["intervals"] == ocp.refined_intervals(prob, 60)
-                                      for s in refined)
-    assert prob.ocp["homotopy_steps"] <= opt.result.smoothing["level"] \
+    assert len(refined) <= 1 and all(
+        s["intervals"] == ocp.refined_intervals(prob, 60) for s in refined
+    )
+    assert (
+        prob.ocp["homotopy_steps"]
+        <= opt.result.smoothing["level"]
         <= prob.ocp["homotopy_steps"] + EXTRA_LEVELS
+    )
 
 
 def test_exact_run_opens_once_in_the_window(point):
@@ -135,10 +146,15 @@ def test_nlp_solution_respects_its_constraints(point):
     assert np.all(y >= -1e-7 * d["y_max"]) and np.all(y <= d["y_max"] * (1 + 1e-6))
     assert np.max(np.abs(i)) <= d["i_max"] * (1 + 1e-6)
     assert np.all(i[t > T * (1 + 1e-9)] <= 1e-9)  # after seating the current pulls shut
-    assert i[0] == pytest.approx(sc.i_hold, abs=1e-9) and i[-1] == pytest.approx(sc.i_hold, abs=1e-9)
+    assert i[0] == pytest.approx(sc.i_hold, abs=1e-9) and i[-1] == pytest.approx(
+        sc.i_hold, abs=1e-9
+    )
     m = prob.ocp["landing_margin"]
-    assert ocp.SEAT_APPROACH * m * sc.v_seat_max * (1 - 1e-6) <= res.figures["seat_velocity_mps"] \
+    assert (
+        ocp.SEAT_APPROACH * m * sc.v_seat_max * (1 - 1e-6)
+        <= res.figures["seat_velocity_mps"]
         <= m * sc.v_seat_max * (1 + 1e-6)
+    )
     du = np.diff(i) / np.diff(t)
     assert np.max(np.abs(du)) <= d["di_dt_max"] * (1 + 1e-6)
     # the lower pressure bound of the NLP holds in the exact run as well (no cavitation)
@@ -163,8 +179,9 @@ def test_warm_start_from_a_neighbour_needs_fewer_iterations(problem, optima):
     assert warm.figures["ta_ratio"] < o3000.result.figures["ta_ratio"]
 
 
-def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(problem, optima,
-                                                                         monkeypatch):
+def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(
+    problem, optima, monkeypatch
+):
     """From a neighbour Ipopt may declare the problem locally infeasible (seen at 2500 rpm /
     10 MPa from the 2000 rpm optimum) where a cold start succeeds: only a cold verdict stands."""
     from camless.errors import InfeasibleError
@@ -190,7 +207,8 @@ def test_a_warm_start_ipopt_calls_infeasible_falls_back_to_a_cold_start(problem,
     assert failed["status"] == "failed: InfeasibleError" and failed["warm"]  # counted
     assert opt.valid and not cold["warm"]
     assert opt.validation.sim.figures["ta_ratio"] == pytest.approx(
-        o3000.validation.sim.figures["ta_ratio"], rel=1e-3)
+        o3000.validation.sim.figures["ta_ratio"], rel=1e-3
+    )
 
 
 def test_refined_mesh_resolves_the_oil_column_mode(problem):
@@ -231,8 +249,9 @@ def test_refined_graded_mesh_resolves_the_oil_column_mode_in_the_stroke_zones(pr
     # a uniform mesh needs 400 at this speed (test above); here twice the default is enough
     assert n_ref == 150
     T = prob.scenario.window_deg / (6 * 1000)
-    h = T * ocp.flight_fractions(n_ref, ocp.Mesh.of(graded, n_ref).n_stroke, T,
-                                 ocp.stroke_zone(graded))
+    h = T * ocp.flight_fractions(
+        n_ref, ocp.Mesh.of(graded, n_ref).n_stroke, T, ocp.stroke_zone(graded)
+    )
     assert h[0] <= ocp.hydraulic_period(prob) / ocp.REFINE_PER_PERIOD < h[n_ref // 2]
     # a longer stroke zone needs more intervals
     long = dataclasses.replace(graded, ocp=dict(graded.ocp, stroke_zone=4.0))
@@ -243,9 +262,11 @@ def test_fine_meshes_scale_the_objective_except_a_polish(problem):
     """Ipopt's tolerances are absolute and the objective gradient per variable falls as
     1/intervals: finer meshes than OBJ_REF_INTERVALS get the objective scaled up; a polish on the
     refined mesh keeps the default mesh's scale."""
+
     def scale(n, **kw):
-        tr = ocp.transcription(ocp.Mesh.of(problem, n), problem.flow_force,
-                               problem.drive["A_port"] > 0)
+        tr = ocp.transcription(
+            ocp.Mesh.of(problem, n), problem.flow_force, problem.drive["A_port"] > 0
+        )
         s = tr.solver(50, **kw)
         return dict(next(k for k, v in tr._solvers.items() if v is s))["obj_scaling_factor"]
 
@@ -348,8 +369,9 @@ def test_slowest_speed_rests_on_the_buffer_without_the_refined_mesh(problem):
     assert hit["t"] == pytest.approx(opt.result.figures["buffer_arrival_s"], abs=0.2e-3)
 
 
-def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run(problem,
-                                                                                monkeypatch):
+def test_a_buffer_phase_that_fails_validation_is_solved_again_from_its_exact_run(
+    problem, monkeypatch
+):
     """The first buffer-phase optimum is declared invalid: the pipeline solves the buffer phase
     once more, started from the exact run of that optimum's table, and takes that one."""
     import camless.optimisation.pipeline as pipeline
@@ -388,8 +410,9 @@ def test_a_warm_solve_that_raises_is_counted_before_the_cold_start(optima, monke
         if warm is opt.seed:
             real(p, warm=warm, **kw)  # the real cost, then a failure that reports it
             err = SolverError("forced failure")
-            err.attempts = ({"status": "Maximum_Iterations_Exceeded", "iterations": 37,
-                             "wall_s": 0.5},)
+            err.attempts = (
+                {"status": "Maximum_Iterations_Exceeded", "iterations": 37, "wall_s": 0.5},
+            )
             raise err
         return real(p, warm=warm, **kw)
 
@@ -400,7 +423,8 @@ def test_a_warm_solve_that_raises_is_counted_before_the_cold_start(optima, monke
     assert first["iterations"] == 37 and first["wall_s"] > 0
     assert [s["iterations"] for s in again.solves[1:]] == [s["iterations"] for s in opt.solves]
     assert again.valid and again.validation.sim.figures["ta_ratio"] == pytest.approx(
-        opt.validation.sim.figures["ta_ratio"], rel=1e-6)
+        opt.validation.sim.figures["ta_ratio"], rel=1e-6
+    )
 
 
 def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monkeypatch):
@@ -428,8 +452,7 @@ def test_a_failed_validation_ends_with_a_solve_on_the_refined_mesh(problem, monk
     assert fs["ta_ratio"] > 1.15 and fs["seat_velocity_mps"] <= prob.scenario.v_seat_max
 
 
-def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(problem,
-                                                                               monkeypatch):
+def test_a_refined_solve_that_fails_leaves_the_coarse_result_and_its_verdict(problem, monkeypatch):
     """Ipopt failing (or calling the problem infeasible) on the refined mesh is no verdict on
     the request: the default-mesh result is returned with its failed validation (exit 5)."""
     import camless.optimisation.pipeline as pipeline
@@ -559,10 +582,11 @@ def test_a_uniform_optimum_beaten_by_its_buffer_phase_is_not_re_timed(problem, m
     assert len(calls) == 1 and opt.phasing is not None
 
 
-@pytest.mark.parametrize("status, error", [("Solved_To_Acceptable_Level", "SolverError"),
-                                           ("Solve_Succeeded", "InfeasibleError")])
-def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatch, status,
-                                                              error):
+@pytest.mark.parametrize(
+    "status, error",
+    [("Solved_To_Acceptable_Level", "SolverError"), ("Solve_Succeeded", "InfeasibleError")],
+)
+def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatch, status, error):
     """A peak lift below min_lift proves infeasibility only at a converged optimum; Ipopt's
     'acceptable' point can be far from it (400 intervals: 3.1 mm where 200 give 8 mm)."""
     import dataclasses
@@ -571,10 +595,16 @@ def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatc
     from camless import errors
 
     prob, opt = optima["3000rpm_6MPa"]
-    low = dataclasses.replace(opt.result, figures=dict(opt.result.figures, max_lift_m=3.1e-3),
-                              stats=dict(opt.result.stats, status=status))
-    monkeypatch.setattr(pipeline, "_solve_and_validate",
-                        lambda *a, **k: (low, opt.validation, opt.step, opt.table, None))
+    low = dataclasses.replace(
+        opt.result,
+        figures=dict(opt.result.figures, max_lift_m=3.1e-3),
+        stats=dict(opt.result.stats, status=status),
+    )
+    monkeypatch.setattr(
+        pipeline,
+        "_solve_and_validate",
+        lambda *a, **k: (low, opt.validation, opt.step, opt.table, None),
+    )
     with pytest.raises(getattr(errors, error)) as exc:
         optimise(prob)
     assert "3.10 mm" in str(exc.value)

@@ -42,12 +42,22 @@ def test_shipped_problem_is_read_in_si(problem):
     assert problem.ocp["intervals"] == 60  # default filled in, whole number
 
 
-@pytest.mark.parametrize("text, unit, si", [
-    ("6 MPa", "Pa", 6e6), ("6MPa", "Pa", 6e6), ("60 bar", "Pa", 6e6), ("870 psi", "Pa", 5.998e6),
-    ("3000 rpm", "rpm_engine", 3000.0), ("314.159 rad/s", "rpm_engine", 3000.0),
-    ("0.1205 mm", "m", 1.205e-4), ("10 l/min", "m^3/s", 1.6667e-4), ("1.6 N*m/A", "N*m/A", 1.6),
-    ("0.05 m/s", "m/s", 0.05), ("248 deg", "deg", 248.0),
-])
+@pytest.mark.parametrize(
+    "text, unit, si",
+    [
+        ("6 MPa", "Pa", 6e6),
+        ("6MPa", "Pa", 6e6),
+        ("60 bar", "Pa", 6e6),
+        ("870 psi", "Pa", 5.998e6),
+        ("3000 rpm", "rpm_engine", 3000.0),
+        ("314.159 rad/s", "rpm_engine", 3000.0),
+        ("0.1205 mm", "m", 1.205e-4),
+        ("10 l/min", "m^3/s", 1.6667e-4),
+        ("1.6 N*m/A", "N*m/A", 1.6),
+        ("0.05 m/s", "m/s", 0.05),
+        ("248 deg", "deg", 248.0),
+    ],
+)
 def test_parse_quantity_converts_to_si(text, unit, si):
     assert parse_quantity(text, unit, "k") == pytest.approx(si, rel=1e-3)
 

@@ -21,12 +21,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from camless.physics import model
-from camless.simulation.current import CurrentTable
 from camless.errors import CamlessError, InputError
-from camless.problem.parameters import load_problem
-from camless.simulation.simulator import MIN_SPAN, Simulator
+from camless.physics import model
 from camless.physics.timing import window_time
+from camless.problem.parameters import load_problem
+from camless.simulation.current import CurrentTable
+from camless.simulation.simulator import MIN_SPAN, Simulator
 
 PROBLEM_FILE = Path(__file__).resolve().parents[1] / "problems" / "intake_4ws2em10.toml"
 PROB = load_problem(PROBLEM_FILE)
@@ -40,8 +40,7 @@ FLOOR = 1e-9 * D["A"] * D["y_max"]  # m^3: rounding when nothing flows (spool ce
 @st.composite
 def tables(draw):
     """Random knots: 2 to 8 strictly increasing times in [-t_pre, T + t_post], |i| <= i_max."""
-    times = draw(st.lists(st.floats(T0, T1, allow_nan=False), min_size=2, max_size=8,
-                          unique=True))
+    times = draw(st.lists(st.floats(T0, T1, allow_nan=False), min_size=2, max_size=8, unique=True))
     n = len(times)
     cur = draw(st.lists(st.floats(-I_MAX, I_MAX, allow_nan=False), min_size=n, max_size=n))
     return CurrentTable(np.array(sorted(times)), np.array(cur))
@@ -66,12 +65,19 @@ def _balance(r) -> list[tuple[float, tuple[float, ...]]]:
     leak = _trap(r.column("Q_p"), t)
     comp_A = float(np.sum(0.5 * (V_A[1:] + V_A[:-1]) / D["E_c"] * np.diff(pA)))
     comp_B = float(np.sum(0.5 * (V_B[1:] + V_B[:-1]) / D["E_c"] * np.diff(pB)))
-    return [(_trap(r.column("Q_A"), t), (disp, leak, comp_A)),
-            (_trap(r.column("Q_B"), t), (-disp, -leak, comp_B))]
+    return [
+        (_trap(r.column("Q_A"), t), (disp, leak, comp_A)),
+        (_trap(r.column("Q_B"), t), (-disp, -leak, comp_B)),
+    ]
 
 
-@settings(max_examples=15, deadline=None, database=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=15,
+    deadline=None,
+    database=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(table=tables())
 def test_any_table_within_bounds_gives_a_result_or_a_clear_error(sim, table):
     try:
@@ -119,8 +125,10 @@ def test_a_table_shorter_than_the_shortest_run_is_refused_with_its_span(sim):
     with pytest.raises(InputError) as exc:
         sim.run(table, n_out=10)
     assert exc.value.exit_code == 2
-    assert str(exc.value) == (f"{PROB.path}: the simulated span 0 .. 1e-13 s is shorter than "
-                              f"{MIN_SPAN:g} s\nTry: give a current table that covers the window")
+    assert str(exc.value) == (
+        f"{PROB.path}: the simulated span 0 .. 1e-13 s is shorter than "
+        f"{MIN_SPAN:g} s\nTry: give a current table that covers the window"
+    )
     short = CurrentTable(np.array([0.0, 2 * MIN_SPAN]), np.array([SC.i_hold, SC.i_hold]))
     r = sim.run(short, n_out=10)
     assert r.t[-1] == pytest.approx(2 * MIN_SPAN) and r.figures["liftoff_s"] is None

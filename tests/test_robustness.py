@@ -16,11 +16,11 @@ from camless.cli import app
 from camless.errors import InputError
 from camless.io.results import current_csv
 from camless.physics.oil import at_temperature
+from camless.physics.timing import window_time
 from camless.problem.oil import KELVIN_AT_0C
 from camless.problem.parameters import problem_from_dict
 from camless.robustness import montecarlo, sampling, stats
 from camless.simulation.current import CurrentTable, step_command
-from camless.physics.timing import window_time
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems" / "intake_4ws2em10.toml"
@@ -32,13 +32,24 @@ def with_uncertainty(tmp_path: Path, block: str, name: str = "p.toml") -> Path:
     """The intake problem with its [uncertainty] tables replaced by ``block``."""
     text = PROBLEM.read_text(encoding="utf-8")
     path = tmp_path / name
-    path.write_text(text[:text.index("\n[uncertainty]")] + "\n" + block, encoding="utf-8")
+    path.write_text(text[: text.index("\n[uncertainty]")] + "\n" + block, encoding="utf-8")
     return path
 
 
 def robustness(problem: Path, command: Path | str, out: Path, *extra: str):
-    return runner.invoke(app, ["robustness", str(problem), "--command", str(command),
-                               "--out", str(out), "--no-one-at-a-time", *extra])
+    return runner.invoke(
+        app,
+        [
+            "robustness",
+            str(problem),
+            "--command",
+            str(command),
+            "--out",
+            str(out),
+            "--no-one-at-a-time",
+            *extra,
+        ],
+    )
 
 
 def read_samples(path: Path) -> list[dict]:
@@ -55,8 +66,18 @@ def test_same_seed_same_samples(tmp_path):
     assert (a / "samples.csv").read_bytes() != (c / "samples.csv").read_bytes()
     rep = json.loads((a / "robustness.json").read_text())
     assert rep["samples"] == 2 and rep["seed"] == 7
-    assert set(rep["spread"]) >= {"p_0", "E_c", "F_t", "c_s", "m", "c_q", "timing_jitter",
-                                  "amp_gain", "oil_temperature", "p_0_ripple"}
+    assert set(rep["spread"]) >= {
+        "p_0",
+        "E_c",
+        "F_t",
+        "c_s",
+        "m",
+        "c_q",
+        "timing_jitter",
+        "amp_gain",
+        "oil_temperature",
+        "p_0_ripple",
+    }
     assert all(v["source"] for v in rep["spread"].values())
 
 
@@ -74,15 +95,23 @@ def test_zero_spread_reproduces_simulate(tmp_path):
     prob = with_uncertainty(tmp_path, ZERO)
     res = robustness(prob, OPTIMUM, tmp_path / "mc", "--samples", "2")
     assert res.exit_code == 0, res.output
-    sim = runner.invoke(app, ["simulate", str(prob), "--command", str(OPTIMUM),
-                              "--out", str(tmp_path / "sim")])
+    sim = runner.invoke(
+        app, ["simulate", str(prob), "--command", str(OPTIMUM), "--out", str(tmp_path / "sim")]
+    )
     assert sim.exit_code == 0, sim.output
     ref = json.loads((tmp_path / "sim" / "summary.json").read_text())
     rows = read_samples(tmp_path / "mc" / "samples.csv")
     assert len(rows) == 2
     for row in rows:
-        for key in ("seat_velocity_mps", "buffer_velocity_mps", "ta_ratio", "liftoff_s",
-                    "seating_s", "min_pressure_Pa", "max_spool_m"):
+        for key in (
+            "seat_velocity_mps",
+            "buffer_velocity_mps",
+            "ta_ratio",
+            "liftoff_s",
+            "seating_s",
+            "min_pressure_Pa",
+            "max_spool_m",
+        ):
             assert float(row[key]) == pytest.approx(ref[key], rel=1e-10, abs=1e-15), key
         assert row["soft_landing"] == ("1" if ref["valid"] else "0")
 
@@ -91,8 +120,9 @@ def test_hard_landing_gives_zero_rate(tmp_path, problem):
     d, sc = problem.drive, problem.scenario
     T = window_time(sc.window_deg, sc.rpm)
     # full current from before lift-off to half the window: the valve hits the buffer at speed
-    hard = step_command(d["i_max"], sc.i_hold, d["di_dt_max"], -0.8e-3, 0.5 * T, -sc.t_pre,
-                        T + sc.t_post)
+    hard = step_command(
+        d["i_max"], sc.i_hold, d["di_dt_max"], -0.8e-3, 0.5 * T, -sc.t_pre, T + sc.t_post
+    )
     table = tmp_path / "hard.csv"
     table.write_text(current_csv(hard, sc.rpm))
     res = robustness(PROBLEM, table, tmp_path / "mc", "--samples", "3")
@@ -104,20 +134,23 @@ def test_hard_landing_gives_zero_rate(tmp_path, problem):
     assert rep["percentiles"]["buffer_velocity_mps"]["min"] > 5 * sc.v_buffer_max
 
 
-@pytest.mark.parametrize("entry, names", [
-    ('E_c = { rel = 0.2 }', "E_c"),
-    ('E_cc = { rel = 0.2, source = "s" }', "E_cc"),
-    ('E_c = { rel = 0.2, abs = "1 GPa", source = "s" }', "E_c"),
-    ('E_c = { rel = 1.5, source = "s" }', "E_c"),
-    ('E_c = { rel = [0.1, -0.1], source = "s" }', "E_c"),
-    ('E_c = 0.2', "E_c"),
-    ('timing_jitter = { rel = 0.1, source = "s" }', "timing_jitter"),
-    ('timing_jitter = { abs = "5 Pa", source = "s" }', "timing_jitter"),
-    ('oil_temperature = { abs = "5 degC", source = "s" }', "oil_temperature"),
-    ('m = { sigma_rel = 0.5, source = "s" }', "m"),
-    ('p_0_ripple = { rel = [0.0, 0.02], source = "s" }', "p_0_ripple"),
-    ('c_q = { rel = 0.03, source = "s", frequency = "10 Hz" }', "c_q"),
-])
+@pytest.mark.parametrize(
+    "entry, names",
+    [
+        ("E_c = { rel = 0.2 }", "E_c"),
+        ('E_cc = { rel = 0.2, source = "s" }', "E_cc"),
+        ('E_c = { rel = 0.2, abs = "1 GPa", source = "s" }', "E_c"),
+        ('E_c = { rel = 1.5, source = "s" }', "E_c"),
+        ('E_c = { rel = [0.1, -0.1], source = "s" }', "E_c"),
+        ("E_c = 0.2", "E_c"),
+        ('timing_jitter = { rel = 0.1, source = "s" }', "timing_jitter"),
+        ('timing_jitter = { abs = "5 Pa", source = "s" }', "timing_jitter"),
+        ('oil_temperature = { abs = "5 degC", source = "s" }', "oil_temperature"),
+        ('m = { sigma_rel = 0.5, source = "s" }', "m"),
+        ('p_0_ripple = { rel = [0.0, 0.02], source = "s" }', "p_0_ripple"),
+        ('c_q = { rel = 0.03, source = "s", frequency = "10 Hz" }', "c_q"),
+    ],
+)
 def test_bad_uncertainty_exits_2_and_writes_nothing(tmp_path, entry, names):
     prob = with_uncertainty(tmp_path, f"[uncertainty]\n{entry}\n")
     out = tmp_path / "out"
@@ -134,7 +167,7 @@ def test_unknown_case_and_missing_table(tmp_path):
     assert res.exit_code == 2 and "unscheduled" in res.output
     text = PROBLEM.read_text(encoding="utf-8")
     bare = tmp_path / "bare.toml"
-    bare.write_text(text[:text.index("\n[uncertainty]")] + "\n")
+    bare.write_text(text[: text.index("\n[uncertainty]")] + "\n")
     res = robustness(bare, OPTIMUM, tmp_path / "o")
     assert res.exit_code == 2 and "no [uncertainty]" in res.output
     assert not (tmp_path / "o").exists()
@@ -154,11 +187,20 @@ def test_interrupted_run_writes_nothing(tmp_path, monkeypatch):
 # ---------------------------------------------------------------------------------------------
 # the drawn drive and the statistics (no simulation)
 def test_drawn_drive_applies_every_input(problem):
-    names = ["oil_temperature", "C", "p_0", "p_0_ripple", "timing_offset", "timing_jitter",
-             "amp_gain", "amp_offset"]
+    names = [
+        "oil_temperature",
+        "C",
+        "p_0",
+        "p_0_ripple",
+        "timing_offset",
+        "timing_jitter",
+        "amp_gain",
+        "amp_offset",
+    ]
     table = CurrentTable(np.array([-1e-3, 0.0, 1e-3]), np.array([-3e-3, 0.03, -0.03]))
-    row = np.array([KELVIN_AT_0C + 60, 1.1 * problem.drive["C"], 6.1e6, 0.05e6, 2e-6, 3e-6,
-                    0.02, 1e-4])
+    row = np.array(
+        [KELVIN_AT_0C + 60, 1.1 * problem.drive["C"], 6.1e6, 0.05e6, 2e-6, 3e-6, 0.02, 1e-4]
+    )
     p, tab = sampling.drawn_drive(problem, table, names, row)
     hot = at_temperature(problem, KELVIN_AT_0C + 60)
     assert p.drive["C"] == pytest.approx(1.1 * hot.drive["C"])  # temperature kept, then x 1.1
@@ -192,7 +234,7 @@ def test_one_at_a_time_rows_move_one_input(problem):
     labels, rows = sampling.one_at_a_time(problem, spreads)
     nominal = sampling.nominal_row(problem, list(spreads))
     assert len(labels) == 2 * len(spreads)
-    for (name, side), row in zip(labels, rows):
+    for (name, _side), row in zip(labels, rows):
         moved = np.flatnonzero(row != nominal)
         assert list(np.array(list(spreads))[moved]) == [name]
     j = list(spreads).index("F_t")
@@ -202,7 +244,7 @@ def test_one_at_a_time_rows_move_one_input(problem):
 
 def test_rate_interval():
     r = stats.rate_interval(0, 100)
-    assert r["rate"] == 0 and r["low"] == 0 and r["high"] == pytest.approx(1 - 0.025 ** 0.01)
+    assert r["rate"] == 0 and r["low"] == 0 and r["high"] == pytest.approx(1 - 0.025**0.01)
     r = stats.rate_interval(50, 100)
     assert r["low"] < 0.5 < r["high"] and r["high"] - r["low"] == pytest.approx(0.2, abs=0.01)
     assert stats.rate_interval(100, 100)["high"] == 1.0

@@ -18,15 +18,35 @@ def _result(prob) -> OcpResult:
     """A solution-shaped OcpResult (the fields a warm start carries, with awkward values)."""
     rng = np.random.default_rng(7)
     t = np.linspace(-1e-3, 12e-3, 41)
-    figures = dict(window_s=11.8e-3, ta_ratio=1.0717476812345678, buffer_arrival_s=float("nan"),
-                   seat_velocity_mps=np.float64(0.05), none_value=None)
-    stats = dict(status="Solve_Succeeded", iterations=np.int64(29), n_variables=17,
-                 n_constraints=5, attempts=[dict(iterations=29, wall_s=2.3)], warm_started=True,
-                 mesh=dict(pre=4, flight=60, post=6, degree=3, scheme="radau", buffer_phase=0))
+    figures = dict(
+        window_s=11.8e-3,
+        ta_ratio=1.0717476812345678,
+        buffer_arrival_s=float("nan"),
+        seat_velocity_mps=np.float64(0.05),
+        none_value=None,
+    )
+    stats = dict(
+        status="Solve_Succeeded",
+        iterations=np.int64(29),
+        n_variables=17,
+        n_constraints=5,
+        attempts=[dict(iterations=29, wall_s=2.3)],
+        warm_started=True,
+        mesh=dict(pre=4, flight=60, post=6, degree=3, scheme="radau", buffer_phase=0),
+    )
     warm = dict(x=rng.normal(size=17), lam_x=rng.normal(size=17), lam_g=rng.normal(size=5))
-    return OcpResult(prob, Mesh(4, 60, 6, 3, 0.3, 0), t, rng.normal(size=(41, 8)),
-                     rng.normal(size=41), CurrentTable(t[::2], rng.normal(size=21)), figures,
-                     stats, dict(level=2, eps_v_mps=1e-3), warm)
+    return OcpResult(
+        prob,
+        Mesh(4, 60, 6, 3, 0.3, 0),
+        t,
+        rng.normal(size=(41, 8)),
+        rng.normal(size=41),
+        CurrentTable(t[::2], rng.normal(size=21)),
+        figures,
+        stats,
+        dict(level=2, eps_v_mps=1e-3),
+        warm,
+    )
 
 
 def test_a_warm_start_round_trips_bit_for_bit(problem):

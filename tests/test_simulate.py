@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 
 from camless.physics import model
-
+from camless.physics.model import AUX_NAMES, IX, NX
+from camless.physics.timing import window_time
+from camless.problem.parameters import GasTrace
 from camless.simulation import simulator as simulate
 from camless.simulation.baseline import step_baseline
 from camless.simulation.current import CurrentTable
-from camless.physics.model import AUX_NAMES, IX, NX
-from camless.problem.parameters import GasTrace
 from camless.simulation.simulator import Simulator
-from camless.physics.timing import window_time
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +62,9 @@ def test_buffered_functions_match_casadi_calls(problem, step):
         sp[c] += h
         sm[c] -= h
         fd = (num.rhs(t, sp) - num.rhs(t, sm)) / (2 * h)
-        np.testing.assert_allclose(J[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(J).max(),
-                                   err_msg=f"column {c}")
+        np.testing.assert_allclose(
+            J[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(J).max(), err_msg=f"column {c}"
+        )
 
 
 def test_aux_on_output_grid_matches_pointwise_model(problem, step):
@@ -209,8 +209,12 @@ def test_step_command_reproduces_the_paper(problem, step):
     assert f["seat_velocity_mps"] > 1.0
     assert not f["cavitation"]
     assert f["min_pressure_Pa"] > problem.drive["p_min"]
-    assert [e["kind"] for e in step.sim.events] == ["liftoff", "buffer_impact", "leave_buffer",
-                                                    "seat_impact"]
+    assert [e["kind"] for e in step.sim.events] == [
+        "liftoff",
+        "buffer_impact",
+        "leave_buffer",
+        "seat_impact",
+    ]
 
 
 def test_step_command_tuning_simulates_each_table_once(problem, step):

@@ -67,21 +67,24 @@ def test_rpm_ranges_and_chunks():
     assert sweep.worst_exit_code([5, 1, 3]) == 1
 
 
-@pytest.mark.parametrize("text", ["1000:7000:0.001", "1000:7000:1e-300",
-                                  ",".join(str(1000 + k) for k in range(201))])
+@pytest.mark.parametrize(
+    "text", ["1000:7000:0.001", "1000:7000:1e-300", ",".join(str(1000 + k) for k in range(201))]
+)
 def test_more_speeds_than_the_limit_are_refused_before_any_folder(tmp_path, problem_file, text):
     with pytest.raises(InputError, match=f"more than {sweep.MAX_SPEEDS}"):
         sweep.parse_rpm_list(text, float)
-    res = runner.invoke(app, ["sweep", str(problem_file), "--rpm", text, "--out",
-                              str(tmp_path / "s")])
+    res = runner.invoke(
+        app, ["sweep", str(problem_file), "--rpm", text, "--out", str(tmp_path / "s")]
+    )
     assert res.exit_code == 2 and f"more than {sweep.MAX_SPEEDS} speeds" in res.output
     assert not (tmp_path / "s").exists()
 
 
 @pytest.mark.parametrize("text", ["1000:7000:0", "1000:7000:-500", "7000:1000:500"])
 def test_a_step_that_is_not_positive_is_refused(tmp_path, problem_file, text):
-    res = runner.invoke(app, ["sweep", str(problem_file), "--rpm", text, "--out",
-                              str(tmp_path / "s")])
+    res = runner.invoke(
+        app, ["sweep", str(problem_file), "--rpm", text, "--out", str(tmp_path / "s")]
+    )
     assert res.exit_code == 2 and "need STEP > 0 and STOP >= START" in res.output
     assert not (tmp_path / "s").exists()
 
@@ -96,19 +99,32 @@ def test_chain_count_is_explicit_with_a_scheduler():
 
 
 def test_one_mapping_from_exception_to_status_to_exit_code():
-    for err, status, code in ((InfeasibleError("x"), "infeasible", 3),
-                              (SolverError("x"), "solver failure", 4),
-                              (InputError("x"), "bad input", 2),
-                              (ValidationFailed("x"), "invalid", 5),
-                              (ValueError("x"), "error", 1)):
+    for err, status, code in (
+        (InfeasibleError("x"), "infeasible", 3),
+        (SolverError("x"), "solver failure", 4),
+        (InputError("x"), "bad input", 2),
+        (ValidationFailed("x"), "invalid", 5),
+        (ValueError("x"), "error", 1),
+    ):
         assert outcome.status_of(err) == status and outcome.exit_code_of(status) == code
     assert outcome.exit_code_of("valid") == 0 and outcome.exit_code_of("not run") == 130
 
 
 def test_failed_speeds_are_reported_and_do_not_stop_the_sweep(tmp_path, problem_file):
     # at 0.3 MPa the opening force cannot beat stiction and gas: infeasible before any solve
-    res = runner.invoke(app, ["sweep", str(problem_file), "--rpm", "3000,4000",
-                              "--supply-pressure", "0.3MPa", "--out", str(tmp_path / "s")])
+    res = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(problem_file),
+            "--rpm",
+            "3000,4000",
+            "--supply-pressure",
+            "0.3MPa",
+            "--out",
+            str(tmp_path / "s"),
+        ],
+    )
     assert res.exit_code == 3, res.output
     rows = _rows(tmp_path / "s" / "sweep.csv")
     assert [r["status"] for r in rows] == ["infeasible", "infeasible"]
@@ -141,11 +157,21 @@ def test_sweep_solves_every_speed_warm_started_and_valid(reference):
         assert (out / name).is_file()
     for rpm in SPEEDS:
         d = out / f"{rpm:g}rpm"
-        assert {"current.csv", "trajectory.csv", "summary.json", "lift.png", "record.json",
-                "warm.npz"} <= {p.name for p in d.iterdir()}
+        assert {
+            "current.csv",
+            "trajectory.csv",
+            "summary.json",
+            "lift.png",
+            "record.json",
+            "warm.npz",
+        } <= {p.name for p in d.iterdir()}
         assert json.loads((d / "summary.json").read_text())["valid"] is True
-    printed = {cells[0]: cells for line in res.output.splitlines()
-               for cells in [[c.strip() for c in line.split("│")[1:-1]]] if cells}
+    printed = {
+        cells[0]: cells
+        for line in res.output.splitlines()
+        for cells in [[c.strip() for c in line.split("│")[1:-1]]]
+        if cells
+    }
     assert [printed[f"{r:g}"][-1] for r in SPEEDS] == ["yes"] * 3  # the 'valid' column's value
     man = json.loads((out / "manifest.json").read_text())
     for entry in man["speeds"]:
@@ -161,7 +187,8 @@ def test_map_columns_are_the_current_tables_on_the_crank_grid(reference, problem
     sc = problem.scenario
     assert np.all(np.diff(crank) == 1.0)
     assert crank[0] == np.floor(-6 * 3600 * sc.t_pre) and crank[-1] == np.ceil(
-        sc.window_deg + 6 * 3600 * sc.t_post)
+        sc.window_deg + 6 * 3600 * sc.t_post
+    )
     for k, rpm in enumerate(rpms):
         table = read_current_csv(out / f"{rpm:g}rpm" / "current.csv", problem.drive["i_max"])
         # the whole table lies inside the grid
@@ -193,10 +220,17 @@ def test_dcm_reads_back_with_dcmreader_to_the_same_numbers(reference):
 def test_dask_scheduler_gives_the_same_figures_as_one_worker(reference, tmp_path, problem_file):
     distributed = pytest.importorskip("distributed")
     _, ref = reference
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        res = _sweep(problem_file, tmp_path / "dask", "--workers", "2",
-                     "--scheduler", cluster.scheduler_address)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        res = _sweep(
+            problem_file,
+            tmp_path / "dask",
+            "--workers",
+            "2",
+            "--scheduler",
+            cluster.scheduler_address,
+        )
     assert res.exit_code == 0, res.output
     a, b = _rows(ref / "sweep.csv"), _rows(tmp_path / "dask" / "sweep.csv")
     # two chunks: [3500, 3550] and [3600]; 3600 starts cold there, warm in the reference
@@ -210,8 +244,21 @@ def test_dask_scheduler_gives_the_same_figures_as_one_worker(reference, tmp_path
 def test_a_process_pool_sweep_gives_the_same_figures(reference, tmp_path, problem_file):
     _, ref = reference
     out = tmp_path / "pool"
-    res = runner.invoke(app, ["sweep", str(problem_file), "--rpm", "3500,3550",
-                              "--supply-pressure", "6MPa", "--workers", "2", "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "sweep",
+            str(problem_file),
+            "--rpm",
+            "3500,3550",
+            "--supply-pressure",
+            "6MPa",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     a, b = _rows(ref / "sweep.csv"), _rows(out / "sweep.csv")
     assert [r["rpm"] for r in b] == ["3500", "3550"]
@@ -274,23 +321,44 @@ def _record_set(d: Path, **change) -> None:
 def _store(out: Path, problem, intervals=None) -> FolderStore:
     """The store of the reference sweep, as the CLI opens it on --resume."""
     st = FolderStore(out)
-    st.begin(problem.with_operating_point(p_0=6e6), SPEEDS, intervals, parse_sample("10 us"), {},
-             resume=True)
+    st.begin(
+        problem.with_operating_point(p_0=6e6),
+        SPEEDS,
+        intervals,
+        parse_sample("10 us"),
+        {},
+        resume=True,
+    )
     return st
 
 
 TAMPER = {  # name: (change the 3550 rpm folder, files whose new hash the manifest gets, reason)
     "current 1 A": (lambda d: _current_to(d, 1.0), (), r"current\.csv hash"),
-    "current 1 A, manifest too": (lambda d: _current_to(d, 1.0), ("current.csv",),
-                                  r"current\.csv: current 1000 mA .* exceeds i_max"),
-    "current faster than the slew limit": (_negate_peak, ("current.csv",),
-                                           r"current\.csv: .* faster than di_dt_max"),
-    "record [1]": (lambda d: (d / "record.json").write_text("[1]"), ("record.json",),
-                   r"record\.json is not a record"),
-    "record [1], hash kept": (lambda d: (d / "record.json").write_text("[1]"), (),
-                              r"record\.json hash"),
-    "record against summary": (lambda d: _record_set(d, ta_ratio=9.99), ("record.json",),
-                               r"record\.json disagrees with summary\.json \(ta_ratio\)"),
+    "current 1 A, manifest too": (
+        lambda d: _current_to(d, 1.0),
+        ("current.csv",),
+        r"current\.csv: current 1000 mA .* exceeds i_max",
+    ),
+    "current faster than the slew limit": (
+        _negate_peak,
+        ("current.csv",),
+        r"current\.csv: .* faster than di_dt_max",
+    ),
+    "record [1]": (
+        lambda d: (d / "record.json").write_text("[1]"),
+        ("record.json",),
+        r"record\.json is not a record",
+    ),
+    "record [1], hash kept": (
+        lambda d: (d / "record.json").write_text("[1]"),
+        (),
+        r"record\.json hash",
+    ),
+    "record against summary": (
+        lambda d: _record_set(d, ta_ratio=9.99),
+        ("record.json",),
+        r"record\.json disagrees with summary\.json \(ta_ratio\)",
+    ),
     "record schema": (lambda d: _record_set(d, schema=0), ("record.json",), r"schema 0"),
     "current.csv missing": (lambda d: (d / "current.csv").unlink(), (), r"current\.csv missing"),
     "warm start missing": (lambda d: (d / "warm.npz").unlink(), (), r"warm\.npz missing"),
@@ -342,20 +410,27 @@ def test_other_options_or_no_hashes_do_not_verify(reference, tmp_path, problem):
 
 RESUMES = {  # 3550 rpm and 3600 rpm tampered with, and what the resumed sweep reports
     "edited table, record [1]": (
-        lambda out: (_current_to(out / "3550rpm", 1.0),
-                     (out / "3600rpm" / "record.json").write_text("[1]")),
-        ("current.csv hash", "record.json hash")),
+        lambda out: (
+            _current_to(out / "3550rpm", 1.0),
+            (out / "3600rpm" / "record.json").write_text("[1]"),
+        ),
+        ("current.csv hash", "record.json hash"),
+    ),
     "pickled warm start, missing table": (
-        lambda out: ((out / "3550rpm" / "warm.npz").write_bytes(
-            pickle.dumps(_Marker(out.parent / "pwned"))), _rehash(out, 3550.0, "warm.npz"),
-            (out / "3600rpm" / "current.csv").unlink()),
-        ("warm.npz: not an NPZ archive", "current.csv missing")),
+        lambda out: (
+            (out / "3550rpm" / "warm.npz").write_bytes(pickle.dumps(_Marker(out.parent / "pwned"))),
+            _rehash(out, 3550.0, "warm.npz"),
+            (out / "3600rpm" / "current.csv").unlink(),
+        ),
+        ("warm.npz: not an NPZ archive", "current.csv missing"),
+    ),
 }
 
 
 @pytest.mark.parametrize("case", list(RESUMES))
-def test_resume_solves_again_and_reports_what_does_not_verify(reference, tmp_path, problem_file,
-                                                              problem, case):
+def test_resume_solves_again_and_reports_what_does_not_verify(
+    reference, tmp_path, problem_file, problem, case
+):
     _, ref = reference
     out = _copy(ref, tmp_path / "s")
     tamper, reasons = RESUMES[case]
@@ -416,10 +491,21 @@ def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, prob
     _, ref = reference
     out = tmp_path / "killed"
     signal_file = tmp_path / "first-speed-noted"
-    cmd = [sys.executable, "-c", _KILLED_CHILD, str(signal_file), "3500", "sweep",
-           str(problem_file), *ARGS, "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-c",
+        _KILLED_CHILD,
+        str(signal_file),
+        "3500",
+        "sweep",
+        str(problem_file),
+        *ARGS,
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     try:
         _wait_for(signal_file, proc, "the first speed in the manifest")
     finally:
@@ -482,16 +568,20 @@ def test_workers_die_with_the_killed_sweep(tmp_path, problem_file):
     out = tmp_path / "pool"
     script = tmp_path / "parent.py"
     script.write_text(_POOL_PARENT)
-    proc = subprocess.Popen([sys.executable, str(script), str(problem_file), str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(problem_file), str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     pids: list[int] = []
     try:
         deadline = time.monotonic() + 600
         while len(pids) < 2:  # each worker writes its start file before it writes on
             assert proc.poll() is None and time.monotonic() < deadline, "workers did not start"
             time.sleep(0.05)
-            pids = [int(p.name.split("-")[1]) for p in out.glob("started-*")] if out.is_dir() \
-                else []
+            pids = (
+                [int(p.name.split("-")[1]) for p in out.glob("started-*")] if out.is_dir() else []
+            )
         proc.kill()  # SIGKILL: no handler of the sweep's runs
         proc.wait()
         deadline = time.monotonic() + 60

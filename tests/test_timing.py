@@ -9,8 +9,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from camless.physics.timing import (cam_lift, cam_time_area, ceiling_lift, ceiling_time_area, crank_angle,
-                            curtain_area, deg_per_s, max_piston_speed, time_area, window_time)
+from camless.physics.timing import (
+    cam_lift,
+    cam_time_area,
+    ceiling_lift,
+    ceiling_time_area,
+    crank_angle,
+    curtain_area,
+    deg_per_s,
+    max_piston_speed,
+    time_area,
+    window_time,
+)
 
 D_V, Y_MAX = 32e-3, 8e-3
 
@@ -54,9 +64,12 @@ def test_time_area_of_constant_lift():
 
 # --- ceiling -----------------------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=40),
-       st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=40),
-       st.floats(0.5, 6.0), st.sampled_from([1000.0, 3000.0, 6000.0, 9000.0]))
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=40),
+    st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=40),
+    st.floats(0.5, 6.0),
+    st.sampled_from([1000.0, 3000.0, 6000.0, 9000.0]),
+)
 def test_ceiling_bounds_any_speed_limited_lift(up, down, v_max, rpm):
     """Any lift with |dy/dt| <= v_max, 0 <= y <= y_max, y(0) = y(T) = 0 lies under the ceiling."""
     T = window_time(248.0, rpm)
@@ -90,7 +103,9 @@ def test_ceiling_lies_above_the_cam_when_the_valve_can_outrun_it(problem):
     assert v_max > math.pi * d["y_max"] / T  # the cam's peak speed
     t = np.linspace(0.0, T, 20001)
     assert np.all(ceiling_lift(t, T, d["y_max"], v_max) >= cam_lift(t, T, d["y_max"]) - 1e-15)
-    ratio = ceiling_time_area(T, d["y_max"], d["d_v"], v_max) / cam_time_area(T, d["y_max"], d["d_v"])
+    ratio = ceiling_time_area(T, d["y_max"], d["d_v"], v_max) / cam_time_area(
+        T, d["y_max"], d["d_v"]
+    )
     assert 1.0 < ratio < 2.0  # the rectangle (instant lift) is exactly 2
 
 
@@ -130,6 +145,7 @@ def test_capped_ceiling_time_area_closed_form():
     v_max = 2.0
     A_port = 0.3 * math.pi * D_V * Y_MAX
     t_c = A_port / (math.pi * D_V) / v_max  # time to reach the cap
-    assert ceiling_time_area(T, Y_MAX, D_V, v_max, A_port) == pytest.approx(A_port * (T - t_c),
-                                                                            rel=1e-6)
+    assert ceiling_time_area(T, Y_MAX, D_V, v_max, A_port) == pytest.approx(
+        A_port * (T - t_c), rel=1e-6
+    )
     assert ceiling_time_area(T, Y_MAX, D_V, v_max, A_port) < ceiling_time_area(T, Y_MAX, D_V, v_max)

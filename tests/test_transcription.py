@@ -119,11 +119,12 @@ def test_bounds_and_starts_address_the_variable_blocks(problem):
     assert tr.phases(w) == (0.2, 0.3)
 
 
-
 def test_benchmarks_use_only_public_ocp_names():
     """The benchmark scripts address the NLP through public names (ocp.bounds, ocp.parameters),
     not the module's private helpers."""
     bench = Path(__file__).resolve().parents[1] / "benchmarks"
-    private = {p.name: re.findall(r"\bocp\._\w+", p.read_text(encoding="utf-8"))
-               for p in sorted(bench.glob("*.py"))}
+    private = {
+        p.name: re.findall(r"\bocp\._\w+", p.read_text(encoding="utf-8"))
+        for p in sorted(bench.glob("*.py"))
+    }
     assert private and not any(private.values()), private

@@ -18,7 +18,7 @@ import functools
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -30,23 +30,23 @@ from camless.campaigns.sweep import parse_rpm_list, run_sweep
 from camless.errors import CamlessError, InputError, ValidationFailed
 from camless.io import report
 from camless.io.report import default_out_dir
+from camless.io.results import write_result_dir
+from camless.io.robustness import result_files as robustness_files
 from camless.io.sweep_store import FolderStore
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.physics import calibration
-from camless.physics.timing import window_time
-from camless.problem.parameters import Problem, load_problem, parse_quantity
-from camless.io.results import write_result_dir
-from camless.io.robustness import result_files as robustness_files
 from camless.physics.oil import at_temperature
+from camless.physics.timing import window_time
 from camless.problem.oil import parse_temperature
+from camless.problem.parameters import Problem, load_problem, parse_quantity
 from camless.robustness.montecarlo import monte_carlo
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
 app = typer.Typer(
     name="camless",
     help="Coil-current design for an electrohydraulic camless valve drive. "
-         "Pressures are absolute; give every value with its unit (\"6 MPa\", \"60 bar\").",
+    'Pressures are absolute; give every value with its unit ("6 MPa", "60 bar").',
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -68,8 +68,11 @@ def _number(text: str) -> float | None:
 def parse_pressure(text: str, where: str = "--supply-pressure") -> float:
     """Absolute pressure [Pa] from "6MPa", "6 MPa", "60 bar" (a bare number is rejected)."""
     if _number(text.strip()) is not None:
-        raise InputError(f"{text.strip()!r} has no unit; expected an absolute pressure", where,
-                         f'"{text.strip()} MPa" or "{text.strip()} bar"')
+        raise InputError(
+            f"{text.strip()!r} has no unit; expected an absolute pressure",
+            where,
+            f'"{text.strip()} MPa" or "{text.strip()} bar"',
+        )
     return parse_quantity(text, "Pa", where)
 
 
@@ -85,7 +88,8 @@ def operating_point(prob: Problem, rpm: str | None, supply_pressure: str | None)
     """The problem at the speed / supply pressure given on the command line (None: the file's)."""
     return prob.with_operating_point(
         rpm=None if rpm is None else parse_rpm(rpm),
-        p_0=None if supply_pressure is None else parse_pressure(supply_pressure))
+        p_0=None if supply_pressure is None else parse_pressure(supply_pressure),
+    )
 
 
 def _guarded(fn):
@@ -131,31 +135,57 @@ def _table(title: str, rows: list[tuple[str, str, str]]) -> Table:
 
 
 # ---------------------------------------------------------------------------------------------
-ProblemArg = Annotated[Path, typer.Argument(help="problem file (TOML), e.g. "
-                                            "problems/intake_4ws2em10.toml", show_default=False)]
-RpmOpt = Annotated[Optional[str], typer.Option(
-    "--rpm", help="engine speed [rpm], e.g. 3000 or \"3000 rpm\" (default: the problem file's)",
-    show_default=False)]
-PressureOpt = Annotated[Optional[str], typer.Option(
-    "--supply-pressure", help="supply pressure p_0, absolute, with unit: \"6MPa\", \"6 MPa\", "
-    "\"60 bar\" (default: the problem file's)", show_default=False)]
-OilTempOpt = Annotated[Optional[str], typer.Option(
-    "--oil-temperature", help="oil temperature, e.g. 70 or \"70 degC\" (bare number: C); the "
-    "[oil] table's drive values are scaled to it (default: the [oil] table's T_ref)",
-    show_default=False)]
+ProblemArg = Annotated[
+    Path,
+    typer.Argument(
+        help="problem file (TOML), e.g. problems/intake_4ws2em10.toml", show_default=False
+    ),
+]
+RpmOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--rpm",
+        help='engine speed [rpm], e.g. 3000 or "3000 rpm" (default: the problem file\'s)',
+        show_default=False,
+    ),
+]
+PressureOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--supply-pressure",
+        help='supply pressure p_0, absolute, with unit: "6MPa", "6 MPa", '
+        '"60 bar" (default: the problem file\'s)',
+        show_default=False,
+    ),
+]
+OilTempOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--oil-temperature",
+        help='oil temperature, e.g. 70 or "70 degC" (bare number: C); the '
+        "[oil] table's drive values are scaled to it (default: the [oil] table's T_ref)",
+        show_default=False,
+    ),
+]
 
 
 def oil_point(prob: Problem, oil_temperature: str | None) -> Problem:
     """The problem at the oil temperature given on the command line (None: the file's)."""
     if oil_temperature is None:
         return prob
-    return at_temperature(prob, parse_temperature(oil_temperature, "--oil-temperature",
-                                                  parse_quantity))
+    return at_temperature(
+        prob, parse_temperature(oil_temperature, "--oil-temperature", parse_quantity)
+    )
 
 
-ForceOpt = Annotated[bool, typer.Option(
-    "--force", help="replace --out even if it is a folder that is not a camless result (never a "
-    "file, the current or the home folder)")]
+ForceOpt = Annotated[
+    bool,
+    typer.Option(
+        "--force",
+        help="replace --out even if it is a folder that is not a camless result (never a "
+        "file, the current or the home folder)",
+    ),
+]
 
 
 @command()
@@ -164,14 +194,24 @@ def simulate(
     rpm: RpmOpt = None,
     supply_pressure: PressureOpt = None,
     oil_temperature: OilTempOpt = None,
-    command_: Annotated[str, typer.Option(
-        "--command", help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
-        "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
-        "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]",
-    )] = STEP,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
-        "atomically", show_default=False)] = None,
+    command_: Annotated[
+        str,
+        typer.Option(
+            "--command",
+            help="coil current: 'step' (full +i_max / -i_max, switching times tuned so "
+            "that lift-off is at 0 and seating at the window end) or a CSV file with a time column "
+            "t_s / t_ms / t_us [s / ms / us, 0 = lift-off] and current_A / current_mA [A / mA]",
+        ),
+    ] = STEP,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
+            "atomically",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Simulate the exact drive for a current command (step or CSV table).
@@ -186,8 +226,9 @@ def simulate(
     with err_console.status("writing results ..."):
         report.write_result(out_dir, run, force=force)
     out_console.print(_table(report.run_title(run), run_rows(run)))
-    out_console.print(f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)",
-                      markup=False)
+    out_console.print(
+        f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)", markup=False
+    )
 
 
 def run_rows(run: CommandRun) -> list[tuple[str, str, str]]:
@@ -200,40 +241,68 @@ def run_rows(run: CommandRun) -> list[tuple[str, str, str]]:
         ("window T", _fmt(fig["window_s"], ms), f"ms ({sc.window_deg:g} deg at {sc.rpm:g} rpm)"),
         ("lift-off", _fmt(fig["liftoff_s"], ms), "ms after window start"),
         ("seating", _fmt(fig["seating_s"], ms), "ms after window start"),
-        ("seat impact velocity", _fmt(fig["seat_velocity_mps"]),
-         f"m/s (limit {sc.v_seat_max:g})"),
-        ("buffer impact velocity", _fmt(fig["buffer_velocity_mps"]),
-         f"m/s (limit {sc.v_buffer_max:g}, {fig['buffer_hits']} hit(s))"),
+        ("seat impact velocity", _fmt(fig["seat_velocity_mps"]), f"m/s (limit {sc.v_seat_max:g})"),
+        (
+            "buffer impact velocity",
+            _fmt(fig["buffer_velocity_mps"]),
+            f"m/s (limit {sc.v_buffer_max:g}, {fig['buffer_hits']} hit(s))",
+        ),
         ("time-area TA", _fmt(fig["ta_m2s"], 1e6), "mm^2 s"),
         ("TA / TA_cam", _fmt(fig["ta_ratio"]), "harmonic cam, same window and lift"),
-        ("TA / TA_ceiling", _fmt(fig["ta_ceiling_ratio"]),
-         f"flow-limited ceiling, piston speed {fig['max_piston_speed_mps']:.2f} m/s"),
-        ("lowest chamber pressure", _fmt(fig["min_pressure_Pa"], 1e-6),
-         f"MPa abs, {cav} (p_min {d['p_min'] / 1e6:g} MPa)"),
+        (
+            "TA / TA_ceiling",
+            _fmt(fig["ta_ceiling_ratio"]),
+            f"flow-limited ceiling, piston speed {fig['max_piston_speed_mps']:.2f} m/s",
+        ),
+        (
+            "lowest chamber pressure",
+            _fmt(fig["min_pressure_Pa"], 1e-6),
+            f"MPa abs, {cav} (p_min {d['p_min'] / 1e6:g} MPa)",
+        ),
         ("highest chamber pressure", _fmt(fig["max_pressure_Pa"], 1e-6), "MPa abs"),
         ("peak current", _fmt(fig["peak_current_A"], ms, 2), f"mA (i_max {d['i_max'] * ms:g})"),
-        ("max spool position", _fmt(fig["max_spool_m"], ms, 4),
-         f"mm ({fig['max_spool_m'] / d['x_max']:.2f} x_max)"),
+        (
+            "max spool position",
+            _fmt(fig["max_spool_m"], ms, 4),
+            f"mm ({fig['max_spool_m'] / d['x_max']:.2f} x_max)",
+        ),
         ("wall time", _fmt(run.info["wall_s"], 1, 1), "s"),
-        ("meets the problem's limits", "yes" if run.valid else "no",
-         "; ".join(c["name"] for c in run.failed()) or "all checks passed"),
+        (
+            "meets the problem's limits",
+            "yes" if run.valid else "no",
+            "; ".join(c["name"] for c in run.failed()) or "all checks passed",
+        ),
     ]
     if run.step is not None:
-        rows.insert(3, ("step switching on / off",
-                        f"{run.step.t_on * ms:.3f} / {run.step.t_off * ms:.3f}",
-                        "ms (+i_max from / -i_max from)"))
+        rows.insert(
+            3,
+            (
+                "step switching on / off",
+                f"{run.step.t_on * ms:.3f} / {run.step.t_off * ms:.3f}",
+                "ms (+i_max from / -i_max from)",
+            ),
+        )
     return rows
 
 
 @command()
 def calibrate(
     problem: ProblemArg,
-    rated_flow: Annotated[Optional[str], typer.Option(
-        "--rated-flow", help="datasheet rated flow at rated current and 70 bar valve drop, with "
-        "unit, e.g. \"10 l/min\" (compared with the model)", show_default=False)] = None,
-    json_file: Annotated[Optional[Path], typer.Option(
-        "--json", help="also write the figures (SI units) to this JSON file",
-        show_default=False)] = None,
+    rated_flow: Annotated[
+        str | None,
+        typer.Option(
+            "--rated-flow",
+            help="datasheet rated flow at rated current and 70 bar valve drop, with "
+            'unit, e.g. "10 l/min" (compared with the model)',
+            show_default=False,
+        ),
+    ] = None,
+    json_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--json", help="also write the figures (SI units) to this JSON file", show_default=False
+        ),
+    ] = None,
 ) -> None:
     """Servovalve calibration figures: rated flow, spool step response, armature frequency.
 
@@ -242,8 +311,11 @@ def calibrate(
     prob = load_problem(problem)
     q_sheet = None if rated_flow is None else parse_quantity(rated_flow, "m^3/s", "--rated-flow")
     if q_sheet is not None and not q_sheet > 0:
-        raise InputError(f"the datasheet's rated flow must be positive, got {rated_flow!r}",
-                         "--rated-flow", 'e.g. "10 l/min"')
+        raise InputError(
+            f"the datasheet's rated flow must be positive, got {rated_flow!r}",
+            "--rated-flow",
+            'e.g. "10 l/min"',
+        )
     rep = calibration.report(prob)
     r, s = rep["rated"], rep["step"]
     lpm = 6e4
@@ -256,8 +328,11 @@ def calibrate(
     rows = [
         ("rated current", _fmt(r["i_A"], 1e3, 2), "mA"),
         ("rated flow", _fmt(r["Q_m3s"], lpm, 3), sheet),
-        ("spool at rated current x / x_max", _fmt(r["x_over_x_max"], 1, 4),
-         f"(x = {r['x_m'] * 1e3:.4f} mm)"),
+        (
+            "spool at rated current x / x_max",
+            _fmt(r["x_over_x_max"], 1, 4),
+            f"(x = {r['x_m'] * 1e3:.4f} mm)",
+        ),
         ("pilot differential at rated current", _fmt(r["dp_s_Pa"], 1e-6), "MPa"),
         ("step response t10", _fmt(s["t10_s"], 1e3), "ms"),
         ("step response t63", _fmt(s["t63_s"], 1e3), "ms"),
@@ -267,26 +342,52 @@ def calibrate(
         ("armature natural frequency", _fmt(s["armature_hz"], 1, 0), "Hz"),
         ("spool reverses during the step", "yes" if s["spool_reverses"] else "no", ""),
     ]
-    out_console.print(_table(f"{prob.name}: servovalve on the rated-flow bench "
-                             "(70 bar valve drop, no load)", rows))
+    out_console.print(
+        _table(
+            f"{prob.name}: servovalve on the rated-flow bench (70 bar valve drop, no load)", rows
+        )
+    )
     if json_file is not None:
         report.write_json(json_file, dict(problem=prob.name, problem_file=prob.path, **rep))
         out_console.print(f"written: {json_file}", markup=False)
 
 
-SeatOpt = Annotated[Optional[str], typer.Option(
-    "--seat-velocity", help="largest seating velocity [m/s], e.g. 0.05 or \"0.05 m/s\" "
-    "(default: the problem file's v_seat_max)", show_default=False)]
-BufferOpt = Annotated[Optional[str], typer.Option(
-    "--buffer-velocity", help="largest buffer impact velocity [m/s] (default: the problem file's "
-    "v_buffer_max)", show_default=False)]
-IntervalsOpt = Annotated[Optional[int], typer.Option(
-    "--intervals", min=5, max=2000, help="collocation intervals over the window (default: the "
-    "problem file's [ocp] intervals)", show_default=False)]
+SeatOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--seat-velocity",
+        help='largest seating velocity [m/s], e.g. 0.05 or "0.05 m/s" '
+        "(default: the problem file's v_seat_max)",
+        show_default=False,
+    ),
+]
+BufferOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--buffer-velocity",
+        help="largest buffer impact velocity [m/s] (default: the problem file's v_buffer_max)",
+        show_default=False,
+    ),
+]
+IntervalsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--intervals",
+        min=5,
+        max=2000,
+        help="collocation intervals over the window (default: the problem file's [ocp] intervals)",
+        show_default=False,
+    ),
+]
 DEFAULT_SAMPLE_TEXT = f"{DEFAULT_SAMPLE * 1e6:g} us"  # the --sample default, as typed
-SampleOpt = Annotated[str, typer.Option(
-    "--sample", help="sample time of current.csv, the controller's grid [s / ms / us], e.g. "
-    "\"10 us\"; the exact validation runs on this sampled table")]
+SampleOpt = Annotated[
+    str,
+    typer.Option(
+        "--sample",
+        help="sample time of current.csv, the controller's grid [s / ms / us], e.g. "
+        '"10 us"; the exact validation runs on this sampled table',
+    ),
+]
 
 
 def parse_velocity(text: str | None, where: str) -> float | None:
@@ -298,8 +399,11 @@ def parse_velocity(text: str | None, where: str) -> float | None:
     if not value > 0:
         raise InputError(f"must be positive, got {text!r}", where)
     if value > 100.0:
-        raise InputError(f"{value:g} m/s is not a landing velocity (the drive's piston speed is a "
-                         "few m/s; the step command lands at about 2 m/s)", where)
+        raise InputError(
+            f"{value:g} m/s is not a landing velocity (the drive's piston speed is a "
+            "few m/s; the step command lands at about 2 m/s)",
+            where,
+        )
     return value
 
 
@@ -309,7 +413,8 @@ def limits_point(prob: Problem, rpm, supply_pressure, seat_velocity=None, buffer
         rpm=None if rpm is None else parse_rpm(rpm),
         p_0=None if supply_pressure is None else parse_pressure(supply_pressure),
         v_seat_max=parse_velocity(seat_velocity, "--seat-velocity"),
-        v_buffer_max=parse_velocity(buffer_velocity, "--buffer-velocity"))
+        v_buffer_max=parse_velocity(buffer_velocity, "--buffer-velocity"),
+    )
 
 
 def parse_sample(text: str) -> float:
@@ -331,39 +436,82 @@ def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
     both = lambda a, b, k=1.0, dg=3: f"{_fmt(a, k, dg)} / {_fmt(b, k, dg)}"  # noqa: E731
     rows = [
         ("window T", _fmt(s["window_s"], ms), f"ms ({sc.window_deg:g} deg at {sc.rpm:g} rpm)"),
-        ("TA / TA_cam  (NLP / exact)", both(n["ta_ratio"], s["ta_ratio"]), "harmonic cam, same "
-         "window and lift"),
-        ("TA / TA_ceiling", both(n["ta_ceiling_ratio"], s["ta_m2s"] / n["ta_ceiling_m2s"]),
-         f"flow-limited ceiling, piston speed {n['v_ceiling_mps']:.2f} m/s"),
-        ("seat impact velocity", both(n["seat_velocity_mps"], s["seat_velocity_mps"]),
-         f"m/s (limit {sc.v_seat_max:g})"),
-        ("buffer impact velocity", both(n["buffer_velocity_mps"], s["buffer_velocity_mps"]),
-         f"m/s (limit {sc.v_buffer_max:g})"),
-        ("lift-off / seating (exact)", f"{_fmt(s['liftoff_s'], ms)} / {_fmt(s['seating_s'], ms)}",
-         "ms after window start"),
-        ("peak lift", both(n["max_lift_m"], s["max_lift_m"], ms), f"mm (y_max {d['y_max']*ms:g})"),
+        (
+            "TA / TA_cam  (NLP / exact)",
+            both(n["ta_ratio"], s["ta_ratio"]),
+            "harmonic cam, same window and lift",
+        ),
+        (
+            "TA / TA_ceiling",
+            both(n["ta_ceiling_ratio"], s["ta_m2s"] / n["ta_ceiling_m2s"]),
+            f"flow-limited ceiling, piston speed {n['v_ceiling_mps']:.2f} m/s",
+        ),
+        (
+            "seat impact velocity",
+            both(n["seat_velocity_mps"], s["seat_velocity_mps"]),
+            f"m/s (limit {sc.v_seat_max:g})",
+        ),
+        (
+            "buffer impact velocity",
+            both(n["buffer_velocity_mps"], s["buffer_velocity_mps"]),
+            f"m/s (limit {sc.v_buffer_max:g})",
+        ),
+        (
+            "lift-off / seating (exact)",
+            f"{_fmt(s['liftoff_s'], ms)} / {_fmt(s['seating_s'], ms)}",
+            "ms after window start",
+        ),
+        (
+            "peak lift",
+            both(n["max_lift_m"], s["max_lift_m"], ms),
+            f"mm (y_max {d['y_max'] * ms:g})",
+        ),
         ("peak current", both(n["peak_current_A"], s["peak_current_A"], ms, 2), "mA"),
-        ("lowest pressure", both(n["min_pressure_Pa"], s["min_pressure_Pa"], 1e-6),
-         f"MPa abs (p_min {d['p_min']/1e6:g})"),
+        (
+            "lowest pressure",
+            both(n["min_pressure_Pa"], s["min_pressure_Pa"], 1e-6),
+            f"MPa abs (p_min {d['p_min'] / 1e6:g})",
+        ),
     ]
     if opt.step is not None:
         f = opt.step.sim.figures
-        rows.append(("step command TA / TA_cam", _fmt(f["ta_ratio"]),
-                     f"hard hits: seat {_fmt(f['seat_velocity_mps'], 1, 2)}, buffer "
-                     f"{_fmt(f['buffer_velocity_mps'], 1, 2)} m/s"))
-        rows.append(("soft landing costs", _fmt(100 * opt.figures["soft_landing_cost"], 1, 1),
-                     "% of the step command's TA"))
+        rows.append(
+            (
+                "step command TA / TA_cam",
+                _fmt(f["ta_ratio"]),
+                f"hard hits: seat {_fmt(f['seat_velocity_mps'], 1, 2)}, buffer "
+                f"{_fmt(f['buffer_velocity_mps'], 1, 2)} m/s",
+            )
+        )
+        rows.append(
+            (
+                "soft landing costs",
+                _fmt(100 * opt.figures["soft_landing_cost"], 1, 1),
+                "% of the step command's TA",
+            )
+        )
     if opt.phasing is not None:
         ph = opt.phasing
-        rows.append(("closing stroke re-timed", _fmt(ph.delta_s, 1e6, 1),
-                     f"us (exact landing; passes for {_fmt(ph.valid_range_s[0], 1e6, 1)} .. "
-                     f"{_fmt(ph.valid_range_s[1], 1e6, 1)} us)"))
+        rows.append(
+            (
+                "closing stroke re-timed",
+                _fmt(ph.delta_s, 1e6, 1),
+                f"us (exact landing; passes for {_fmt(ph.valid_range_s[0], 1e6, 1)} .. "
+                f"{_fmt(ph.valid_range_s[1], 1e6, 1)} us)",
+            )
+        )
     rows += [
-        ("solve time", _fmt(sum(x["wall_s"] for x in opt.solves), 1, 2),
-         f"s, {sum(x['iterations'] for x in opt.solves)} Ipopt iterations, "
-         f"{len(opt.solves)} solves, {st['n_variables']} variables"),
-        ("validation", "VALID" if val.valid else "FAILED",
-         "all checks passed" if val.valid else "; ".join(c["name"] for c in val.failed())),
+        (
+            "solve time",
+            _fmt(sum(x["wall_s"] for x in opt.solves), 1, 2),
+            f"s, {sum(x['iterations'] for x in opt.solves)} Ipopt iterations, "
+            f"{len(opt.solves)} solves, {st['n_variables']} variables",
+        ),
+        (
+            "validation",
+            "VALID" if val.valid else "FAILED",
+            "all checks passed" if val.valid else "; ".join(c["name"] for c in val.failed()),
+        ),
     ]
     return rows
 
@@ -378,9 +526,15 @@ def optimise(
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
-        "atomically, and only by a validated optimum", show_default=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/); replaced "
+            "atomically, and only by a validated optimum",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Optimise the coil current (max time-area, soft landing) and validate it by exact simulation.
@@ -389,14 +543,20 @@ def optimise(
     simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
     optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
     """
-    prob = limits_point(oil_point(load_problem(problem), oil_temperature), rpm, supply_pressure,
-                        seat_velocity, buffer_velocity)
+    prob = limits_point(
+        oil_point(load_problem(problem), oil_temperature),
+        rpm,
+        supply_pressure,
+        seat_velocity,
+        buffer_velocity,
+    )
     dt = parse_sample(sample)
     out_dir = default_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force, failed_too=True)
     with err_console.status("optimising ...") as status:
-        opt = pipeline.optimise(prob, intervals=intervals, sample=dt,
-                           progress=lambda text: status.update(text + " ..."))
+        opt = pipeline.optimise(
+            prob, intervals=intervals, sample=dt, progress=lambda text: status.update(text + " ...")
+        )
     val = opt.validation
     title = report.optimum_title(opt)
     with err_console.status("writing results ..."):
@@ -405,47 +565,86 @@ def optimise(
     out_console.print(f"results: {target}/", markup=False)
     if not val.valid:
         raise ValidationFailed(
-            "the optimum failed validation: " + "; ".join(
-                f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()),
-            prob.path, "raise [ocp] intervals or homotopy_steps, or relax the limits; the "
-            f"failed result is in {target}/")
+            "the optimum failed validation: "
+            + "; ".join(
+                f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()
+            ),
+            prob.path,
+            "raise [ocp] intervals or homotopy_steps, or relax the limits; the "
+            f"failed result is in {target}/",
+        )
 
 
 # ---------------------------------------------------------------------------------------------
 # speed sweeps, ECU map, required supply pressure (camless.campaigns.sweep, camless.io.ecu,
 # camless.campaigns.pressure)
-RpmListArg = Annotated[str, typer.Option(
-    "--rpm", help="engine speeds [rpm]: START:STOP:STEP (stop included), e.g. 1000:7000:500, "
-    "or a list 1000,3000,6000", show_default=False)]
+RpmListArg = Annotated[
+    str,
+    typer.Option(
+        "--rpm",
+        help="engine speeds [rpm]: START:STOP:STEP (stop included), e.g. 1000:7000:500, "
+        "or a list 1000,3000,6000",
+        show_default=False,
+    ),
+]
 
 
 def _progress_bar():
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err_console, transient=True)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    )
 
 
 def sweep_table(res) -> Table:
     """The printed sweep table: one row per speed."""
     sc = res.prob.scenario
-    tab = Table(title=f"{res.prob.name}: sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
-                      f"(TA/TA_cam exact / NLP; velocities exact, m/s)", title_justify="left")
-    for name in ("rpm", "window ms", "TA/TA_cam", "NLP", "TA/ceil", "step TA/TA_cam",
-                 "seat v", "buffer v", "step seat/buffer v", "min p MPa", "iter", "solve s",
-                 "valid"):
+    tab = Table(
+        title=f"{res.prob.name}: sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
+        f"(TA/TA_cam exact / NLP; velocities exact, m/s)",
+        title_justify="left",
+    )
+    for name in (
+        "rpm",
+        "window ms",
+        "TA/TA_cam",
+        "NLP",
+        "TA/ceil",
+        "step TA/TA_cam",
+        "seat v",
+        "buffer v",
+        "step seat/buffer v",
+        "min p MPa",
+        "iter",
+        "solve s",
+        "valid",
+    ):
         tab.add_column(name, justify="left" if name == "valid" else "right")
     for r in res.rpms:
         rec = res.records.get(r) or {}
         ok = rec.get("status", "not run")
         if ok == "valid":
             ok = "yes (re-used)" if rec.get("reused") else "yes"
-        tab.add_row(f"{r:g}", _fmt(window_time(sc.window_deg, r), 1e3, 2),
-                    _fmt(rec.get("ta_ratio")), _fmt(rec.get("ta_ratio_nlp")),
-                    _fmt(rec.get("ta_ceiling_ratio")), _fmt(rec.get("ta_ratio_step")),
-                    _fmt(rec.get("seat_velocity_mps")), _fmt(rec.get("buffer_velocity_mps")),
-                    f"{_fmt(rec.get('step_seat_velocity_mps'), 1, 2)} / "
-                    f"{_fmt(rec.get('step_buffer_velocity_mps'), 1, 2)}",
-                    _fmt(rec.get("min_pressure_Pa"), 1e-6), str(rec.get("iterations", "-")),
-                    _fmt(rec.get("solve_s"), 1, 1), ok)
+        tab.add_row(
+            f"{r:g}",
+            _fmt(window_time(sc.window_deg, r), 1e3, 2),
+            _fmt(rec.get("ta_ratio")),
+            _fmt(rec.get("ta_ratio_nlp")),
+            _fmt(rec.get("ta_ceiling_ratio")),
+            _fmt(rec.get("ta_ratio_step")),
+            _fmt(rec.get("seat_velocity_mps")),
+            _fmt(rec.get("buffer_velocity_mps")),
+            f"{_fmt(rec.get('step_seat_velocity_mps'), 1, 2)} / "
+            f"{_fmt(rec.get('step_buffer_velocity_mps'), 1, 2)}",
+            _fmt(rec.get("min_pressure_Pa"), 1e-6),
+            str(rec.get("iterations", "-")),
+            _fmt(rec.get("solve_s"), 1, 1),
+            ok,
+        )
     return tab
 
 
@@ -456,23 +655,46 @@ def sweep(
     supply_pressure: PressureOpt = None,
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
-    workers: Annotated[Optional[int], typer.Option(
-        "--workers", min=1, max=64, help="parallel processes; the speeds are split into this many "
-        "contiguous chunks, each a warm-start chain (default: 1; with --scheduler: 2)",
-        show_default=False)] = None,
-    scheduler: Annotated[Optional[str], typer.Option(
-        "--scheduler", help="address of a dask.distributed scheduler (e.g. tcp://127.0.0.1:8786): "
-        "run the --workers chunks there instead of local processes (needs camless[dask]; the "
-        "workers write into --out, which they must share)", show_default=False)] = None,
-    resume: Annotated[bool, typer.Option(
-        "--resume", help="re-use every speed already finished with a valid optimum in --out "
-        "(same problem and options)")] = False,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            min=1,
+            max=64,
+            help="parallel processes; the speeds are split into this many "
+            "contiguous chunks, each a warm-start chain (default: 1; with --scheduler: 2)",
+            show_default=False,
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="address of a dask.distributed scheduler (e.g. tcp://127.0.0.1:8786): "
+            "run the --workers chunks there instead of local processes (needs camless[dask]; the "
+            "workers write into --out, which they must share)",
+            show_default=False,
+        ),
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="re-use every speed already finished with a valid optimum in --out "
+            "(same problem and options)",
+        ),
+    ] = False,
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
-        show_default=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="sweep folder (default: results/<problem>/sweep_<p0>MPa/)",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Optimise and validate every speed, warm-started along the speed axis; ECU map.
@@ -485,8 +707,13 @@ def sweep(
     stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
     speeds (3, 4, 5; 1 for a bug); 2 for bad input, e.g. more than 200 speeds.
     """
-    prob = limits_point(oil_point(load_problem(problem), oil_temperature), None, supply_pressure,
-                        seat_velocity, buffer_velocity)
+    prob = limits_point(
+        oil_point(load_problem(problem), oil_temperature),
+        None,
+        supply_pressure,
+        seat_velocity,
+        buffer_velocity,
+    )
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
     out_dir = report.sweep_out_dir(prob) if out is None else out
@@ -497,8 +724,17 @@ def sweep(
         def on_progress(done, total, rpm_, text):
             bar.update(task, completed=done, description=text)
 
-        res = run_sweep(prob, rpms, FolderStore(out_dir, force=force), workers=workers, scheduler=scheduler,
-                        resume=resume, intervals=intervals, sample=dt, on_progress=on_progress)
+        res = run_sweep(
+            prob,
+            rpms,
+            FolderStore(out_dir, force=force),
+            workers=workers,
+            scheduler=scheduler,
+            resume=resume,
+            intervals=intervals,
+            sample=dt,
+            on_progress=on_progress,
+        )
     _print_wide(sweep_table(res))
     for line in res.resume_notes:
         out_console.print(line, markup=False)
@@ -506,10 +742,14 @@ def sweep(
         rec = res.records[r]
         if not rec.get("valid"):
             msg = (rec.get("message") or "").splitlines()[0]
-            out_console.print(f"{r:g} rpm: {rec['status']} (exit {rec['exit_code']}): {msg}",
-                              markup=False)
-    out_console.print(f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
-                      f"manifest.json, <rpm>rpm/)", markup=False)
+            out_console.print(
+                f"{r:g} rpm: {rec['status']} (exit {rec['exit_code']}): {msg}", markup=False
+            )
+    out_console.print(
+        f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
+        f"manifest.json, <rpm>rpm/)",
+        markup=False,
+    )
     code = res.exit_code
     if code:
         raise typer.Exit(code)
@@ -529,25 +769,46 @@ def _pressure_or_none(text: str | None, where: str) -> float | None:
 def min_pressure(
     problem: ProblemArg,
     rpm: RpmListArg,
-    target_ratio: Annotated[float, typer.Option(
-        "--target-ratio", help="required TA/TA_cam of the validated optimum, e.g. 1.0 or 1.25",
-        show_default=False)],
-    tol: Annotated[str, typer.Option(
-        "--tol", help="width of the final pressure bracket, with unit, e.g. \"0.1 MPa\"")] = "0.1 MPa",
-    start: Annotated[Optional[str], typer.Option(
-        "--start", help="first pressure tried (default: the problem file's p_0; along a curve "
-        "each speed starts from the previous speed's answer times the squared speed ratio)",
-        show_default=False)] = None,
+    target_ratio: Annotated[
+        float,
+        typer.Option(
+            "--target-ratio",
+            help="required TA/TA_cam of the validated optimum, e.g. 1.0 or 1.25",
+            show_default=False,
+        ),
+    ],
+    tol: Annotated[
+        str,
+        typer.Option(
+            "--tol", help='width of the final pressure bracket, with unit, e.g. "0.1 MPa"'
+        ),
+    ] = "0.1 MPa",
+    start: Annotated[
+        str | None,
+        typer.Option(
+            "--start",
+            help="first pressure tried (default: the problem file's p_0; along a curve "
+            "each speed starts from the previous speed's answer times the squared speed ratio)",
+            show_default=False,
+        ),
+    ] = None,
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
-    no_step: Annotated[bool, typer.Option(
-        "--no-step", help="skip the step command's required pressure")] = False,
+    no_step: Annotated[
+        bool, typer.Option("--no-step", help="skip the step command's required pressure")
+    ] = False,
     oil_temperature: OilTempOpt = None,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="folder for min_pressure.csv / .json / .png (default: "
-        "results/<problem>/min_pressure_R<R>/)", show_default=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="folder for min_pressure.csv / .json / .png (default: "
+            "results/<problem>/min_pressure_R<R>/)",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Lowest supply pressure whose validated optimum reaches TA/TA_cam >= R (and the step
@@ -558,47 +819,91 @@ def min_pressure(
     min_pressure.csv, min_pressure.json (every solve of the search) and min_pressure.png. Exit 0
     if every speed reaches R below p_max, 3 if some cannot (reported), 2 for bad input.
     """
-    prob = limits_point(oil_point(load_problem(problem), oil_temperature), None, None,
-                        seat_velocity, buffer_velocity)
+    prob = limits_point(
+        oil_point(load_problem(problem), oil_temperature),
+        None,
+        None,
+        seat_velocity,
+        buffer_velocity,
+    )
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
     p_tol = parse_pressure(tol, "--tol")
     if not p_tol > 0:
         raise InputError(f"must be positive, got {tol!r}", "--tol")
     if not 0 < target_ratio < 2:
-        raise InputError(f"{target_ratio:g} is outside 0 < R < 2 (TA/TA_cam of any lift is < 2)",
-                         "--target-ratio")
+        raise InputError(
+            f"{target_ratio:g} is outside 0 < R < 2 (TA/TA_cam of any lift is < 2)",
+            "--target-ratio",
+        )
     p_start = _pressure_or_none(start, "--start")
     if p_start is not None:
         limits_point(prob, None, start)  # checks p_z < start < p_max
     out_dir = report.min_pressure_out_dir(prob, target_ratio) if out is None else out
     report.check_out(out_dir, force=force)
     with err_console.status("searching ...") as status:
-        results = pressure_curve(prob, rpms, target_ratio, p_tol, p_start, intervals, dt,
-                                 progress=lambda text: status.update(text + " ..."),
-                                 with_step=not no_step)
+        results = pressure_curve(
+            prob,
+            rpms,
+            target_ratio,
+            p_tol,
+            p_start,
+            intervals,
+            dt,
+            progress=lambda text: status.update(text + " ..."),
+            with_step=not no_step,
+        )
     report.write_min_pressure(out_dir, prob, target_ratio, p_tol, results, force=force)
     rows = [r["row"] for r in results]
 
-    tab = Table(title=f"{prob.name}: lowest p_0 for TA/TA_cam >= {target_ratio:g} "
-                      f"(bracket: fails at / meets at, MPa abs)", title_justify="left")
-    for name in ("rpm", "optimum p_0", "TA/TA_cam there", "fails at", "TA/TA_cam there",
-                 "why", "solves", "step p_0", "step fails at"):
+    tab = Table(
+        title=f"{prob.name}: lowest p_0 for TA/TA_cam >= {target_ratio:g} "
+        f"(bracket: fails at / meets at, MPa abs)",
+        title_justify="left",
+    )
+    for name in (
+        "rpm",
+        "optimum p_0",
+        "TA/TA_cam there",
+        "fails at",
+        "TA/TA_cam there",
+        "why",
+        "solves",
+        "step p_0",
+        "step fails at",
+    ):
         tab.add_column(name, justify="right")
     mpa = lambda v: _fmt(v, 1e-6, 3)  # noqa: E731
     for r in rows:
-        p_opt = mpa(r["p_required_Pa"]) if r["reachable"] else \
-            f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)"
-        p_st = "-" if no_step else (mpa(r.get("step_p_required_Pa")) if r.get("step_reachable")
-                                    else f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)")
-        tab.add_row(f"{r['rpm']:g}", p_opt + (" (floor)" if r["at_floor"] else ""),
-                    _fmt(r["ratio_at_p_required"]), mpa(r["p_below_Pa"]),
-                    _fmt(r["ratio_at_p_below"]), (r["status_at_p_below"] or "-")[:40],
-                    str(r["solves"]),
-                    p_st, "-" if no_step else mpa(r.get("step_p_below_Pa")))
+        p_opt = (
+            mpa(r["p_required_Pa"])
+            if r["reachable"]
+            else f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)"
+        )
+        p_st = (
+            "-"
+            if no_step
+            else (
+                mpa(r.get("step_p_required_Pa"))
+                if r.get("step_reachable")
+                else f"> {r['p_ceil_Pa'] / 1e6:.1f} (not reached)"
+            )
+        )
+        tab.add_row(
+            f"{r['rpm']:g}",
+            p_opt + (" (floor)" if r["at_floor"] else ""),
+            _fmt(r["ratio_at_p_required"]),
+            mpa(r["p_below_Pa"]),
+            _fmt(r["ratio_at_p_below"]),
+            (r["status_at_p_below"] or "-")[:40],
+            str(r["solves"]),
+            p_st,
+            "-" if no_step else mpa(r.get("step_p_below_Pa")),
+        )
     _print_wide(tab)
-    out_console.print(f"results: {out_dir}/ (min_pressure.csv, min_pressure.json, "
-                      f"min_pressure.png)", markup=False)
+    out_console.print(
+        f"results: {out_dir}/ (min_pressure.csv, min_pressure.json, min_pressure.png)", markup=False
+    )
     if not all(r["reachable"] for r in rows):
         raise typer.Exit(3)
 
@@ -608,9 +913,14 @@ def lift_figure(
     problem: ProblemArg,
     rpm: RpmOpt = None,
     supply_pressure: PressureOpt = None,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/)",
-        show_default=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="result folder (default: results/<problem>/<rpm>rpm_<p0>MPa/)",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Optimise one operating point and draw lift over crank angle: cam, step command, optimum.
@@ -625,13 +935,15 @@ def lift_figure(
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(prob, progress=lambda text: status.update(text + " ..."))
     title = report.optimum_title(opt)
-    target = report.write_result(out_dir, opt, force=force,
-                                 files=report.lift_figure_files(prob, opt, title))
+    target = report.write_result(
+        out_dir, opt, force=force, files=report.lift_figure_files(prob, opt, title)
+    )
     out_console.print(_table(title, optimum_rows(prob, opt)))
     out_console.print(f"results: {target}/ ({report.LIFT_COMPARE_PNG})", markup=False)
     if not opt.valid:
-        raise ValidationFailed("the optimum failed validation", prob.path,
-                               f"the failed result is in {target}/")
+        raise ValidationFailed(
+            "the optimum failed validation", prob.path, f"the failed result is in {target}/"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -639,32 +951,67 @@ def lift_figure(
 @command()
 def robustness(
     problem: ProblemArg,
-    command_: Annotated[str, typer.Option(
-        "--command", help="coil current: 'step', a CSV table (t_s / t_ms / t_us and current_A / "
-        "current_mA) or a result folder holding current.csv", show_default=False)],
+    command_: Annotated[
+        str,
+        typer.Option(
+            "--command",
+            help="coil current: 'step', a CSV table (t_s / t_ms / t_us and current_A / "
+            "current_mA) or a result folder holding current.csv",
+            show_default=False,
+        ),
+    ],
     rpm: RpmOpt = None,
     supply_pressure: PressureOpt = None,
     oil_temperature: OilTempOpt = None,
-    case: Annotated[str, typer.Option(
-        "--case", help="uncertainty case: 'scheduled' ([uncertainty]: what a controller "
-        "scheduling on oil temperature and rail pressure cannot see) or 'unscheduled' "
-        "([uncertainty.unscheduled] over it)")] = "scheduled",
-    samples: Annotated[int, typer.Option("--samples", min=1, max=1_000_000,
-                                         help="Monte Carlo samples")] = 200,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="seed of the quasi-random "
-                                      "sequence; the same seed draws the same samples")] = 0,
-    one_at_a_time: Annotated[bool, typer.Option(
-        "--one-at-a-time/--no-one-at-a-time", help="also run every input at its low and high "
-        "bound alone (two runs per input: the tornado chart)")] = True,
-    workers: Annotated[int, typer.Option("--workers", min=1, max=64,
-                                         help="parallel processes")] = 1,
-    scheduler: Annotated[Optional[str], typer.Option(
-        "--scheduler", help="address of a dask.distributed scheduler (e.g. "
-        "tcp://127.0.0.1:8786) to run the samples on (needs camless[dask])",
-        show_default=False)] = None,
-    out: Annotated[Optional[Path], typer.Option(
-        "--out", help="result folder (default: results/<problem>/robustness/<rpm>rpm_<p0>MPa_"
-        "<command>_<case>/); replaced atomically", show_default=False)] = None,
+    case: Annotated[
+        str,
+        typer.Option(
+            "--case",
+            help="uncertainty case: 'scheduled' ([uncertainty]: what a controller "
+            "scheduling on oil temperature and rail pressure cannot see) or 'unscheduled' "
+            "([uncertainty.unscheduled] over it)",
+        ),
+    ] = "scheduled",
+    samples: Annotated[
+        int, typer.Option("--samples", min=1, max=1_000_000, help="Monte Carlo samples")
+    ] = 200,
+    seed: Annotated[
+        int,
+        typer.Option(
+            "--seed",
+            min=0,
+            help="seed of the quasi-random sequence; the same seed draws the same samples",
+        ),
+    ] = 0,
+    one_at_a_time: Annotated[
+        bool,
+        typer.Option(
+            "--one-at-a-time/--no-one-at-a-time",
+            help="also run every input at its low and high "
+            "bound alone (two runs per input: the tornado chart)",
+        ),
+    ] = True,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, max=64, help="parallel processes")
+    ] = 1,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="address of a dask.distributed scheduler (e.g. "
+            "tcp://127.0.0.1:8786) to run the samples on (needs camless[dask])",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="result folder (default: results/<problem>/robustness/<rpm>rpm_<p0>MPa_"
+            "<command>_<case>/); replaced atomically",
+            show_default=False,
+        ),
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Monte Carlo of a current table over the problem's declared [uncertainty], each sample
@@ -676,28 +1023,39 @@ def robustness(
     """
     base = load_problem(problem)
     if base.uncertainty is None:
-        raise InputError("the problem file declares no [uncertainty] table", base.path,
-                         "add one, see problems/intake_4ws2em10.toml and docs/robustness.md")
+        raise InputError(
+            "the problem file declares no [uncertainty] table",
+            base.path,
+            "add one, see problems/intake_4ws2em10.toml and docs/robustness.md",
+        )
     spreads = base.uncertainty.case(case)
     prob = operating_point(oil_point(base, oil_temperature), rpm, supply_pressure)
     out_dir = report.robustness_out_dir(prob, Path(command_), case) if out is None else out
     report.check_out(out_dir, force=force)
     with err_console.status("reading the command ...") as status:
-        table, label = command_table(prob, command_,
-                                     progress=lambda text: status.update(text + " ..."))
+        table, label = command_table(
+            prob, command_, progress=lambda text: status.update(text + " ...")
+        )
     sc = prob.scenario
     with _progress_bar() as bar:
         task = bar.add_task(f"{samples} samples, {case}", total=1)
-        mc = monte_carlo(prob, table, spreads, samples, seed, workers, scheduler,
-                         oat=one_at_a_time,
-                         on_progress=lambda done, total: bar.update(task, completed=done,
-                                                                    total=total))
-    title = (f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} "
-             "spread")
+        mc = monte_carlo(
+            prob,
+            table,
+            spreads,
+            samples,
+            seed,
+            workers,
+            scheduler,
+            oat=one_at_a_time,
+            on_progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    title = f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} spread"
     files = robustness_files(prob, mc, title, command=command_, case=case)
     with err_console.status("writing results ..."):
-        export_dir = write_result_dir(out_dir, files, problem=prob.name, kind="robustness",
-                                      force=force)
+        export_dir = write_result_dir(
+            out_dir, files, problem=prob.name, kind="robustness", force=force
+        )
     _print_robustness(title, files["robustness.json"])
     out_console.print(f"results: {export_dir}/ ({', '.join(files)})", markup=False)
 
@@ -707,23 +1065,39 @@ def _print_robustness(title: str, text: str) -> None:
     sl = rep["soft_landing"]
     pc = rep["percentiles"]
     pct = lambda v, k=1.0, d=3: "-" if v is None else f"{v * k:.{d}f}"  # noqa: E731
-    rows = [("soft landing", f"{sl['rate']:.1%}",
-             f"{sl['k']} of {sl['n']}, 95 % CI {sl['low']:.1%} .. {sl['high']:.1%}"),
-            ("all checks", f"{rep['all_checks']['rate']:.1%}", "window, impacts, stroke, pressure")]
-    for key, name, k, unit in (("seat_velocity_mps", "seat velocity", 1, "m/s"),
-                               ("buffer_velocity_mps", "buffer velocity", 1, "m/s"),
-                               ("ta_ratio", "TA/TA_cam", 1, ""),
-                               ("liftoff_s", "lift-off", 1e3, "ms"),
-                               ("seating_s", "seating", 1e3, "ms")):
+    rows = [
+        (
+            "soft landing",
+            f"{sl['rate']:.1%}",
+            f"{sl['k']} of {sl['n']}, 95 % CI {sl['low']:.1%} .. {sl['high']:.1%}",
+        ),
+        ("all checks", f"{rep['all_checks']['rate']:.1%}", "window, impacts, stroke, pressure"),
+    ]
+    for key, name, k, unit in (
+        ("seat_velocity_mps", "seat velocity", 1, "m/s"),
+        ("buffer_velocity_mps", "buffer velocity", 1, "m/s"),
+        ("ta_ratio", "TA/TA_cam", 1, ""),
+        ("liftoff_s", "lift-off", 1e3, "ms"),
+        ("seating_s", "seating", 1e3, "ms"),
+    ):
         p = pc[key]
-        rows.append((f"{name} p50 / p95 / p99", " / ".join(pct(p[q], k) for q in
-                                                           ("p50", "p95", "p99")),
-                     unit + (f", {p['missing']} missing" if p["missing"] else "")))
+        rows.append(
+            (
+                f"{name} p50 / p95 / p99",
+                " / ".join(pct(p[q], k) for q in ("p50", "p95", "p99")),
+                unit + (f", {p['missing']} missing" if p["missing"] else ""),
+            )
+        )
     for name, c in rep["checks"].items():
         rows.append((f"pass: {name}", f"{c['rate']:.1%}", ""))
     lead = [r for r in rep["sensitivity"]["indices"] if r["S1"]][:4]
-    rows.append(("leading sensitivities (S1, seat v)", ", ".join(
-        f"{r['input']} {r['S1']:.2f}" for r in lead) or "-", ""))
+    rows.append(
+        (
+            "leading sensitivities (S1, seat v)",
+            ", ".join(f"{r['input']} {r['S1']:.2f}" for r in lead) or "-",
+            "",
+        )
+    )
     top = rep["one_at_a_time"][:3]
     rows.append(("one at a time, largest", ", ".join(r["input"] for r in top), "seat v swing"))
     rows.append(("worst sample", str(rep["worst"]["sample"]), "inputs in robustness.json"))

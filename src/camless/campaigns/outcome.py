@@ -17,12 +17,20 @@ NOT_RUN = "not run"
 INTERRUPTED_EXIT_CODE = 130  # a speed that an interrupted run never finished (Ctrl-C)
 
 # exception class -> status name (the first match in this order)
-STATUS_OF_ERROR = {InfeasibleError: "infeasible", SolverError: "solver failure",
-                   InputError: "bad input", ValidationFailed: INVALID}
+STATUS_OF_ERROR = {
+    InfeasibleError: "infeasible",
+    SolverError: "solver failure",
+    InputError: "bad input",
+    ValidationFailed: INVALID,
+}
 
-EXIT_CODES = {VALID: 0, INVALID: ValidationFailed.exit_code, ERROR: CamlessError.exit_code,
-              NOT_RUN: INTERRUPTED_EXIT_CODE,
-              **{name: cls.exit_code for cls, name in STATUS_OF_ERROR.items()}}
+EXIT_CODES = {
+    VALID: 0,
+    INVALID: ValidationFailed.exit_code,
+    ERROR: CamlessError.exit_code,
+    NOT_RUN: INTERRUPTED_EXIT_CODE,
+    **{name: cls.exit_code for cls, name in STATUS_OF_ERROR.items()},
+}
 
 
 def status_of(err: BaseException) -> str:

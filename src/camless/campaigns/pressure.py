@@ -51,8 +51,14 @@ CEIL_MARGIN = 1e-3  # p_ceil = (1 - margin) p_max: p_0 must stay below p_max
 TUNED = "tuned"  # the status of a step command tuned at a pressure
 
 
-def search(evaluate: Callable[[float], bool], p_start: float, tol: float, p_floor: float,
-           p_ceil: float, factor: float = FACTOR) -> dict:
+def search(
+    evaluate: Callable[[float], bool],
+    p_start: float,
+    tol: float,
+    p_floor: float,
+    p_ceil: float,
+    factor: float = FACTOR,
+) -> dict:
     """Bracket, then bisect, the lowest pressure where ``evaluate(p)`` is True (see module doc).
 
     Returns p_required (None if unreachable up to p_ceil), p_below (the highest pressure found
@@ -71,8 +77,9 @@ def search(evaluate: Callable[[float], bool], p_start: float, tol: float, p_floo
         hi = p
         while lo is None:
             if hi <= p_floor * (1 + 1e-9):
-                return dict(p_required=hi, p_below=None, reachable=True, at_floor=True,
-                            evaluations=n)
+                return dict(
+                    p_required=hi, p_below=None, reachable=True, at_floor=True, evaluations=n
+                )
             q = max(hi / factor, p_floor)
             if ev(q):
                 hi = q
@@ -82,8 +89,9 @@ def search(evaluate: Callable[[float], bool], p_start: float, tol: float, p_floo
         lo = p
         while hi is None:
             if lo >= p_ceil * (1 - 1e-9):
-                return dict(p_required=None, p_below=lo, reachable=False, at_floor=False,
-                            evaluations=n)
+                return dict(
+                    p_required=None, p_below=lo, reachable=False, at_floor=False, evaluations=n
+                )
             q = min(lo * factor, p_ceil)
             if ev(q):
                 hi = q
@@ -143,22 +151,32 @@ class OptimumEvaluator:
     def _solve(self, q, p, sim, step, warm, t0):
         entry = dict(p_Pa=p, warm_started=warm is not None)
         try:
-            opt = optimise(q, warm=warm, sim=sim, step=step, intervals=self.intervals,
-                           sample=self.sample)
+            opt = optimise(
+                q, warm=warm, sim=sim, step=step, intervals=self.intervals, sample=self.sample
+            )
         except (InfeasibleError, SolverError) as err:
-            entry.update(status=status_of(err), meets=False, ta_ratio=None, valid=False,
-                         message=str(err).splitlines()[0], wall_s=time.perf_counter() - t0)
+            entry.update(
+                status=status_of(err),
+                meets=False,
+                ta_ratio=None,
+                valid=False,
+                message=str(err).splitlines()[0],
+                wall_s=time.perf_counter() - t0,
+            )
             return None, entry
         ratio = opt.validation.sim.figures["ta_ratio"]
         if warm is not None and cold_solved(opt):
             entry.update(warm_started=False, retry="cold")
-        entry.update(status=VALID if opt.valid else INVALID,
-                     meets=bool(opt.valid and ratio >= self.target), ta_ratio=ratio,
-                     ta_ratio_nlp=opt.result.figures["ta_ratio"], valid=opt.valid,
-                     iterations=iterations(opt),
-                     wall_s=time.perf_counter() - t0,
-                     message=None if opt.valid else "; ".join(c["name"] for c in
-                                                              opt.validation.failed()))
+        entry.update(
+            status=VALID if opt.valid else INVALID,
+            meets=bool(opt.valid and ratio >= self.target),
+            ta_ratio=ratio,
+            ta_ratio_nlp=opt.result.figures["ta_ratio"],
+            valid=opt.valid,
+            iterations=iterations(opt),
+            wall_s=time.perf_counter() - t0,
+            message=None if opt.valid else "; ".join(c["name"] for c in opt.validation.failed()),
+        )
         return opt, entry
 
 
@@ -178,13 +196,27 @@ class StepEvaluator:
         try:
             base = step_baseline(q)
         except CamlessError as err:
-            self.log.append(dict(p_Pa=p, meets=False, ta_ratio=None, status=status_of(err),
-                                 message=str(err).splitlines()[0]))
+            self.log.append(
+                dict(
+                    p_Pa=p,
+                    meets=False,
+                    ta_ratio=None,
+                    status=status_of(err),
+                    message=str(err).splitlines()[0],
+                )
+            )
             return False
         ratio = base.sim.figures["ta_ratio"]
         meets = bool(ratio >= self.target)
-        self.log.append(dict(p_Pa=p, meets=meets, ta_ratio=ratio, status=TUNED,
-                             seat_velocity_mps=base.sim.figures["seat_velocity_mps"]))
+        self.log.append(
+            dict(
+                p_Pa=p,
+                meets=meets,
+                ta_ratio=ratio,
+                status=TUNED,
+                seat_velocity_mps=base.sim.figures["seat_velocity_mps"],
+            )
+        )
         return meets
 
 
@@ -208,38 +240,67 @@ def _why(log: list, p: float | None) -> str | None:
     return None
 
 
-def required_pressure(prob: Problem, target: float, tol: float, p_start: float | None = None,
-                      intervals: int | None = None, sample: float = DEFAULT_SAMPLE, seed=(),
-                      progress=None, with_step: bool = True, p_floor: float = P_FLOOR) -> dict:
+def required_pressure(
+    prob: Problem,
+    target: float,
+    tol: float,
+    p_start: float | None = None,
+    intervals: int | None = None,
+    sample: float = DEFAULT_SAMPLE,
+    seed=(),
+    progress=None,
+    with_step: bool = True,
+    p_floor: float = P_FLOOR,
+) -> dict:
     """Both searches at the problem's speed. Returns the row (SI) and the evaluators' logs."""
     t0 = time.perf_counter()
     p_ceil = prob.drive["p_max"] * (1 - CEIL_MARGIN)
     p_start = prob.scenario.p_0 if p_start is None else p_start
     ev = OptimumEvaluator(prob, target, intervals, sample, seed=list(seed), progress=progress)
     r = search(ev, p_start, tol, p_floor, p_ceil)
-    row = dict(rpm=prob.scenario.rpm, target_ratio=target, p_required_Pa=r["p_required"],
-               ratio_at_p_required=_ratio_at(ev.log, r["p_required"]),
-               p_below_Pa=r["p_below"], ratio_at_p_below=_ratio_at(ev.log, r["p_below"]),
-               status_at_p_below=_why(ev.log, r["p_below"]),
-               reachable=r["reachable"], at_floor=r["at_floor"], solves=r["evaluations"],
-               p_ceil_Pa=p_ceil, p_floor_Pa=p_floor, tol_Pa=tol)
+    row = dict(
+        rpm=prob.scenario.rpm,
+        target_ratio=target,
+        p_required_Pa=r["p_required"],
+        ratio_at_p_required=_ratio_at(ev.log, r["p_required"]),
+        p_below_Pa=r["p_below"],
+        ratio_at_p_below=_ratio_at(ev.log, r["p_below"]),
+        status_at_p_below=_why(ev.log, r["p_below"]),
+        reachable=r["reachable"],
+        at_floor=r["at_floor"],
+        solves=r["evaluations"],
+        p_ceil_Pa=p_ceil,
+        p_floor_Pa=p_floor,
+        tol_Pa=tol,
+    )
     out = dict(row=row, log=ev.log, evaluator=ev)
     if with_step:
         sv = StepEvaluator(prob, target, progress=progress)
         s = search(sv, r["p_required"] or p_start, tol, p_floor, p_ceil)
-        row.update(step_p_required_Pa=s["p_required"],
-                   step_ratio_at_p_required=_ratio_at(sv.log, s["p_required"]),
-                   step_p_below_Pa=s["p_below"], step_reachable=s["reachable"],
-                   step_at_floor=s["at_floor"], step_evaluations=s["evaluations"])
+        row.update(
+            step_p_required_Pa=s["p_required"],
+            step_ratio_at_p_required=_ratio_at(sv.log, s["p_required"]),
+            step_p_below_Pa=s["p_below"],
+            step_reachable=s["reachable"],
+            step_at_floor=s["at_floor"],
+            step_evaluations=s["evaluations"],
+        )
         out["step_log"] = sv.log
     row["wall_s"] = time.perf_counter() - t0
     return out
 
 
-def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: float,
-                   p_start: float | None = None, intervals: int | None = None,
-                   sample: float = DEFAULT_SAMPLE, progress=None,
-                   with_step: bool = True) -> list[dict]:
+def pressure_curve(
+    prob: Problem,
+    rpms: Sequence[float],
+    target: float,
+    tol: float,
+    p_start: float | None = None,
+    intervals: int | None = None,
+    sample: float = DEFAULT_SAMPLE,
+    progress=None,
+    with_step: bool = True,
+) -> list[dict]:
     """required_pressure at each speed (ascending); each search starts from the previous
     speed's answer times the squared speed ratio, and warm-starts its first solve from the previous
     speed's nearest valid solution."""
@@ -250,8 +311,7 @@ def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: flo
             # the window shrinks as 1/n and the flow-limited piston speed grows as sqrt(p_0):
             # start the next search at the previous answer x (n / n_prev)^2
             start = min(start * (rpm / prev) ** 2, prob.drive["p_max"] * (1 - CEIL_MARGIN))
-        res = required_pressure(q, target, tol, start, intervals, sample, seed, progress,
-                                with_step)
+        res = required_pressure(q, target, tol, start, intervals, sample, seed, progress, with_step)
         results.append(res)
         row = res["row"]
         if row["p_required_Pa"] is not None:
@@ -264,11 +324,26 @@ def pressure_curve(prob: Problem, rpms: Sequence[float], target: float, tol: flo
 
 
 # ---------------------------------------------------------------------------------------------
-COLUMNS = ("rpm", "target_ratio", "p_required_Pa", "ratio_at_p_required", "p_below_Pa",
-           "ratio_at_p_below", "status_at_p_below", "reachable", "at_floor", "solves",
-           "step_p_required_Pa",
-           "step_ratio_at_p_required", "step_p_below_Pa", "step_reachable", "step_at_floor",
-           "tol_Pa", "p_ceil_Pa", "wall_s")
+COLUMNS = (
+    "rpm",
+    "target_ratio",
+    "p_required_Pa",
+    "ratio_at_p_required",
+    "p_below_Pa",
+    "ratio_at_p_below",
+    "status_at_p_below",
+    "reachable",
+    "at_floor",
+    "solves",
+    "step_p_required_Pa",
+    "step_ratio_at_p_required",
+    "step_p_below_Pa",
+    "step_reachable",
+    "step_at_floor",
+    "tol_Pa",
+    "p_ceil_Pa",
+    "wall_s",
+)
 
 
 def curve_csv(rows: list[dict]) -> str:
@@ -297,29 +372,52 @@ def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     for key, below, reach, lab, st, c in (
-            ("p_required_Pa", "p_below_Pa", "reachable", "optimum, soft landing (validated)",
-             "o-", "tab:blue"),
-            ("step_p_required_Pa", "step_p_below_Pa", "step_reachable",
-             "step command (hard landings)", "s--", "tab:orange")):
+        (
+            "p_required_Pa",
+            "p_below_Pa",
+            "reachable",
+            "optimum, soft landing (validated)",
+            "o-",
+            "tab:blue",
+        ),
+        (
+            "step_p_required_Pa",
+            "step_p_below_Pa",
+            "step_reachable",
+            "step command (hard landings)",
+            "s--",
+            "tab:orange",
+        ),
+    ):
         x = [r["rpm"] for r in rows if r.get(key) is not None]
         y = [r[key] / 1e6 for r in rows if r.get(key) is not None]
         if x:
             ax.plot(x, y, st, color=c, label=lab)
             lo = [r[key] / 1e6 - (r[below] or r[key]) / 1e6 for r in rows if r.get(key) is not None]
-            ax.errorbar(x, y, yerr=[lo, np.zeros(len(lo))], fmt="none", ecolor=c, capsize=3,
-                        lw=0.8)
+            ax.errorbar(x, y, yerr=[lo, np.zeros(len(lo))], fmt="none", ecolor=c, capsize=3, lw=0.8)
         miss = [r["rpm"] for r in rows if r.get(reach) is False]
         if miss:
-            ax.plot(miss, np.full(len(miss), p_ceil / 1e6), "^" if c == "tab:blue" else "v",
-                    color=c, ms=10, mfc="none", mew=1.5,
-                    label=f"{lab.split(',')[0].split(' (')[0]}: not reached up to p_max")
-    ax.axhline(p_ceil / 1e6, color="k", ls=":", lw=0.9,
-               label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa")
+            ax.plot(
+                miss,
+                np.full(len(miss), p_ceil / 1e6),
+                "^" if c == "tab:blue" else "v",
+                color=c,
+                ms=10,
+                mfc="none",
+                mew=1.5,
+                label=f"{lab.split(',')[0].split(' (')[0]}: not reached up to p_max",
+            )
+    ax.axhline(
+        p_ceil / 1e6, color="k", ls=":", lw=0.9, label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa"
+    )
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("required supply pressure p_0 [MPa abs]")
-    ax.set_title(f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g}\n"
-                 f"({prob.scenario.window_deg:g} deg window; bars: down to the highest pressure "
-                 "found not to reach it)", fontsize=10)
+    ax.set_title(
+        f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g}\n"
+        f"({prob.scenario.window_deg:g} deg window; bars: down to the highest pressure "
+        "found not to reach it)",
+        fontsize=10,
+    )
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(Path(path), format="png")

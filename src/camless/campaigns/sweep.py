@@ -34,19 +34,39 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from camless.campaigns.outcome import (EXIT_CODES, INVALID, NOT_RUN, VALID, cold_solved,
-                                       exit_code_of, iterations, status_of, worst_exit_code)
+from camless.campaigns.outcome import (
+    EXIT_CODES,
+    INVALID,
+    NOT_RUN,
+    VALID,
+    cold_solved,
+    exit_code_of,
+    iterations,
+    status_of,
+    worst_exit_code,
+)
 from camless.errors import CamlessError, InputError
 from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
+from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
-from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 
-__all__ = ["EXIT_CODES", "MAX_SPEEDS", "ChainSpec", "Outcome", "SpeedStore", "Stored",
-           "SweepResult", "chunks", "parse_rpm_list", "run_chain", "run_sweep",
-           "worst_exit_code"]
+__all__ = [
+    "EXIT_CODES",
+    "MAX_SPEEDS",
+    "ChainSpec",
+    "Outcome",
+    "SpeedStore",
+    "Stored",
+    "SweepResult",
+    "chunks",
+    "parse_rpm_list",
+    "run_chain",
+    "run_sweep",
+    "worst_exit_code",
+]
 
 MAX_SPEEDS = 200  # speeds in one sweep: a range giving more is refused (bad input)
 DEFAULT_WORKERS = 1  # chains in this process
@@ -56,8 +76,9 @@ DEFAULT_SCHEDULER_WORKERS = 2  # chains on a dask cluster when --workers is not 
 # ---------------------------------------------------------------------------------------------
 # speeds and chunks
 def _too_many(what: str, hint: str) -> InputError:
-    return InputError(f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)",
-                      "--rpm", hint)
+    return InputError(
+        f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)", "--rpm", hint
+    )
 
 
 def _count(a: float, b: float, s: float, text: str) -> int:
@@ -79,8 +100,9 @@ def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
             raise InputError(f"{text!r} is not START:STOP:STEP", "--rpm", "e.g. 1000:7000:500")
         a, b, s = (parse_one(p) for p in parts)
         if not s > 0 or b < a:
-            raise InputError(f"{text!r}: need STEP > 0 and STOP >= START", "--rpm",
-                             "e.g. 1000:7000:500")
+            raise InputError(
+                f"{text!r}: need STEP > 0 and STOP >= START", "--rpm", "e.g. 1000:7000:500"
+            )
         rpms = [a + k * s for k in range(_count(a, b, s, text))]
     else:
         items = [p for p in text.split(",") if p.strip()]
@@ -99,7 +121,7 @@ def chunks(items: Sequence, n: int) -> list[list]:
     out, k = [], 0
     for j in range(n):
         m = q + (1 if j < r else 0)
-        out.append(list(items[k:k + m]))
+        out.append(list(items[k : k + m]))
         k += m
     return out
 
@@ -140,8 +162,15 @@ class SpeedStore(Protocol):
 
     out: Any
 
-    def begin(self, prob: Problem, rpms: Sequence[float], intervals: int | None,
-              sample: float, options: dict, resume: bool) -> None: ...
+    def begin(
+        self,
+        prob: Problem,
+        rpms: Sequence[float],
+        intervals: int | None,
+        sample: float,
+        options: dict,
+        resume: bool,
+    ) -> None: ...
 
     def load(self, rpm: float) -> Stored: ...
 
@@ -174,26 +203,49 @@ class ChainSpec:
 def _row(prob: Problem, opt: Optimum) -> dict:
     """The sweep's figures of one solved speed (SI; exact simulation unless named _nlp)."""
     f = opt.figures
-    keys = ("window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio", "seat_velocity_mps",
-            "buffer_velocity_mps", "min_pressure_Pa", "max_lift_m")
-    return dict(rpm=prob.scenario.rpm, p_0_Pa=prob.scenario.p_0, **{k: f[k] for k in keys},
-                iterations=iterations(opt),
-                solve_s=float(sum(s["wall_s"] for s in opt.solves)), solves=len(opt.solves),
-                retime_s=None if opt.phasing is None else float(opt.phasing.delta_s))
+    keys = (
+        "window_s",
+        "ta_ratio",
+        "ta_ratio_nlp",
+        "ta_ceiling_ratio",
+        "seat_velocity_mps",
+        "buffer_velocity_mps",
+        "min_pressure_Pa",
+        "max_lift_m",
+    )
+    return dict(
+        rpm=prob.scenario.rpm,
+        p_0_Pa=prob.scenario.p_0,
+        **{k: f[k] for k in keys},
+        iterations=iterations(opt),
+        solve_s=float(sum(s["wall_s"] for s in opt.solves)),
+        solves=len(opt.solves),
+        retime_s=None if opt.phasing is None else float(opt.phasing.delta_s),
+    )
 
 
 def _step_row(step) -> dict:
     if step is None:
         return dict(ta_ratio_step=None, step_seat_velocity_mps=None, step_buffer_velocity_mps=None)
     f = step.sim.figures
-    return dict(ta_ratio_step=f["ta_ratio"], step_seat_velocity_mps=f["seat_velocity_mps"],
-                step_buffer_velocity_mps=f["buffer_velocity_mps"])
+    return dict(
+        ta_ratio_step=f["ta_ratio"],
+        step_seat_velocity_mps=f["seat_velocity_mps"],
+        step_buffer_velocity_mps=f["buffer_velocity_mps"],
+    )
 
 
 def _failure(base: dict, err: BaseException, step, step_msg, t0: float) -> dict:
     status = status_of(err)
-    rec = dict(base, status=status, exit_code=exit_code_of(status), valid=False,
-               step_message=step_msg, wall_s=time.perf_counter() - t0, **_step_row(step))
+    rec = dict(
+        base,
+        status=status,
+        exit_code=exit_code_of(status),
+        valid=False,
+        step_message=step_msg,
+        wall_s=time.perf_counter() - t0,
+        **_step_row(step),
+    )
     if isinstance(err, CamlessError):
         rec["message"] = str(err)
     else:  # a bug at one speed must not stop the others: its traceback goes into the record
@@ -205,8 +257,14 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
     """Solve and validate one speed (never raises for a failed speed: its record says why)."""
     t0 = time.perf_counter()
     prob = spec.prob.with_operating_point(rpm=rpm)
-    base = dict(rpm=rpm, p_0_Pa=prob.scenario.p_0, run_id=spec.run_id, problem=prob.name,
-                warm_started=warm is not None, reused=False)
+    base = dict(
+        rpm=rpm,
+        p_0_Pa=prob.scenario.p_0,
+        run_id=spec.run_id,
+        problem=prob.name,
+        warm_started=warm is not None,
+        reused=False,
+    )
     say = (lambda text: spec.progress(rpm, text, None)) if spec.progress else None
     sim = Simulator(prob)
     step, step_msg = None, None
@@ -219,18 +277,36 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
     try:
         # optimise() itself falls back to a cold start (from the step command) when the
         # warm-started optimum fails validation or the solver fails from it
-        opt = optimise(prob, warm=warm, sim=sim, step=step, intervals=spec.intervals,
-                       sample=spec.sample, progress=say)
+        opt = optimise(
+            prob,
+            warm=warm,
+            sim=sim,
+            step=step,
+            intervals=spec.intervals,
+            sample=spec.sample,
+            progress=say,
+        )
     except Exception as err:  # noqa: BLE001 - every failure of one speed becomes its record
         return Outcome(rpm, _failure(base, err, step, step_msg, t0), prob)
     val = opt.validation
     status = VALID if val.valid else INVALID
-    rec = dict(base, warm_started=warm is not None and not cold_solved(opt),
-               cold_retry=warm is not None and cold_solved(opt), status=status,
-               exit_code=exit_code_of(status), valid=val.valid,
-               message=None if val.valid else "failed validation: " + "; ".join(
-                   f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()),
-               step_message=step_msg, **_row(prob, opt), **_step_row(step))
+    rec = dict(
+        base,
+        warm_started=warm is not None and not cold_solved(opt),
+        cold_retry=warm is not None and cold_solved(opt),
+        status=status,
+        exit_code=exit_code_of(status),
+        valid=val.valid,
+        message=None
+        if val.valid
+        else "failed validation: "
+        + "; ".join(
+            f"{c['name']} ({c['value']} vs {c['limit']} {c['unit']})" for c in val.failed()
+        ),
+        step_message=step_msg,
+        **_row(prob, opt),
+        **_step_row(step),
+    )
     if say:
         say("writing results")
     rec["wall_s"] = time.perf_counter() - t0
@@ -280,14 +356,21 @@ class SweepResult:
 
     @property
     def exit_code(self) -> int:
-        return worst_exit_code([self.records[r]["exit_code"] if r in self.records
-                                else EXIT_CODES[NOT_RUN] for r in self.rpms])
+        return worst_exit_code(
+            [
+                self.records[r]["exit_code"] if r in self.records else EXIT_CODES[NOT_RUN]
+                for r in self.rpms
+            ]
+        )
 
     @property
     def resume_notes(self) -> list[str]:
         """One line per speed whose stored result did not verify and was solved again."""
-        return [f"{r:g} rpm: {self.records[r]['resume_note']}" for r in self.rpms
-                if (self.records.get(r) or {}).get("resume_note")]
+        return [
+            f"{r:g} rpm: {self.records[r]['resume_note']}"
+            for r in self.rpms
+            if (self.records.get(r) or {}).get("resume_note")
+        ]
 
 
 def chain_count(workers: int | None, scheduler: str | None) -> int:
@@ -324,8 +407,13 @@ class _Tracker:
 
     def refresh(self) -> None:
         """Chains in other processes: the speeds this run has stored since the last look."""
-        found = {r: rec for r in self.rpms if r not in self.records
-                 for rec in [self.store.finished(r, self.run_id)] if rec is not None}
+        found = {
+            r: rec
+            for r in self.rpms
+            if r not in self.records
+            for rec in [self.store.finished(r, self.run_id)]
+            if rec is not None
+        }
         if found:
             self.records.update(found)
             self.store.note_manifest(self.records, complete=False)
@@ -341,10 +429,18 @@ def _run_chains(specs: list[ChainSpec], scheduler: str | None, track: _Tracker) 
     return _run_dask(specs, scheduler, track.refresh)
 
 
-def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
-              workers: int | None = None, scheduler: str | None = None, resume: bool = False,
-              intervals: int | None = None, sample: float = DEFAULT_SAMPLE,
-              on_progress: Callable | None = None, map_step_deg: float = 1.0) -> SweepResult:
+def run_sweep(
+    prob: Problem,
+    rpms: Sequence[float],
+    store: SpeedStore,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    intervals: int | None = None,
+    sample: float = DEFAULT_SAMPLE,
+    on_progress: Callable | None = None,
+    map_step_deg: float = 1.0,
+) -> SweepResult:
     """Run the sweep into ``store`` and write its aggregate files. ``workers``: the number of
     chains (default: chain_count's). ``on_progress(done, total, rpm, text)`` is called as
     speeds advance.
@@ -358,11 +454,19 @@ def run_sweep(prob: Problem, rpms: Sequence[float], store: SpeedStore,
         prob.with_operating_point(rpm=r)
     n_chains = chain_count(workers, scheduler)
     run_id = uuid.uuid4().hex
-    options = dict(workers=n_chains, scheduler=scheduler, resume=resume, intervals=intervals,
-                   sample_s=sample, rpm=list(rpms))
+    options = dict(
+        workers=n_chains,
+        scheduler=scheduler,
+        resume=resume,
+        intervals=intervals,
+        sample_s=sample,
+        rpm=list(rpms),
+    )
     store.begin(prob, rpms, intervals, sample, options, resume)
-    specs = [ChainSpec(prob, part, store, intervals, sample, resume, run_id)
-             for part in chunks(rpms, n_chains)]
+    specs = [
+        ChainSpec(prob, part, store, intervals, sample, resume, run_id)
+        for part in chunks(rpms, n_chains)
+    ]
     track = _Tracker(store, rpms, run_id, on_progress)
     store.note_manifest(track.records, complete=False)
     try:
@@ -405,8 +509,10 @@ def _run_dask(specs: list[ChainSpec], scheduler: str, refresh: Callable) -> list
     from distributed import wait  # noqa: PLC0415 - optional dependency
 
     try:
-        futs = [client.submit(run_chain, s, pure=False, key=f"camless-chain-{k}-{s.run_id}")
-                for k, s in enumerate(specs)]
+        futs = [
+            client.submit(run_chain, s, pure=False, key=f"camless-chain-{k}-{s.run_id}")
+            for k, s in enumerate(specs)
+        ]
         try:
             pending = list(futs)
             while pending:

@@ -36,8 +36,9 @@ from camless.simulation.current import CurrentTable
 DCM_PER_LINE = 6  # values per ST/X / WERT line, as INCA and CANape write them
 
 
-def crank_grid(window_deg: float, t_pre: float, t_post: float, rpms: Sequence[float],
-               step_deg: float = 1.0) -> np.ndarray:
+def crank_grid(
+    window_deg: float, t_pre: float, t_post: float, rpms: Sequence[float], step_deg: float = 1.0
+) -> np.ndarray:
     """The map's crank-angle rows [deg]: whole steps covering every speed's current table."""
     n_max = float(max(rpms))
     lo = math.floor(-deg_per_s(n_max) * t_pre / step_deg) * step_deg
@@ -61,8 +62,10 @@ def map_csv(crank_deg: np.ndarray, rpms: Sequence[float], values: np.ndarray) ->
     """CSV text (camless.io.tables convention: values read back exactly): ``crank_deg`` then
     one column ``current_A_<rpm>rpm`` per speed."""
     header = ["crank_deg"] + [f"current_A_{n:g}rpm" for n in rpms]
-    return array_table(header, np.column_stack([np.asarray(crank_deg, dtype=float),
-                                                np.asarray(values, dtype=float)]))
+    return array_table(
+        header,
+        np.column_stack([np.asarray(crank_deg, dtype=float), np.asarray(values, dtype=float)]),
+    )
 
 
 def read_map_csv(path) -> tuple[np.ndarray, list[float], np.ndarray]:
@@ -89,13 +92,23 @@ def _num(v: float) -> str:
 
 def _rows(keyword: str, values: Sequence[float]) -> list[str]:
     vals = [_num(float(v)) for v in values]
-    return [f"   {keyword:<9} " + " ".join(f"{v:>17}" for v in vals[k:k + DCM_PER_LINE])
-            for k in range(0, len(vals), DCM_PER_LINE)]
+    return [
+        f"   {keyword:<9} " + " ".join(f"{v:>17}" for v in vals[k : k + DCM_PER_LINE])
+        for k in range(0, len(vals), DCM_PER_LINE)
+    ]
 
 
-def dcm_kennfeld(name: str, x: Sequence[float], y: Sequence[float], values: np.ndarray,
-                 unit_x: str, unit_y: str, unit_w: str, description: str = "",
-                 comment: Sequence[str] = ()) -> str:
+def dcm_kennfeld(
+    name: str,
+    x: Sequence[float],
+    y: Sequence[float],
+    values: np.ndarray,
+    unit_x: str,
+    unit_y: str,
+    unit_w: str,
+    description: str = "",
+    comment: Sequence[str] = (),
+) -> str:
     """DCM text (KONSERVIERUNG_FORMAT 2.0) of one KENNFELD ``name``.
 
     ``values[j, k]`` is the value at ``y[j]``, ``x[k]`` (one WERT block per Y breakpoint); both
@@ -123,11 +136,24 @@ def dcm_kennfeld(name: str, x: Sequence[float], y: Sequence[float], values: np.n
     return "\n".join(out)
 
 
-def map_dcm(problem_name: str, crank_deg: np.ndarray, rpms: Sequence[float], values: np.ndarray,
-            p_0: float, comment: Sequence[str] = ()) -> str:
+def map_dcm(
+    problem_name: str,
+    crank_deg: np.ndarray,
+    rpms: Sequence[float],
+    values: np.ndarray,
+    p_0: float,
+    comment: Sequence[str] = (),
+) -> str:
     """The ECU map as a DCM KENNFELD: X = speed [rpm], Y = crank angle [deg], W = current [A]."""
     return dcm_kennfeld(
-        f"camless_{problem_name}_i_coil", rpms, crank_deg, values, "rpm", "deg", "A",
+        f"camless_{problem_name}_i_coil",
+        rpms,
+        crank_deg,
+        values,
+        "rpm",
+        "deg",
+        "A",
         description=f"coil current over crank angle after lift-off and engine speed, "
-                    f"p_0 = {p_0 / 1e6:g} MPa abs",
-        comment=list(comment))
+        f"p_0 = {p_0 / 1e6:g} MPa abs",
+        comment=list(comment),
+    )

@@ -64,8 +64,15 @@ _HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 _SIDE = re.compile(r"\.(tmp|old)-([0-9a-f]{8})-(\d+)-[0-9a-f]{8}")
 
 # the steps of a swap, in order; the fault hook is called after each (tests inject kills there)
-FAULT_POINTS = ("tmp written", "locked", "renamed", "exchanged", "old moved aside",
-                "new moved in", "old removed")
+FAULT_POINTS = (
+    "tmp written",
+    "locked",
+    "renamed",
+    "exchanged",
+    "old moved aside",
+    "new moved in",
+    "old removed",
+)
 _FAULT: Callable[[str], None] | None = None
 
 
@@ -94,10 +101,12 @@ def read_marker(folder: str | Path) -> dict | None:
 
 # result folders written before the marker existed, known by a JSON file camless writes and keys
 # of it: a run's summary, a sweep speed's record, a sweep's manifest, a pressure search's log
-UNMARKED_RESULTS = {"summary.json": ("camless_version", "parameters", "parameter_units"),
-                    "record.json": ("fingerprint", "run_id", "status"),
-                    "manifest.json": ("fingerprint", "speeds", "options"),
-                    "min_pressure.json": ("target_ratio", "searches", "rows")}
+UNMARKED_RESULTS = {
+    "summary.json": ("camless_version", "parameters", "parameter_units"),
+    "record.json": ("fingerprint", "run_id", "status"),
+    "manifest.json": ("fingerprint", "speeds", "options"),
+    "min_pressure.json": ("target_ratio", "searches", "rows"),
+}
 UNMARKED_MAX_BYTES = 16 * 2**20
 
 
@@ -152,13 +161,19 @@ def _resolve(p: Path, where: str) -> Path:
         real = Path(os.path.realpath(p, strict=True))
     except OSError as exc:
         if exc.errno not in (errno.ENOENT, errno.ENOTDIR, errno.ENAMETOOLONG):
-            raise InputError(f"cannot be resolved ({exc.strerror or exc}; a symlink loop?)",
-                             where, "choose another --out") from None
+            raise InputError(
+                f"cannot be resolved ({exc.strerror or exc}; a symlink loop?)",
+                where,
+                "choose another --out",
+            ) from None
         real = Path(os.path.realpath(p))  # missing, or a link to a missing place: written there
     cwd = Path(os.getcwd())
     if real == cwd or real in cwd.parents:
-        raise InputError("is the current folder or contains it; replacing it would delete what "
-                         "is in it", where, "give a new folder, e.g. --out results/run1")
+        raise InputError(
+            "is the current folder or contains it; replacing it would delete what is in it",
+            where,
+            "give a new folder, e.g. --out results/run1",
+        )
     return real
 
 
@@ -177,19 +192,29 @@ def _check_name(real: Path, where: str) -> None:
         size = len(os.fsencode(part))
         room = name_max - (_AFFIX_BYTES if k == len(parts) - 1 else 0)
         if size > room:
-            raise InputError(f"the folder name {part[:40]!r}... has {size} bytes; at most {room} "
-                             "fit", where, hint)
+            raise InputError(
+                f"the folder name {part[:40]!r}... has {size} bytes; at most {room} fit",
+                where,
+                hint,
+            )
     if len(os.fsencode(str(real))) + _AFFIX_BYTES > path_max:
-        raise InputError(f"the path has {len(os.fsencode(str(real)))} bytes; at most "
-                         f"{path_max - _AFFIX_BYTES} fit", where, hint)
+        raise InputError(
+            f"the path has {len(os.fsencode(str(real)))} bytes; at most "
+            f"{path_max - _AFFIX_BYTES} fit",
+            where,
+            hint,
+        )
 
 
 def _check_existing(real: Path, where: str, force: bool) -> None:
     if not real.is_dir():
         raise InputError("exists and is not a folder", where, "choose another --out")
     if real == Path(os.path.expanduser("~")) or os.path.ismount(real):
-        raise InputError("is the home folder or a mount point: never replaced by a result", where,
-                         "give a new folder inside it, e.g. --out results/run1")
+        raise InputError(
+            "is the home folder or a mount point: never replaced by a result",
+            where,
+            "give a new folder inside it, e.g. --out results/run1",
+        )
     if force or is_result_dir(real):
         return
     try:
@@ -198,10 +223,12 @@ def _check_existing(real: Path, where: str, force: bool) -> None:
     except OSError as exc:
         raise InputError(f"cannot read the folder ({exc.strerror or exc})", where) from None
     if not empty:
-        raise InputError(f"is a folder that is not a camless result (no {MARKER}); replacing it "
-                         "would delete its files", where,
-                         "choose a new or empty folder, or move this one away (--force replaces "
-                         "it)")
+        raise InputError(
+            f"is a folder that is not a camless result (no {MARKER}); replacing it "
+            "would delete its files",
+            where,
+            "choose a new or empty folder, or move this one away (--force replaces it)",
+        )
 
 
 def _nearest_existing(real: Path, where: str) -> Path:
@@ -221,8 +248,11 @@ def _check_writable(folder: Path, where: str) -> None:
         os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
         os.unlink(probe)
     except OSError as exc:
-        raise InputError(f"nothing can be written in {folder} ({exc.strerror or exc})", where,
-                         "choose a writable --out") from None
+        raise InputError(
+            f"nothing can be written in {folder} ({exc.strerror or exc})",
+            where,
+            "choose a writable --out",
+        ) from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -250,7 +280,7 @@ def _stale(target: Path) -> list[tuple[str, Path]]:
     except OSError:
         return out
     for e in entries:
-        m = _SIDE.fullmatch(e.name[len(prefix):]) if e.name.startswith(prefix) else None
+        m = _SIDE.fullmatch(e.name[len(prefix) :]) if e.name.startswith(prefix) else None
         if m is None or m.group(2) != _HOST:
             continue
         pid = int(m.group(3))
@@ -324,9 +354,11 @@ def _flock(fd: int, lock: Path, deadline: float, target: Path) -> None:
         except BlockingIOError:
             if time.monotonic() >= deadline:
                 holder = _holder(fd)
-                raise InputError(f"another camless process (pid {holder}) is writing this "
-                                 "result folder", str(target),
-                                 "wait for it to finish, or choose another --out") from None
+                raise InputError(
+                    f"another camless process (pid {holder}) is writing this result folder",
+                    str(target),
+                    "wait for it to finish, or choose another --out",
+                ) from None
             time.sleep(LOCK_POLL_S)
 
 
@@ -438,8 +470,7 @@ def _fill(tmp: Path, files: Mapping[str, FileContent]) -> None:
             with target.open("rb") as fh:
                 os.fsync(fh.fileno())
         else:
-            _write_file(target, content if isinstance(content, bytes)
-                        else content.encode("utf-8"))
+            _write_file(target, content if isinstance(content, bytes) else content.encode("utf-8"))
     _fsync_dir(tmp)
 
 
@@ -450,13 +481,21 @@ def _check_names(files: Mapping[str, FileContent]) -> None:
 
 
 def _cannot(exc: OSError, where: str) -> InputError:
-    return InputError(f"cannot write the results ({exc.strerror or exc})", where,
-                      "check free space and permissions, or choose another --out")
+    return InputError(
+        f"cannot write the results ({exc.strerror or exc})",
+        where,
+        "check free space and permissions, or choose another --out",
+    )
 
 
-def write_result_dir(out_dir: str | Path, files: Mapping[str, FileContent], *,
-                     problem: str | None = None, kind: str = "result",
-                     force: bool = False) -> Path:
+def write_result_dir(
+    out_dir: str | Path,
+    files: Mapping[str, FileContent],
+    *,
+    problem: str | None = None,
+    kind: str = "result",
+    force: bool = False,
+) -> Path:
     """Write ``files`` (name -> bytes, str, or a callable that writes the given path) and the
     marker as the folder ``out_dir``, atomically; return ``out_dir``.
 
@@ -480,8 +519,9 @@ def write_result_dir(out_dir: str | Path, files: Mapping[str, FileContent], *,
             _fault("locked")
             recover(target)
             if check_target(out_dir, force=force) != target:
-                raise InputError("the target changed while the results were written", where,
-                                 "run again")
+                raise InputError(
+                    "the target changed while the results were written", where, "run again"
+                )
             _swap_in(tmp, target)
     except OSError as exc:
         _remove(tmp)
@@ -492,8 +532,9 @@ def write_result_dir(out_dir: str | Path, files: Mapping[str, FileContent], *,
     return Path(out_dir)
 
 
-def make_result_dir(out_dir: str | Path, *, problem: str | None, kind: str,
-                    force: bool = False) -> Path:
+def make_result_dir(
+    out_dir: str | Path, *, problem: str | None, kind: str, force: bool = False
+) -> Path:
     """Claim ``out_dir`` for a result written file by file (a sweep, a pressure search): check
     it, create it if missing and write its marker; return ``out_dir``. Files in it are then
     written with :func:`write_file_atomic` and sub-results with :func:`write_result_dir`."""
@@ -525,8 +566,11 @@ def write_file_atomic(path: str | Path, content: bytes | str) -> Path:
         os.replace(tmp, p)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise InputError(f"cannot write ({exc.strerror or exc})", str(p),
-                         "check free space and permissions, or choose another --out") from None
+        raise InputError(
+            f"cannot write ({exc.strerror or exc})",
+            str(p),
+            "check free space and permissions, or choose another --out",
+        ) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -33,8 +33,14 @@ from camless.problem.parameters import Problem
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
-def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], title: str,
-             extra_lifts: Sequence[tuple[str, Any, Any]] = (), dpi: int = 110) -> Path:
+def plot_run(
+    path: str | Path,
+    prob: Problem,
+    runs: Sequence[tuple[str, Any]],
+    title: str,
+    extra_lifts: Sequence[tuple[str, Any, Any]] = (),
+    dpi: int = 110,
+) -> Path:
     """Write a PNG of ``runs`` [(label, run), ...] to ``path``.
 
     ``extra_lifts``: further labelled lift curves [(label, t [s], y [m]), ...] drawn in the lift
@@ -55,14 +61,32 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
     t_hi = max(float(np.max(r.t)) for _, r in runs) if runs else T
     # reference lifts over the window
     tc = np.linspace(0.0, T, 801)
-    ax_y.plot(deg(tc), 1e3 * cam_lift(tc, T, d["y_max"]), color="0.35", ls="--", lw=1.5,
-              label=f"harmonic cam, same window and lift ({sc.window_deg:g} deg)")
+    ax_y.plot(
+        deg(tc),
+        1e3 * cam_lift(tc, T, d["y_max"]),
+        color="0.35",
+        ls="--",
+        lw=1.5,
+        label=f"harmonic cam, same window and lift ({sc.window_deg:g} deg)",
+    )
     v_max = max_piston_speed(d, sc.p_0)
-    ax_y.plot(deg(tc), 1e3 * ceiling_lift(tc, T, d["y_max"], v_max), color="0.6", ls=":", lw=1.2,
-              label=f"flow-limited ceiling (piston speed {v_max:.2f} m/s)")
+    ax_y.plot(
+        deg(tc),
+        1e3 * ceiling_lift(tc, T, d["y_max"], v_max),
+        color="0.6",
+        ls=":",
+        lw=1.2,
+        label=f"flow-limited ceiling (piston speed {v_max:.2f} m/s)",
+    )
     for k, (label, t, y) in enumerate(extra_lifts):
-        ax_y.plot(deg(t), 1e3 * np.asarray(y), color=_COLOURS[(len(runs) + k) % len(_COLOURS)],
-                  lw=1.3, ls="-.", label=label)
+        ax_y.plot(
+            deg(t),
+            1e3 * np.asarray(y),
+            color=_COLOURS[(len(runs) + k) % len(_COLOURS)],
+            lw=1.3,
+            ls="-.",
+            label=label,
+        )
 
     for k, (label, run) in enumerate(runs):
         c = _COLOURS[k % len(_COLOURS)]
@@ -78,9 +102,16 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
             if ev.get("kind") in ("seat_impact", "buffer_impact"):
                 name = "seat" if ev["kind"] == "seat_impact" else "buffer"
                 who = f" ({label})" if len(runs) > 1 else ""
-                ax_v.plot(deg(ev["t"]), ev["v"], marker="v" if name == "seat" else "^", ms=9,
-                          color=c, mec="k", ls="none",
-                          label=f"{name} impact {abs(ev['v']):.2f} m/s{who}")
+                ax_v.plot(
+                    deg(ev["t"]),
+                    ev["v"],
+                    marker="v" if name == "seat" else "^",
+                    ms=9,
+                    color=c,
+                    mec="k",
+                    ls="none",
+                    label=f"{name} impact {abs(ev['v']):.2f} m/s{who}",
+                )
 
     # limits
     ax_y.plot([], [], color="0.7", lw=0.8, label="window: lift-off to seating")
@@ -113,8 +144,9 @@ def plot_run(path: str | Path, prob: Problem, runs: Sequence[tuple[str, Any]], t
     ax_v.set_title("Valve velocity (markers: impacts)", fontsize=10)
     ax_v.set_xlabel(f"crank angle after lift-off [deg] at {rpm:g} rpm")
     ax_v.set_xlim(deg(t_lo), deg(t_hi))
-    sec = ax_y.secondary_xaxis("top", functions=(lambda a: a / (6e-3 * rpm),
-                                                 lambda ms: ms * 6e-3 * rpm))
+    sec = ax_y.secondary_xaxis(
+        "top", functions=(lambda a: a / (6e-3 * rpm), lambda ms: ms * 6e-3 * rpm)
+    )
     sec.set_xlabel("time after lift-off [ms]")
 
     out = Path(path)
@@ -126,8 +158,9 @@ def plot_optimum(path: str | Path, prob: Problem, opt: Optimum, title: str) -> P
     """Write :func:`plot_run` of an optimum: its exact simulation and its NLP trajectory, with
     the step command's lift (exact) beside them."""
     step = opt.step
-    extra_lifts = [] if step is None else [("step command (exact)", step.sim.t,
-                                            step.sim.states[:, IX["y"]])]
+    extra_lifts = (
+        [] if step is None else [("step command (exact)", step.sim.t, step.sim.states[:, IX["y"]])]
+    )
     runs = [("optimum, exact simulation", opt.validation.sim), ("optimum, NLP", opt.result)]
     return plot_run(path, prob, runs, title, extra_lifts=extra_lifts)
 
@@ -141,19 +174,34 @@ def plot_lift_compare(path: str | Path, prob: Problem, opt: Optimum, dpi: int = 
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     tc = np.linspace(0, T, 600)
-    ax.plot(crank_angle(tc, sc.rpm), 1e3 * cam_lift(tc, T, d["y_max"]), "k--", lw=1.5,
-            label="harmonic cam, same window and lift (TA/TA_cam = 1)")
+    ax.plot(
+        crank_angle(tc, sc.rpm),
+        1e3 * cam_lift(tc, T, d["y_max"]),
+        "k--",
+        lw=1.5,
+        label="harmonic cam, same window and lift (TA/TA_cam = 1)",
+    )
     if opt.step is not None:
         s = opt.step.sim
         f = s.figures
-        ax.plot(crank_angle(s.t, sc.rpm), 1e3 * s.states[:, IX["y"]], color="tab:orange", lw=1.8,
-                label=f"step command: TA/TA_cam = {f['ta_ratio']:.3f}, lands at "
-                      f"{f['seat_velocity_mps']:.2f} m/s (seat), {f['buffer_velocity_mps']:.2f} "
-                      "m/s (buffer)")
+        ax.plot(
+            crank_angle(s.t, sc.rpm),
+            1e3 * s.states[:, IX["y"]],
+            color="tab:orange",
+            lw=1.8,
+            label=f"step command: TA/TA_cam = {f['ta_ratio']:.3f}, lands at "
+            f"{f['seat_velocity_mps']:.2f} m/s (seat), {f['buffer_velocity_mps']:.2f} "
+            "m/s (buffer)",
+        )
     s, fo = opt.validation.sim, opt.figures
-    ax.plot(crank_angle(s.t, sc.rpm), 1e3 * s.states[:, IX["y"]], color="tab:blue", lw=2.2,
-            label=f"optimum (exact simulation): TA/TA_cam = {fo['ta_ratio']:.3f}, lands at "
-                  f"{fo['seat_velocity_mps']:.3f} / {fo['buffer_velocity_mps']:.3f} m/s")
+    ax.plot(
+        crank_angle(s.t, sc.rpm),
+        1e3 * s.states[:, IX["y"]],
+        color="tab:blue",
+        lw=2.2,
+        label=f"optimum (exact simulation): TA/TA_cam = {fo['ta_ratio']:.3f}, lands at "
+        f"{fo['seat_velocity_mps']:.3f} / {fo['buffer_velocity_mps']:.3f} m/s",
+    )
     ax.set_xlim(-10, sc.window_deg + 15)
     ax.set_xlabel(f"crank angle after lift-off [deg] at {sc.rpm:g} rpm")
     ax.set_ylabel("valve lift [mm]")

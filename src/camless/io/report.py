@@ -41,8 +41,9 @@ MIN_PRESSURE_FILES = ("min_pressure.csv", "min_pressure.json", "min_pressure.png
 
 # ---------------------------------------------------------------------------------------------
 # folder names
-def default_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT,
-                    suffix: str | None = None) -> Path:
+def default_out_dir(
+    prob: Problem, root: str | Path = RESULTS_ROOT, suffix: str | None = None
+) -> Path:
     """``<root>/<problem name>/<rpm>rpm_<p0>MPa[/<suffix>]``: the folder of one operating point."""
     sc = prob.scenario
     d = Path(root) / prob.name / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa"
@@ -54,20 +55,23 @@ def sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
     return Path(root) / prob.name / f"sweep_{prob.scenario.p_0 / 1e6:g}MPa"
 
 
-def min_pressure_out_dir(prob: Problem, target_ratio: float,
-                         root: str | Path = RESULTS_ROOT) -> Path:
+def min_pressure_out_dir(
+    prob: Problem, target_ratio: float, root: str | Path = RESULTS_ROOT
+) -> Path:
     """``<root>/<problem name>/min_pressure_R<R>``: the folder of a required-pressure search."""
     return Path(root) / prob.name / f"min_pressure_R{target_ratio:g}"
 
 
-def robustness_out_dir(prob: Problem, command: Path, case: str,
-                       root: str | Path = RESULTS_ROOT) -> Path:
+def robustness_out_dir(
+    prob: Problem, command: Path, case: str, root: str | Path = RESULTS_ROOT
+) -> Path:
     """``<root>/<problem name>/robustness/<rpm>rpm_<p0>MPa_<command>_<case>``: the folder of a
     Monte Carlo run of a command ("step", a result folder or a CSV file, named by its stem)."""
     sc = prob.scenario
     label = command.name if command.is_dir() else command.stem
-    return (Path(root) / prob.name / "robustness" /
-            f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}")
+    return (
+        Path(root) / prob.name / "robustness" / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}"
+    )
 
 
 def failed_dir(out_dir: str | Path) -> Path:
@@ -86,8 +90,10 @@ def result_target(out_dir: str | Path, valid: bool) -> Path:
 def result_title(prob: Problem, what: str, ta_ratio: float, valid: bool | None = None) -> str:
     """``<problem>: <what> at <rpm> rpm, p_0 = <p0> MPa, TA/TA_cam = <ratio>[ (valid|INVALID)]``."""
     sc = prob.scenario
-    title = (f"{prob.name}: {what} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
-             f"TA/TA_cam = {ta_ratio:.3f}")
+    title = (
+        f"{prob.name}: {what} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
+        f"TA/TA_cam = {ta_ratio:.3f}"
+    )
     return title if valid is None else f"{title} ({'valid' if valid else 'INVALID'})"
 
 
@@ -114,13 +120,21 @@ def optimum_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
         "trajectory.csv": trajectory_csv(sim, sc.rpm),
         "nlp_trajectory.csv": trajectory_csv(res, sc.rpm),
         "summary.json": summary_json(
-            prob, opt.figures, sim.events, valid=val.valid, validation=val.checks,
-            nlp=res.figures, simulation=sim.figures,
-            step_command=None if step is None else dict(step.sim.figures, t_on_s=step.t_on,
-                                                        t_off_s=step.t_off),
-            solver=dict(res.stats, solves=opt.solves), smoothing=res.smoothing,
+            prob,
+            opt.figures,
+            sim.events,
+            valid=val.valid,
+            validation=val.checks,
+            nlp=res.figures,
+            simulation=sim.figures,
+            step_command=None
+            if step is None
+            else dict(step.sim.figures, t_on_s=step.t_on, t_off_s=step.t_off),
+            solver=dict(res.stats, solves=opt.solves),
+            smoothing=res.smoothing,
             landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
-            sample_s=float(table.t[1] - table.t[0])),
+            sample_s=float(table.t[1] - table.t[0]),
+        ),
         "lift.png": lambda p: plots.plot_optimum(p, prob, opt, title),
     }
 
@@ -139,8 +153,9 @@ def run_files(run: CommandRun, title: str) -> dict[str, Any]:
     return {
         "trajectory.csv": trajectory_csv(run.run, rpm),
         "current.csv": current_csv(run.table, rpm),
-        "summary.json": summary_json(prob, run.figures, run.run.events, limits=run.checks,
-                                     **run.info),
+        "summary.json": summary_json(
+            prob, run.figures, run.run.events, limits=run.checks, **run.info
+        ),
         "lift.png": lambda p: plots.plot_run(p, prob, [(run.label, run.run)], title),
     }
 
@@ -156,8 +171,13 @@ def check_out(out_dir: str | Path, *, force: bool = False, failed_too: bool = Fa
         check_target(failed_dir(out_dir), force=force)
 
 
-def write_result(out_dir: str | Path, result: Optimum | CommandRun, *, force: bool = False,
-                 files: dict[str, Any] | None = None) -> Path:
+def write_result(
+    out_dir: str | Path,
+    result: Optimum | CommandRun,
+    *,
+    force: bool = False,
+    files: dict[str, Any] | None = None,
+) -> Path:
     """Write the result folder of an optimum or a simulated command; return the folder written.
 
     The folder is replaced atomically. An optimum that failed validation goes into
@@ -168,14 +188,19 @@ def write_result(out_dir: str | Path, result: Optimum | CommandRun, *, force: bo
     if isinstance(result, Optimum):
         target = result_target(out_dir, result.valid)
         files = files or optimum_files(result.prob, result, optimum_title(result))
-        return write_result_dir(target, files, problem=result.prob.name, kind="optimum",
-                                force=force)
+        return write_result_dir(
+            target, files, problem=result.prob.name, kind="optimum", force=force
+        )
     if isinstance(result, CommandRun):
         files = files or run_files(result, run_title(result))
-        return write_result_dir(out_dir, files, problem=result.prob.name, kind="simulation",
-                                force=force)
-    raise InputError(f"cannot write a {type(result).__name__}", "write_result",
-                     "give an Optimum (optimise) or a CommandRun (simulate)")
+        return write_result_dir(
+            out_dir, files, problem=result.prob.name, kind="simulation", force=force
+        )
+    raise InputError(
+        f"cannot write a {type(result).__name__}",
+        "write_result",
+        "give an Optimum (optimise) or a CommandRun (simulate)",
+    )
 
 
 def plot(result: Optimum | CommandRun, path: str | Path) -> Path:
@@ -185,8 +210,11 @@ def plot(result: Optimum | CommandRun, path: str | Path) -> Path:
         return plots.plot_optimum(path, result.prob, result, optimum_title(result))
     if isinstance(result, CommandRun):
         return plots.plot_run(path, result.prob, [(result.label, result.run)], run_title(result))
-    raise InputError(f"cannot plot a {type(result).__name__}", "plot",
-                     "give an Optimum (optimise) or a CommandRun (simulate)")
+    raise InputError(
+        f"cannot plot a {type(result).__name__}",
+        "plot",
+        "give an Optimum (optimise) or a CommandRun (simulate)",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,8 +224,15 @@ def write_json(path: str | Path, data: Any) -> Path:
     return write_file_atomic(path, json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
 
 
-def write_min_pressure(out_dir: str | Path, prob: Problem, target_ratio: float, tol: float,
-                       results: Sequence[dict], *, force: bool = False) -> Path:
+def write_min_pressure(
+    out_dir: str | Path,
+    prob: Problem,
+    target_ratio: float,
+    tol: float,
+    results: Sequence[dict],
+    *,
+    force: bool = False,
+) -> Path:
     """Write min_pressure.csv (one row per speed), min_pressure.json (the rows and every solve
     of the searches) and min_pressure.png into ``out_dir``, each file atomically."""
     out_dir = make_result_dir(out_dir, problem=prob.name, kind="min-pressure", force=force)
@@ -205,9 +240,17 @@ def write_min_pressure(out_dir: str | Path, prob: Problem, target_ratio: float, 
     log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
     csv_name, json_name, png_name = MIN_PRESSURE_FILES
     write_file_atomic(out_dir / csv_name, curve_csv(rows))
-    write_json(out_dir / json_name, dict(problem=prob.name, problem_file=prob.path,
-                                         target_ratio=target_ratio, tol_Pa=tol, rows=rows,
-                                         searches=log))
+    write_json(
+        out_dir / json_name,
+        dict(
+            problem=prob.name,
+            problem_file=prob.path,
+            target_ratio=target_ratio,
+            tol_Pa=tol,
+            rows=rows,
+            searches=log,
+        ),
+    )
     tmp = out_dir / f".{Path(png_name).stem}.tmp.png"
     plot_curve(tmp, prob, rows)
     tmp.replace(out_dir / png_name)

@@ -32,8 +32,8 @@ from camless.io.folders import (
 )
 from camless.io.tables import array_table
 from camless.physics.model import AUX_NAMES, STATE_NAMES, STATE_UNITS
-from camless.physics.timing import crank_angle
 from camless.physics.oil import oil_summary
+from camless.physics.timing import crank_angle
 from camless.problem.parameters import DRIVE, SCENARIO, Problem
 from camless.simulation.current import current_rows
 
@@ -54,10 +54,27 @@ __all__ = [
 ]
 
 # unit -> column suffix (ASCII, no '/': the CSV header must survive spreadsheets and pandas)
-_SUFFIX = {"rad": "rad", "rad/s": "radps", "m": "m", "m/s": "mps", "Pa": "Pa", "N": "N",
-           "m^3/s": "m3s", "A": "A", "s": "s", "deg": "deg"}
-AUX_UNITS = {"Q_A": "m^3/s", "Q_B": "m^3/s", "Q_p": "m^3/s", "F_net": "N", "F_spool": "N",
-             "dp_s": "Pa", "F_hd": "N"}
+_SUFFIX = {
+    "rad": "rad",
+    "rad/s": "radps",
+    "m": "m",
+    "m/s": "mps",
+    "Pa": "Pa",
+    "N": "N",
+    "m^3/s": "m3s",
+    "A": "A",
+    "s": "s",
+    "deg": "deg",
+}
+AUX_UNITS = {
+    "Q_A": "m^3/s",
+    "Q_B": "m^3/s",
+    "Q_p": "m^3/s",
+    "F_net": "N",
+    "F_spool": "N",
+    "dp_s": "Pa",
+    "F_hd": "N",
+}
 STATE_COLUMNS = tuple(f"{n}_{_SUFFIX[u]}" for n, u in zip(STATE_NAMES, STATE_UNITS))
 AUX_COLUMNS = tuple(f"{n}_{_SUFFIX[AUX_UNITS[n]]}" for n in AUX_NAMES)
 _version = camless_version
@@ -129,17 +146,22 @@ def parameter_units() -> dict[str, str]:
     """SI unit of every resolved parameter (``Problem.resolved()`` keys)."""
     units = {k: v[0] for k, v in DRIVE.items()}
     units.update({k: v[0] for k, v in SCENARIO.items()})
-    units.update(rpm="rpm", window_deg="deg", flow_force="", gas_crank_deg="deg",
-                 gas_p_cyl_Pa="Pa (gauge)")
+    units.update(
+        rpm="rpm", window_deg="deg", flow_force="", gas_crank_deg="deg", gas_p_cyl_Pa="Pa (gauge)"
+    )
     return units
 
 
-def summary(prob: Problem, figures: Mapping[str, Any], events: list[dict] | None = None,
-            **extra: Any) -> dict:
+def summary(
+    prob: Problem, figures: Mapping[str, Any], events: list[dict] | None = None, **extra: Any
+) -> dict:
     """The JSON summary: headline figures at the top level, then ``parameters`` (SI, the design's
     names), their ``parameter_units``, the ``events`` and any ``extra`` entries."""
-    out: dict[str, Any] = {"problem": prob.name, "problem_file": prob.path,
-                           "camless_version": camless_version()}
+    out: dict[str, Any] = {
+        "problem": prob.name,
+        "problem_file": prob.path,
+        "camless_version": camless_version(),
+    }
     out.update(figures)
     out.update(extra)
     out["oil"] = oil_summary(prob)  # temperature and properties of the [oil] (None without)
@@ -149,7 +171,8 @@ def summary(prob: Problem, figures: Mapping[str, Any], events: list[dict] | None
     return json_safe(out)
 
 
-def summary_json(prob: Problem, figures: Mapping[str, Any], events: list[dict] | None = None,
-                 **extra: Any) -> str:
+def summary_json(
+    prob: Problem, figures: Mapping[str, Any], events: list[dict] | None = None, **extra: Any
+) -> str:
     """:func:`summary` as indented JSON text (strict JSON: no NaN)."""
     return json.dumps(summary(prob, figures, events, **extra), indent=2, allow_nan=False) + "\n"

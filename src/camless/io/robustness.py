@@ -50,30 +50,63 @@ def check_column(name: str) -> str:
 
 def samples_csv(mc: MonteCarlo) -> str:
     """One row per sample: index, inputs, figures, soft landing, every check (1 / 0)."""
-    header = (["sample"] + [input_column(k) for k in mc.names] + list(FIGURES)
-              + ["soft_landing", "all_checks", "simulated"] + [check_column(c) for c in
-                                                                mc.check_names])
+    header = (
+        ["sample"]
+        + [input_column(k) for k in mc.names]
+        + list(FIGURES)
+        + ["soft_landing", "all_checks", "simulated"]
+        + [check_column(c) for c in mc.check_names]
+    )
     rows = []
     for k, (x, s) in enumerate(zip(mc.X, mc.samples)):
         checks = [int(s.checks.get(c, False)) for c in mc.check_names]
         all_ok = bool(s.checks) and all(s.checks.values())
-        rows.append([k, *map(float, x), *(s.figures[f] for f in FIGURES), int(s.soft),
-                     int(all_ok), int(s.simulated), *checks])
+        rows.append(
+            [
+                k,
+                *map(float, x),
+                *(s.figures[f] for f in FIGURES),
+                int(s.soft),
+                int(all_ok),
+                int(s.simulated),
+                *checks,
+            ]
+        )
     return csv_table(header, rows)
 
 
 def report(prob: Problem, mc: MonteCarlo, **extra) -> dict:
     """robustness.json's content."""
     sc = prob.scenario
-    spread = {k: dict(spread=s.describe(), source=s.source, dist=s.dist, relative=s.relative,
-                      low=s.lo, high=s.hi, sigma=s.sigma, frequency_Hz=s.frequency,
-                      unit=input_unit(k), nominal=float(v))
-              for (k, s), v in zip(mc.spreads.items(), mc.nominal_row)}
+    spread = {
+        k: dict(
+            spread=s.describe(),
+            source=s.source,
+            dist=s.dist,
+            relative=s.relative,
+            low=s.lo,
+            high=s.hi,
+            sigma=s.sigma,
+            frequency_Hz=s.frequency,
+            unit=input_unit(k),
+            nominal=float(v),
+        )
+        for (k, s), v in zip(mc.spreads.items(), mc.nominal_row)
+    }
     failed = [dict(sample=k, message=s.message) for k, s in enumerate(mc.samples) if s.message]
-    out = dict(problem=prob.name, problem_file=prob.path, rpm=sc.rpm, p_0_Pa=sc.p_0,
-               v_seat_max_mps=sc.v_seat_max, v_buffer_max_mps=sc.v_buffer_max,
-               oil=oil_summary(prob), **extra, spread=spread, **summary(mc),
-               failed_samples=failed[:20])
+    out = dict(
+        problem=prob.name,
+        problem_file=prob.path,
+        rpm=sc.rpm,
+        p_0_Pa=sc.p_0,
+        v_seat_max_mps=sc.v_seat_max,
+        v_buffer_max_mps=sc.v_buffer_max,
+        oil=oil_summary(prob),
+        **extra,
+        spread=spread,
+        **summary(mc),
+        failed_samples=failed[:20],
+    )
     return json_safe(out)
 
 
@@ -106,8 +139,10 @@ def plot_histograms(path: Path, prob: Problem, mc: MonteCarlo, rep: dict, title:
     fig = _figure((10, 4.2))
     axes = fig.subplots(1, 2)
     sl = rep["soft_landing"]
-    for ax, key, limit, label in ((axes[0], "seat_velocity_mps", sc.v_seat_max, "seat"),
-                                  (axes[1], "buffer_velocity_mps", sc.v_buffer_max, "buffer")):
+    for ax, key, limit, label in (
+        (axes[0], "seat_velocity_mps", sc.v_seat_max, "seat"),
+        (axes[1], "buffer_velocity_mps", sc.v_buffer_max, "buffer"),
+    ):
         v = np.array([s.figures[key] for s in mc.samples])
         ok = v[np.isfinite(v)]
         top = max(float(ok.max()) if ok.size else limit, 2 * limit)
@@ -115,12 +150,18 @@ def plot_histograms(path: Path, prob: Problem, mc: MonteCarlo, rep: dict, title:
         ax.axvline(limit, color="tab:red", lw=2, label=f"limit {limit:g} m/s")
         ax.axvline(mc.nominal.figures[key], color="k", ls="--", lw=1, label="nominal drive")
         within = float(np.mean(ok <= limit)) if ok.size else 0.0
-        ax.set(xlabel=f"{label} impact velocity [m/s]", ylabel="samples",
-               title=f"{label}: {within:.1%} within the limit"
-                     + (f", {v.size - ok.size} not seated" if v.size - ok.size else ""))
+        ax.set(
+            xlabel=f"{label} impact velocity [m/s]",
+            ylabel="samples",
+            title=f"{label}: {within:.1%} within the limit"
+            + (f", {v.size - ok.size} not seated" if v.size - ok.size else ""),
+        )
         ax.legend(fontsize=8)
-    fig.suptitle(f"{title}\nsoft landing {sl['rate']:.1%} of {sl['n']} "
-                 f"(95 % CI {sl['low']:.1%} .. {sl['high']:.1%})", fontsize=10)
+    fig.suptitle(
+        f"{title}\nsoft landing {sl['rate']:.1%} of {sl['n']} "
+        f"(95 % CI {sl['low']:.1%} .. {sl['high']:.1%})",
+        fontsize=10,
+    )
     fig.savefig(path, format="png")
 
 
@@ -133,24 +174,30 @@ def plot_fan(path: Path, prob: Problem, mc: MonteCarlo, title: str, half_ms: flo
     t_seat = nom.figures["seating_s"]
     traces = [s.trace for s in mc.samples if s.trace is not None]
     t_n, y_n, v_n = nom.trace
-    t_buf = float(t_n[np.argmax(y_n >= prob.drive["y_max"] * (1 - 1e-6))]) \
-        if np.any(y_n >= prob.drive["y_max"] * (1 - 1e-6)) else float(t_n[np.argmax(y_n)])
+    t_buf = (
+        float(t_n[np.argmax(y_n >= prob.drive["y_max"] * (1 - 1e-6))])
+        if np.any(y_n >= prob.drive["y_max"] * (1 - 1e-6))
+        else float(t_n[np.argmax(y_n)])
+    )
     centres = (("buffer arrival", t_buf), ("seating", t_seat if np.isfinite(t_seat) else t_n[-1]))
     for col, (name, tc) in enumerate(centres):
         for row, (k, unit, scale) in enumerate(((1, "lift [mm]", 1e3), (2, "velocity [m/s]", 1.0))):
             ax = axes[row, col]
             for tr in traces:
                 m = np.abs(tr[0] - tc) <= half_ms * 1e-3
-                ax.plot((tr[0][m] - tc) * 1e3, tr[k][m] * scale, color="tab:blue", alpha=0.25,
-                        lw=0.8)
+                ax.plot(
+                    (tr[0][m] - tc) * 1e3, tr[k][m] * scale, color="tab:blue", alpha=0.25, lw=0.8
+                )
             m = np.abs(t_n - tc) <= half_ms * 1e-3
-            ax.plot((t_n[m] - tc) * 1e3, nom.trace[k][m] * scale, color="k", lw=1.5,
-                    label="nominal")
+            ax.plot(
+                (t_n[m] - tc) * 1e3, nom.trace[k][m] * scale, color="k", lw=1.5, label="nominal"
+            )
             ax.set_ylabel(unit)
             if row == 1:
                 lim = prob.scenario.v_buffer_max if col == 0 else prob.scenario.v_seat_max
-                ax.axhline(lim if col == 0 else -lim, color="tab:red", ls=":", lw=1,
-                           label="impact limit")
+                ax.axhline(
+                    lim if col == 0 else -lim, color="tab:red", ls=":", lw=1, label="impact limit"
+                )
                 ax.set_xlabel(f"time from the nominal {name} [ms]")
             ax.legend(fontsize=8)
     fig.suptitle(f"{title}\n{len(traces)} samples near the buffer and the seat", fontsize=10)
@@ -169,8 +216,15 @@ def plot_tornado(path: Path, prob: Problem, rep: dict, title: str) -> None:
         for side, colour in (("low", "tab:blue"), ("high", "tab:orange")):
             v = r[f"{side}_seat_velocity_mps"]
             v = cap if v is None else max(v, 1e-4)
-            ax.barh(k, v - v0, left=v0, color=colour, alpha=0.6, height=0.7,
-                    label=f"{side} bound" if k == 0 else None)
+            ax.barh(
+                k,
+                v - v0,
+                left=v0,
+                color=colour,
+                alpha=0.6,
+                height=0.7,
+                label=f"{side} bound" if k == 0 else None,
+            )
     ax.set_xscale("log")
     ax.set_yticks(range(len(rows)), [f"{r['input']} ({r['spread']})" for r in rows], fontsize=7)
     ax.axvline(v0, color="k", lw=1, label="nominal")

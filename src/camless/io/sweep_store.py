@@ -42,8 +42,7 @@ from camless.io import ecu, report
 from camless.io import results as export
 from camless.io.folders import make_result_dir
 from camless.optimisation import seed
-from camless.physics.timing import (cam_time_area, ceiling_time_area, max_piston_speed,
-                                    window_time)
+from camless.physics.timing import cam_time_area, ceiling_time_area, max_piston_speed, window_time
 from camless.problem.parameters import Problem
 from camless.simulation.current import check_slew, read_command, read_current_csv
 
@@ -55,15 +54,44 @@ SUMMARY = "summary.json"
 RECORD_SCHEMA = 1
 MAX_STORED_BYTES = 64 * 2**20  # a stored file larger than this is not a sweep's
 # figures a valid record shares with its summary.json, compared to this relative tolerance
-SHARED_FIGURES = ("window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio", "seat_velocity_mps",
-                  "buffer_velocity_mps", "min_pressure_Pa", "max_lift_m", "ta_ratio_step")
+SHARED_FIGURES = (
+    "window_s",
+    "ta_ratio",
+    "ta_ratio_nlp",
+    "ta_ceiling_ratio",
+    "seat_velocity_mps",
+    "buffer_velocity_mps",
+    "min_pressure_Pa",
+    "max_lift_m",
+    "ta_ratio_step",
+)
 FIGURE_RTOL = 1e-12
 
-COLUMNS = ("rpm", "p_0_Pa", "window_s", "ta_ratio", "ta_ratio_nlp", "ta_ceiling_ratio",
-           "ta_ratio_step", "seat_velocity_mps", "buffer_velocity_mps", "step_seat_velocity_mps",
-           "step_buffer_velocity_mps", "min_pressure_Pa", "max_lift_m", "iterations", "solve_s",
-           "retime_s", "wall_s", "warm_started", "cold_retry", "reused", "valid", "status",
-           "message")
+COLUMNS = (
+    "rpm",
+    "p_0_Pa",
+    "window_s",
+    "ta_ratio",
+    "ta_ratio_nlp",
+    "ta_ceiling_ratio",
+    "ta_ratio_step",
+    "seat_velocity_mps",
+    "buffer_velocity_mps",
+    "step_seat_velocity_mps",
+    "step_buffer_velocity_mps",
+    "min_pressure_Pa",
+    "max_lift_m",
+    "iterations",
+    "solve_s",
+    "retime_s",
+    "wall_s",
+    "warm_started",
+    "cold_retry",
+    "reused",
+    "valid",
+    "status",
+    "message",
+)
 
 
 class NotVerified(Exception):
@@ -88,8 +116,14 @@ def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
     """Hash of everything but the speed that a speed's optimum depends on (resume check)."""
     par = dict(prob.resolved())
     par.pop("rpm", None)
-    data = dict(problem=prob.name, parameters=par, ocp=prob.ocp, intervals=intervals,
-                sample=sample, version=export._version())
+    data = dict(
+        problem=prob.name,
+        parameters=par,
+        ocp=prob.ocp,
+        intervals=intervals,
+        sample=sample,
+        version=export._version(),
+    )
     text = json.dumps(export.json_safe(data), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -125,8 +159,15 @@ class FolderStore:
         self._hashes: dict[float, dict[str, str]] = {}  # this run's: rpm -> file -> SHA-256
 
     # --- the SpeedStore protocol ---------------------------------------------------------
-    def begin(self, prob: Problem, rpms: Sequence[float], intervals: int | None, sample: float,
-              options: dict, resume: bool) -> None:
+    def begin(
+        self,
+        prob: Problem,
+        rpms: Sequence[float],
+        intervals: int | None,
+        sample: float,
+        options: dict,
+        resume: bool,
+    ) -> None:
         make_result_dir(self.out, problem=prob.name, kind="sweep", force=self.force)
         self.prob, self.rpms, self.options = prob, list(rpms), dict(options)
         self.fp = fingerprint(prob, intervals, sample)
@@ -151,8 +192,12 @@ class FolderStore:
         files[RECORD] = _json_text(rec)
         if rec["valid"]:
             files[WARM] = seed.dumps(opt.seed)
-        export.write_result_dir(speed_dir(self.out, outcome.rpm, failed=not rec["valid"]), files,
-                                problem=outcome.prob.name, kind="sweep speed")
+        export.write_result_dir(
+            speed_dir(self.out, outcome.rpm, failed=not rec["valid"]),
+            files,
+            problem=outcome.prob.name,
+            kind="sweep speed",
+        )
         stale = speed_dir(self.out, outcome.rpm, failed=True)
         if rec["valid"] and stale.is_dir():
             shutil.rmtree(stale, ignore_errors=True)
@@ -167,17 +212,24 @@ class FolderStore:
 
     def note_manifest(self, records: dict[float, dict], complete: bool) -> None:
         speeds = [self._entry(r, records.get(r)) for r in self.rpms]
-        data = dict(problem=self.prob.name, problem_file=self.prob.path,
-                    p_0_Pa=self.prob.scenario.p_0, fingerprint=self.fp, complete=complete,
-                    options=self.options, speeds=speeds)
+        data = dict(
+            problem=self.prob.name,
+            problem_file=self.prob.path,
+            p_0_Pa=self.prob.scenario.p_0,
+            fingerprint=self.fp,
+            complete=complete,
+            options=self.options,
+            speeds=speeds,
+        )
         export.write_file_atomic(self.out / MANIFEST, _json_text(data))
 
     def write_outputs(self, res: SweepResult, map_step_deg: float) -> None:
         export.write_file_atomic(self.out / "sweep.csv", sweep_csv(res))
         self.build_map(res, map_step_deg)
         if res.map_values is not None:
-            export.write_file_atomic(self.out / "ecu_map.csv",
-                                     ecu.map_csv(res.crank_deg, res.map_rpms, res.map_values))
+            export.write_file_atomic(
+                self.out / "ecu_map.csv", ecu.map_csv(res.crank_deg, res.map_rpms, res.map_values)
+            )
             export.write_file_atomic(self.out / "ecu_map.dcm", _map_dcm(res))
         tmp = self.out / ".sweep.png.tmp.png"
         plot_sweep(tmp, res)
@@ -189,20 +241,32 @@ class FolderStore:
             return self.stored.get(rpm, dict(rpm=rpm, status="pending", folder=None))
         folder = speed_dir(self.out, rpm, not rec["valid"])
         if rpm not in self._hashes:
-            self._hashes[rpm] = (self.stored[rpm]["files"] if rec.get("reused")
-                                 else folder_hashes(folder))
-        return dict(rpm=rpm, status=rec["status"], exit_code=rec["exit_code"],
-                    folder=folder.name, reused=rec.get("reused", False),
-                    message=rec.get("message"), resume_note=rec.get("resume_note"),
-                    files=self._hashes[rpm])
+            self._hashes[rpm] = (
+                self.stored[rpm]["files"] if rec.get("reused") else folder_hashes(folder)
+            )
+        return dict(
+            rpm=rpm,
+            status=rec["status"],
+            exit_code=rec["exit_code"],
+            folder=folder.name,
+            reused=rec.get("reused", False),
+            message=rec.get("message"),
+            resume_note=rec.get("resume_note"),
+            files=self._hashes[rpm],
+        )
 
     def _stored_entries(self) -> dict[float, dict]:
         """The manifest's entries of valid speeds with file hashes (an earlier run's)."""
         try:
             data = json.loads((self.out / MANIFEST).read_text(encoding="utf-8"))
             speeds = data["speeds"] if isinstance(data, dict) else []
-            return {float(s["rpm"]): s for s in speeds if isinstance(s, dict)
-                    and s.get("status") == VALID and isinstance(s.get("files"), dict)}
+            return {
+                float(s["rpm"]): s
+                for s in speeds
+                if isinstance(s, dict)
+                and s.get("status") == VALID
+                and isinstance(s.get("files"), dict)
+            }
         except (OSError, ValueError, KeyError, TypeError):
             return {}
 
@@ -249,8 +313,12 @@ class FolderStore:
             rec = res.records.get(r)
             path = speed_dir(self.out, r) / CURRENT
             expected = self._hashes.get(r, {}).get(CURRENT)
-            if rec and rec.get("valid") and path.is_file() and expected == sha256(
-                    path.read_bytes()):
+            if (
+                rec
+                and rec.get("valid")
+                and path.is_file()
+                and expected == sha256(path.read_bytes())
+            ):
                 tables[r] = read_current_csv(path, res.prob.drive["i_max"])
         res.map_rpms = sorted(tables)
         res.map_values = ecu.current_map(tables, res.crank_deg) if tables else None
@@ -275,8 +343,12 @@ def _check_record(raw: bytes, fp: str | None, rpm: float) -> dict:
 def _same(a, b) -> bool:
     if a is None or b is None:
         return a is b
-    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) \
-            or not isinstance(b, (int, float)):
+    if (
+        isinstance(a, bool)
+        or isinstance(b, bool)
+        or not isinstance(a, (int, float))
+        or not isinstance(b, (int, float))
+    ):
         return False
     return math.isclose(a, b, rel_tol=FIGURE_RTOL, abs_tol=0.0)
 
@@ -337,10 +409,11 @@ def _map_dcm(res: SweepResult) -> str:
         "linear interpolation",
     ]
     if missing:
-        comment.append("speeds without a valid optimum (not in the map): "
-                       + ", ".join(f"{r:g}" for r in missing))
-    return ecu.map_dcm(res.prob.name, res.crank_deg, res.map_rpms, res.map_values, sc.p_0,
-                       comment)
+        comment.append(
+            "speeds without a valid optimum (not in the map): "
+            + ", ".join(f"{r:g}" for r in missing)
+        )
+    return ecu.map_dcm(res.prob.name, res.crank_deg, res.map_rpms, res.map_values, sc.p_0, comment)
 
 
 def _col(res: SweepResult, key: str, only_valid: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -360,13 +433,17 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
     fig = Figure(figsize=(9, 8), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    fig.suptitle(f"{prob.name}: speed sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
-                 f"({sc.window_deg:g} deg window)")
+    fig.suptitle(
+        f"{prob.name}: speed sweep at p_0 = {sc.p_0 / 1e6:g} MPa ({sc.window_deg:g} deg window)"
+    )
     n = np.linspace(min(res.rpms), max(res.rpms), 200)
     v_max = max_piston_speed(d, sc.p_0)
     windows = [window_time(sc.window_deg, x) for x in n]
-    ceil = [ceiling_time_area(T, d["y_max"], d["d_v"], v_max, d["A_port"])
-            / cam_time_area(T, d["y_max"], d["d_v"], d["A_port"]) for T in windows]
+    ceil = [
+        ceiling_time_area(T, d["y_max"], d["d_v"], v_max, d["A_port"])
+        / cam_time_area(T, d["y_max"], d["d_v"], d["A_port"])
+        for T in windows
+    ]
     ax1.plot(n, ceil, color="0.6", ls=":", label="flow-limited ceiling")
     x, y = _col(res, "ta_ratio")
     ax1.plot(x, y, "o-", color="tab:blue", lw=2, label="optimum, soft landing (exact simulation)")
@@ -376,18 +453,30 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
     ax1.plot(x, y, "s--", color="tab:orange", label="step command (hard landings)")
     bad = [r for r in res.rpms if not (res.records.get(r) or {}).get("valid")]
     if bad:
-        ax1.plot(bad, np.zeros(len(bad)) + 0.02, "x", color="tab:red", ms=10, mew=2,
-                 transform=ax1.get_xaxis_transform(), label="no valid optimum")
+        ax1.plot(
+            bad,
+            np.zeros(len(bad)) + 0.02,
+            "x",
+            color="tab:red",
+            ms=10,
+            mew=2,
+            transform=ax1.get_xaxis_transform(),
+            label="no valid optimum",
+        )
     ax1.axhline(1.0, color="k", lw=0.8)
     ax1.set_ylabel("TA / TA_cam")
     ax1.grid(True, alpha=0.3)
     ax1.legend(fontsize=8)
-    for key, lab, st in (("seat_velocity_mps", "optimum: seat", "o-"),
-                         ("buffer_velocity_mps", "optimum: buffer", "^-")):
+    for key, lab, st in (
+        ("seat_velocity_mps", "optimum: seat", "o-"),
+        ("buffer_velocity_mps", "optimum: buffer", "^-"),
+    ):
         x, y = _col(res, key)
         ax2.plot(x, np.maximum(y, 1e-3), st, color="tab:blue", label=lab)
-    for key, lab, st in (("step_seat_velocity_mps", "step command: seat", "o--"),
-                         ("step_buffer_velocity_mps", "step command: buffer", "^--")):
+    for key, lab, st in (
+        ("step_seat_velocity_mps", "step command: seat", "o--"),
+        ("step_buffer_velocity_mps", "step command: buffer", "^--"),
+    ):
         x, y = _col(res, key, only_valid=False)
         ax2.plot(x, np.maximum(y, 1e-3), st, color="tab:orange", label=lab)
     ax2.axhline(sc.v_seat_max, color="tab:blue", ls=":", lw=0.9, label="seat limit")

@@ -25,7 +25,13 @@ from camless.simulation.current import CurrentTable
 from camless.simulation.simulator import SimResult, Simulator
 
 PHASE_MAX = 20e-6  # s, largest re-timing tried
-PHASE_STEPS = (1e-6, 2.5e-6, 5e-6, 10e-6, 20e-6)  # s, the scan (both signs), then a bounded refinement
+PHASE_STEPS = (
+    1e-6,
+    2.5e-6,
+    5e-6,
+    10e-6,
+    20e-6,
+)  # s, the scan (both signs), then a bounded refinement
 QUIET_SLEW = 0.02  # the stretch: current slopes below this fraction of di_dt_max (nearly flat)
 MIN_STRETCH = 0.2e-3  # s, shortest stretch the re-timing is spread over
 QUIET_FROM = 0.1  # the quiet stretch lies after this share of the window ...
@@ -37,8 +43,12 @@ REFINE_MAXITER = 8  # ... and its most trials
 MERIT_MISSING = 10.0  # merit of a landing figure the run does not reach (no seating)
 MERIT_OTHER_FAILED = 100.0  # merit of a run that fails a check other than the landing
 FULL_RUN_CANDIDATES = 3  # passing re-timings re-simulated from the table start, at most
-LANDING_CHECKS = ("seat impact velocity", "seating at the window end",
-                  "buffer impact velocity", "stays seated after seating")
+LANDING_CHECKS = (
+    "seat impact velocity",
+    "seating at the window end",
+    "buffer impact velocity",
+    "stays seated after seating",
+)
 
 
 @dataclass
@@ -56,9 +66,13 @@ class Phasing:
 
     def summary(self) -> dict:
         """The re-timing as plain figures for summary.json [s]."""
-        return dict(delta_s=self.delta_s, stretch_s=list(self.stretch_s),
-                    back_s=list(self.back_s), valid_range_s=list(self.valid_range_s),
-                    simulations=self.simulations)
+        return dict(
+            delta_s=self.delta_s,
+            stretch_s=list(self.stretch_s),
+            back_s=list(self.back_s),
+            valid_range_s=list(self.valid_range_s),
+            simulations=self.simulations,
+        )
 
 
 def _last_quiet(table: CurrentTable, lo: float, hi: float, di_dt_max: float):
@@ -98,8 +112,12 @@ def return_stretch(table: CurrentTable, T: float, di_dt_max: float) -> tuple[flo
     return _last_quiet(table, lo, hi, di_dt_max) or (lo, hi)
 
 
-def phase(table: CurrentTable, stretch: tuple[float, float], delta: float,
-          back: tuple[float, float] | None = None) -> CurrentTable:
+def phase(
+    table: CurrentTable,
+    stretch: tuple[float, float],
+    delta: float,
+    back: tuple[float, float] | None = None,
+) -> CurrentTable:
     """The table with what follows ``stretch`` moved by ``delta`` [s] (> 0: later), the shift
     spread linearly over the stretch and, with ``back``, given back linearly over that later
     stretch (so that the table's end is unchanged)."""
@@ -118,10 +136,12 @@ def _merit(prob, T: float, checks: list[dict], extra: bool) -> float:
         return MERIT_OTHER_FAILED
     sc, f = prob.scenario, {c["name"]: c["value"] for c in checks}
     seat, dt = f["seat impact velocity"], f["seating at the window end"]
-    return max(MERIT_MISSING if seat is None else seat / sc.v_seat_max,
-               f["buffer impact velocity"] / sc.v_buffer_max,
-               MERIT_MISSING if dt is None else abs(dt) / (prob.ocp["window_tol"] * T),
-               MERIT_MISSING * f["stays seated after seating"])
+    return max(
+        MERIT_MISSING if seat is None else seat / sc.v_seat_max,
+        f["buffer impact velocity"] / sc.v_buffer_max,
+        MERIT_MISSING if dt is None else abs(dt) / (prob.ocp["window_tol"] * T),
+        MERIT_MISSING * f["stays seated after seating"],
+    )
 
 
 def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -> Phasing | None:
@@ -154,8 +174,12 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     k = int(np.argmin([seen[d][0] for d in grid]))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     if hi > lo:
-        minimize_scalar(evaluate, bounds=(lo, hi), method="bounded",
-                        options={"xatol": REFINE_XATOL, "maxiter": REFINE_MAXITER})
+        minimize_scalar(
+            evaluate,
+            bounds=(lo, hi),
+            method="bounded",
+            options={"xatol": REFINE_XATOL, "maxiter": REFINE_MAXITER},
+        )
     passing = [d for d, (m, _, c) in seen.items() if m <= 1.0 and all(x["ok"] for x in c)]
     # the kept table's run is a whole run from the table's start, as anyone re-simulating the
     # exported table gets it (a continued run differs from it at the integrator's tolerance:
@@ -170,8 +194,15 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
             break
     else:
         return None
-    return Phasing(final, run, best, stretch, back, _margin(sorted(seen), passing, best),
-                   len(seen) + 1 + ranked.index(best))
+    return Phasing(
+        final,
+        run,
+        best,
+        stretch,
+        back,
+        _margin(sorted(seen), passing, best),
+        len(seen) + 1 + ranked.index(best),
+    )
 
 
 def _margin(grid: list[float], passing: list[float], best: float) -> tuple[float, float]:

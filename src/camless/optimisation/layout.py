@@ -73,7 +73,10 @@ class Layout:
         for name, value in blocks.items():
             rows, cols = self._shape[name]
             arr = np.asarray(value, dtype=float)
-            arr = np.broadcast_to(arr.ravel(), (rows,)) if cols == 1 else \
-                np.broadcast_to(arr, (rows, cols))
+            arr = (
+                np.broadcast_to(arr.ravel(), (rows,))
+                if cols == 1
+                else np.broadcast_to(arr, (rows, cols))
+            )
             out[self._slice[name]] = arr.ravel(order="F")
         return out

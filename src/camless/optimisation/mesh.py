@@ -116,12 +116,16 @@ class Mesh:
         stroke lasts ``tau_open`` and the closing stroke ``tau_close`` of the window (equal
         intervals each), the buffer phase the rest (graded by ``ratio``, dwell_fractions)."""
         f_d = max(1.0 - tau_open - tau_close, 0.0)
-        return np.concatenate([np.full(self.n_open, tau_open / self.n_open),
-                               f_d * self.dwell_fractions(ratio),
-                               np.full(self.n_close, tau_close / self.n_close)])
+        return np.concatenate(
+            [
+                np.full(self.n_open, tau_open / self.n_open),
+                f_d * self.dwell_fractions(ratio),
+                np.full(self.n_close, tau_close / self.n_close),
+            ]
+        )
 
     @staticmethod
-    def of(prob: Problem, intervals: int | None = None, dwell: bool = False) -> "Mesh":
+    def of(prob: Problem, intervals: int | None = None, dwell: bool = False) -> Mesh:
         """The mesh of ``[ocp]`` (``intervals`` overrides the flight intervals); ``dwell``: with
         a buffer phase of DWELL_SHARE of the flight intervals (no stroke zones then)."""
         o = prob.ocp

@@ -30,30 +30,79 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from camless.errors import InfeasibleError, SolverError
-from camless.optimisation.mesh import (DEFAULT_PHASES, DWELL_END_PERIODS, REFINE_PER_PERIOD,
-                                       TAU_STROKE, Mesh, dwell_grading, flight_fractions,
-                                       hydraulic_period, refined_intervals, stroke_zone)
-from camless.optimisation.transcription import (IPOPT_OPTS, IZ_I, OBJ_REF_INTERVALS,
-                                                SEAT_APPROACH, Transcription, bounds,
-                                                instance_build_seconds, parameters, rate_scale,
-                                                transcription, transcription_of, variable_scale)
+from camless.optimisation.mesh import (
+    DEFAULT_PHASES,
+    DWELL_END_PERIODS,
+    REFINE_PER_PERIOD,
+    TAU_STROKE,
+    Mesh,
+    dwell_grading,
+    flight_fractions,
+    hydraulic_period,
+    refined_intervals,
+    stroke_zone,
+)
+from camless.optimisation.transcription import (
+    IPOPT_OPTS,
+    IZ_I,
+    OBJ_REF_INTERVALS,
+    SEAT_APPROACH,
+    Transcription,
+    bounds,
+    instance_build_seconds,
+    parameters,
+    rate_scale,
+    transcription,
+    transcription_of,
+    variable_scale,
+)
 from camless.physics import model
 from camless.physics.model import IX, NX
-from camless.physics.timing import (cam_time_area, ceiling_time_area, max_piston_speed,
-                                    window_time)
+from camless.physics.timing import cam_time_area, ceiling_time_area, max_piston_speed, window_time
 from camless.problem.parameters import Problem
 from camless.simulation.current import CurrentTable
 
-__all__ = ["AT_BUFFER_TOL", "DEFAULT_PHASES", "DWELL_END_PERIODS", "HOMOTOPY_OPTS", "IPOPT_OPTS",
-           "NEAR_OPTS", "OBJ_REF_INTERVALS", "REFINE_PER_PERIOD", "RETRYABLE", "SEAT_APPROACH",
-           "SUCCESS", "TAU_STROKE", "WARM_OPTS", "Mesh", "OcpResult", "Transcription", "bounds",
-           "dwell_grading", "feasibility_precheck", "flight_fractions", "guess_phases",
-           "hydraulic_period", "instance_build_seconds", "parameters", "rate_scale",
-           "refined_intervals", "smoothing_widths", "solve", "stroke_zone", "transcription",
-           "transcription_of", "variable_scale"]
+__all__ = [
+    "AT_BUFFER_TOL",
+    "DEFAULT_PHASES",
+    "DWELL_END_PERIODS",
+    "HOMOTOPY_OPTS",
+    "IPOPT_OPTS",
+    "NEAR_OPTS",
+    "OBJ_REF_INTERVALS",
+    "REFINE_PER_PERIOD",
+    "RETRYABLE",
+    "SEAT_APPROACH",
+    "SUCCESS",
+    "TAU_STROKE",
+    "WARM_OPTS",
+    "Mesh",
+    "OcpResult",
+    "Transcription",
+    "bounds",
+    "dwell_grading",
+    "feasibility_precheck",
+    "flight_fractions",
+    "guess_phases",
+    "hydraulic_period",
+    "instance_build_seconds",
+    "parameters",
+    "rate_scale",
+    "refined_intervals",
+    "smoothing_widths",
+    "solve",
+    "stroke_zone",
+    "transcription",
+    "transcription_of",
+    "variable_scale",
+]
 
-WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
-             "warm_start_mult_bound_push": 1e-6}
+WARM_OPTS = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-4,
+    "warm_start_bound_push": 1e-6,
+    "warm_start_mult_bound_push": 1e-6,
+}
 # a solve from a nearby solution without its multipliers (the uniform mesh's coarse-to-fine
 # step of a cold start, a neighbour's optimum on either mesh): Ipopt's adaptive barrier keeps
 # its free mode. Its default globalization (kkt-error) falls back to the monotone mode next to
@@ -63,15 +112,25 @@ WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_
 NEAR_OPTS = {"adaptive_mu_globalization": "never-monotone-mode"}
 # warm start from the same operating point at a coarser smoothing level (the homotopy): the
 # solution moves little, so start closer to the boundary than WARM_OPTS does
-HOMOTOPY_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-8,
-                 "warm_start_mult_bound_push": 1e-8}
+HOMOTOPY_OPTS = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-8,
+    "warm_start_mult_bound_push": 1e-8,
+}
 # the retry's second stage: back to the requested level from the coarser level's optimum
 RETRY_WARM_OPTS = {"warm_start_init_point": "yes", "mu_init": 1e-4}
 RETRY_ITER_FACTOR = 3  # the retry that continues from the last iterate: this times max_iter
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-RETRYABLE = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
-             "Invalid_Number_Detected", "Maximum_CpuTime_Exceeded",
-             "Search_Direction_Becomes_Too_Small", "Not_Enough_Degrees_Of_Freedom")
+RETRYABLE = (
+    "Maximum_Iterations_Exceeded",
+    "Restoration_Failed",
+    "Error_In_Step_Computation",
+    "Invalid_Number_Detected",
+    "Maximum_CpuTime_Exceeded",
+    "Search_Direction_Becomes_Too_Small",
+    "Not_Enough_Degrees_Of_Freedom",
+)
 INFEASIBLE = "Infeasible_Problem_Detected"
 # a lift within this share of y_max is at the buffer (the stroke shares of a run, hovering);
 # an NLP lift within BUFFER_CONTACT_TOL of it touches the buffer (its buffer impact speed)
@@ -113,27 +172,31 @@ def guess_phases(prob: Problem, run) -> tuple[float, float]:
     DEFAULT_PHASES if it never gets there)."""
     T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
     y = run.states[:, IX["y"]]
-    near = np.where((y >= prob.drive["y_max"] * (1 - AT_BUFFER_TOL)) & (run.t >= 0)
-                    & (run.t <= T))[0]
+    near = np.where((y >= prob.drive["y_max"] * (1 - AT_BUFFER_TOL)) & (run.t >= 0) & (run.t <= T))[
+        0
+    ]
     if near.size == 0:
         return DEFAULT_PHASES
     lo, hi = TAU_STROKE
-    return (float(np.clip(run.t[near[0]] / T, lo, hi)),
-            float(np.clip(1.0 - run.t[near[-1]] / T, lo, hi)))
+    return (
+        float(np.clip(run.t[near[0]] / T, lo, hi)),
+        float(np.clip(1.0 - run.t[near[-1]] / T, lo, hi)),
+    )
 
 
 def _sampled_guess(prob: Problem, guess, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """The run ``guess`` (.t, .states, .current) on the NLP's times ``t`` (SI, (n, NZ)), on
     the seat at rest outside the window."""
-    Z = np.column_stack([np.interp(t, guess.t, guess.states[:, k]) for k in range(NX)]
-                        + [np.interp(t, guess.t, guess.current)])
+    Z = np.column_stack(
+        [np.interp(t, guess.t, guess.states[:, k]) for k in range(NX)]
+        + [np.interp(t, guess.t, guess.current)]
+    )
     Z[:, IX["y"]] = np.where(inside, np.clip(Z[:, IX["y"]], 0.0, prob.drive["y_max"]), 0.0)
     Z[~inside, IX["v"]] = 0.0
     return Z
 
 
-def _cam_guess(prob: Problem, s_hold: np.ndarray, t: np.ndarray,
-               inside: np.ndarray) -> np.ndarray:
+def _cam_guess(prob: Problem, s_hold: np.ndarray, t: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """A cam-shaped lift over the window with the spool, current and pressures following its
     velocity, the hold state elsewhere (SI, (n, NZ))."""
     d, sc = prob.drive, prob.scenario
@@ -161,8 +224,7 @@ def _guess_rates(tr: Transcription, prob: Problem, t: np.ndarray, Z: np.ndarray)
     return np.clip((i_end - ik[:, 0]) / (tk[:, -1] - tk[:, 0]), -di_dt_max, di_dt_max)
 
 
-def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray,
-                   guess=None) -> np.ndarray:
+def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray, guess=None) -> np.ndarray:
     """Cold start. With ``guess`` (a run with .t, .states, .current, e.g. the exact simulation of
     the step command) its trajectory is sampled on the NLP grid; without, a cam-shaped lift with
     the spool following the velocity and pressures from the hold state."""
@@ -171,8 +233,11 @@ def _initial_guess(tr: Transcription, prob: Problem, s_hold: np.ndarray,
     phases = guess_phases(prob, guess) if (m.n_dwell and guess is not None) else DEFAULT_PHASES
     t = tr.times(prob, phases)
     inside = (t >= 0) & (t <= T)
-    Z = (_sampled_guess(prob, guess, t, inside) if guess is not None
-         else _cam_guess(prob, s_hold, t, inside))
+    Z = (
+        _sampled_guess(prob, guess, t, inside)
+        if guess is not None
+        else _cam_guess(prob, s_hold, t, inside)
+    )
     Z[:, IX["x"]] = np.clip(Z[:, IX["x"]], -d["x_max"], d["x_max"])
     U = _guess_rates(tr, prob, t, Z)
     if m.n_dwell:
@@ -191,18 +256,21 @@ def feasibility_precheck(prob: Problem) -> None:
     t_min = 2 * sc.min_lift / v_max
     if t_min > T:
         raise InfeasibleError(
-            f"at {sc.rpm:g} rpm the {sc.window_deg:g} deg window lasts {T*1e3:.2f} ms, but opening "
-            f"to min_lift = {sc.min_lift*1e3:g} mm and closing again needs at least {t_min*1e3:.2f} ms at "
-            f"{sc.p_0/1e6:g} MPa (servovalve flow limit: piston speed <= {v_max:.2f} m/s)",
+            f"at {sc.rpm:g} rpm the {sc.window_deg:g} deg window lasts {T * 1e3:.2f} ms, but opening "
+            f"to min_lift = {sc.min_lift * 1e3:g} mm and closing again needs at least {t_min * 1e3:.2f} ms at "
+            f"{sc.p_0 / 1e6:g} MPa (servovalve flow limit: piston speed <= {v_max:.2f} m/s)",
             prob.path,
-            f"raise the supply pressure above about {_pressure_for_window(prob, T)/1e6:.1f} MPa "
-            f"or lower the speed")
+            f"raise the supply pressure above about {_pressure_for_window(prob, T) / 1e6:.1f} MPa "
+            f"or lower the speed",
+        )
     F_open = d["A"] * (sc.p_0 - d["p_min"]) - d["A_z"] * float(sc.gas(0.0))
     if F_open <= d["F_t"]:
         raise InfeasibleError(
             f"the largest opening force A*(p_0 - p_min) - A_z*p_cyl(0) = {F_open:.1f} N does not "
             f"exceed the stiction F_t = {d['F_t']:.1f} N: the valve cannot lift off",
-            prob.path, "raise the supply pressure")
+            prob.path,
+            "raise the supply pressure",
+        )
 
 
 def _pressure_for_window(prob: Problem, T: float) -> float:
@@ -251,8 +319,13 @@ class _Runs:
         t0 = time.perf_counter()
         sol = solver(**args)
         st = solver.stats()
-        self.attempts.append(dict(status=st["return_status"], iterations=st["iter_count"],
-                                  wall_s=time.perf_counter() - t0))
+        self.attempts.append(
+            dict(
+                status=st["return_status"],
+                iterations=st["iter_count"],
+                wall_s=time.perf_counter() - t0,
+            )
+        )
         return sol, st
 
 
@@ -284,8 +357,12 @@ def _first_solve(runs: _Runs, warm, w_warm, guess, level: int, phases):
     if warm is not None and warm.prob.scenario == runs.prob.scenario:
         # the homotopy (same operating point, finer smoothing) or a repeat
         extra = HOMOTOPY_OPTS if warm.smoothing["level"] != level else WARM_OPTS
-        return runs.run(runs.clip(warm.warm["x"]), runs.params(level, phases),
-                        (warm.warm["lam_x"], warm.warm["lam_g"]), extra)
+        return runs.run(
+            runs.clip(warm.warm["x"]),
+            runs.params(level, phases),
+            (warm.warm["lam_x"], warm.warm["lam_g"]),
+            extra,
+        )
     if warm is not None:
         # a neighbouring operating point: its multipliers belong to another active set (Ipopt
         # then wanders for 100-300 iterations), so start from its primal point alone at the
@@ -294,15 +371,15 @@ def _first_solve(runs: _Runs, warm, w_warm, guess, level: int, phases):
         for lv in range(1, level + 1):
             if st["return_status"] not in SUCCESS:
                 break
-            sol, st = runs.run(runs.clip(_x(sol)), runs.params(lv, phases), _lam(sol),
-                               HOMOTOPY_OPTS)
+            sol, st = runs.run(
+                runs.clip(_x(sol)), runs.params(lv, phases), _lam(sol), HOMOTOPY_OPTS
+            )
         return sol, st
     # cold start from the guess, on the problem as posed (a relaxation path of widened landing
     # limits reaches the same optima in more iterations; docs/optimisation.md); from a solution
     # on a coarser uniform mesh, as a solve from a nearby point
     near = isinstance(guess, OcpResult) and not runs.tr.mesh.n_dwell and not runs.polish
-    return runs.run(runs.cold(guess), runs.params(level, phases),
-                    extra=NEAR_OPTS if near else None)
+    return runs.run(runs.cold(guess), runs.params(level, phases), extra=NEAR_OPTS if near else None)
 
 
 def _retried(runs: _Runs, sol, st, guess, level: int, phases):
@@ -336,22 +413,36 @@ def _raise_failure(prob: Problem, status: str, attempts: list[dict]) -> None:
     """InfeasibleError or SolverError for a final Ipopt ``status`` outside SUCCESS, carrying the
     attempts (what the failure cost: the pipeline records it)."""
     if status == INFEASIBLE:
-        err = InfeasibleError(_diagnose(prob), prob.path,
-                              "raise the supply pressure, lower the speed or relax the landing "
-                              "limits; Ipopt's verdict is local, so another [ocp] intervals "
-                              "(--intervals) may still find a profile")
+        err = InfeasibleError(
+            _diagnose(prob),
+            prob.path,
+            "raise the supply pressure, lower the speed or relax the landing "
+            "limits; Ipopt's verdict is local, so another [ocp] intervals "
+            "(--intervals) may still find a profile",
+        )
     else:
-        err = SolverError(f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
-                          f"({sum(a['iterations'] for a in attempts)} iterations)", prob.path,
-                          "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing")
+        err = SolverError(
+            f"Ipopt did not converge ({status}) after {len(attempts)} attempts "
+            f"({sum(a['iterations'] for a in attempts)} iterations)",
+            prob.path,
+            "raise [ocp] max_iter, change [ocp] intervals, or coarsen the smoothing",
+        )
     err.attempts = tuple(attempts)
     raise err
 
 
-def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = None,
-          level: int = 0, guess=None, polish: bool = False, dwell: bool = False,
-          retry: bool = True, max_iter: int | None = None,
-          max_wall: float | None = None) -> OcpResult:
+def solve(
+    prob: Problem,
+    warm: OcpResult | None = None,
+    intervals: int | None = None,
+    level: int = 0,
+    guess=None,
+    polish: bool = False,
+    dwell: bool = False,
+    retry: bool = True,
+    max_iter: int | None = None,
+    max_wall: float | None = None,
+) -> OcpResult:
     """Solve the NLP at smoothing level `level`; warm-start from `warm` if given, else start
     cold from ``guess`` (a simulated run or a solution on another mesh, see _initial_guess).
     On an Ipopt failure it retries (``_retried``) unless ``retry`` is False. Raises
@@ -386,8 +477,9 @@ def solve(prob: Problem, warm: OcpResult | None = None, intervals: int | None = 
     return _result(runs, sol, st["return_status"], level, phases, warm is not None, wall0)
 
 
-def _result(runs: _Runs, sol, status: str, level: int, phases, warm_started: bool,
-            wall0: float) -> OcpResult:
+def _result(
+    runs: _Runs, sol, status: str, level: int, phases, warm_started: bool, wall0: float
+) -> OcpResult:
     """The OcpResult of the solution ``sol`` (taken at stroke shares ``phases``)."""
     tr, prob, mesh = runs.tr, runs.prob, runs.tr.mesh
     w = _x(sol)
@@ -406,25 +498,54 @@ def _result(runs: _Runs, sol, status: str, level: int, phases, warm_started: boo
     Z[:, IZ_I] = np.clip(Z[:, IZ_I], -i_max, i_max)
     figs = _figures(prob, tr.time_area(w, runs.params(level, phases)), tt, Z, v_land)
     if ph is not None:
-        figs.update(buffer_arrival_s=ph[0] * figs["window_s"],
-                    buffer_leave_s=(1.0 - ph[1]) * figs["window_s"])
+        figs.update(
+            buffer_arrival_s=ph[0] * figs["window_s"],
+            buffer_leave_s=(1.0 - ph[1]) * figs["window_s"],
+        )
     eps = smoothing_widths(prob, level)
-    smoothing = dict(level=level, eps_v_mps=eps[0], eps_xd_mps=eps[1], eps_p_Pa=eps[2],
-                     eps_x_m=eps[3], reg_weight=prob.ocp["reg_weight"])
+    smoothing = dict(
+        level=level,
+        eps_v_mps=eps[0],
+        eps_xd_mps=eps[1],
+        eps_p_Pa=eps[2],
+        eps_x_m=eps[3],
+        reg_weight=prob.ocp["reg_weight"],
+    )
     lam_x, lam_g = _lam(sol)
-    return OcpResult(prob, mesh, tt, Z[:, :NX], Z[:, IZ_I], CurrentTable(tt, Z[:, IZ_I]), figs,
-                     _stats(runs, status, warm_started, wall0), smoothing,
-                     dict(x=w, lam_x=lam_x, lam_g=lam_g))
+    return OcpResult(
+        prob,
+        mesh,
+        tt,
+        Z[:, :NX],
+        Z[:, IZ_I],
+        CurrentTable(tt, Z[:, IZ_I]),
+        figs,
+        _stats(runs, status, warm_started, wall0),
+        smoothing,
+        dict(x=w, lam_x=lam_x, lam_g=lam_g),
+    )
 
 
 def _stats(runs: _Runs, status: str, warm_started: bool, wall0: float) -> dict:
     """Solver statistics of a solve: status, iterations, attempts, wall time, NLP size, mesh."""
     tr, mesh = runs.tr, runs.tr.mesh
-    return dict(status=status, iterations=sum(a["iterations"] for a in runs.attempts),
-                attempts=runs.attempts, wall_s=time.perf_counter() - wall0,
-                n_variables=tr.n_w, n_constraints=tr.n_g, warm_started=warm_started,
-                mesh=dict(pre=mesh.n_pre, flight=mesh.n_flight, post=mesh.n_post,
-                          degree=mesh.degree, scheme="radau", buffer_phase=mesh.n_dwell))
+    return dict(
+        status=status,
+        iterations=sum(a["iterations"] for a in runs.attempts),
+        attempts=runs.attempts,
+        wall_s=time.perf_counter() - wall0,
+        n_variables=tr.n_w,
+        n_constraints=tr.n_g,
+        warm_started=warm_started,
+        mesh=dict(
+            pre=mesh.n_pre,
+            flight=mesh.n_flight,
+            post=mesh.n_post,
+            degree=mesh.degree,
+            scheme="radau",
+            buffer_phase=mesh.n_dwell,
+        ),
+    )
 
 
 def _figures(prob: Problem, ta: float, t, Z, v_land: float) -> dict:
@@ -440,9 +561,15 @@ def _figures(prob: Problem, ta: float, t, Z, v_land: float) -> dict:
     inside = (t >= 0) & (t <= T)
     pA, pB = Z[inside | (t < 0), IX["p_A"]], Z[inside | (t < 0), IX["p_B"]]
     return dict(
-        window_s=T, rpm=sc.rpm, p_0_Pa=sc.p_0,
-        ta_m2s=ta, ta_cam_m2s=ta_cam, ta_ratio=ta / ta_cam,
-        ta_ceiling_m2s=ta_ceiling, ta_ceiling_ratio=ta / ta_ceiling, v_ceiling_mps=v_max,
+        window_s=T,
+        rpm=sc.rpm,
+        p_0_Pa=sc.p_0,
+        ta_m2s=ta,
+        ta_cam_m2s=ta_cam,
+        ta_ratio=ta / ta_cam,
+        ta_ceiling_m2s=ta_ceiling,
+        ta_ceiling_ratio=ta / ta_ceiling,
+        v_ceiling_mps=v_max,
         seat_velocity_mps=abs(v_land),
         buffer_velocity_mps=float(np.max(np.abs(v[near]))) if near.any() else 0.0,
         max_lift_m=float(y.max()),
@@ -457,8 +584,10 @@ def _diagnose(prob: Problem) -> str:
     d, sc = prob.drive, prob.scenario
     T = window_time(sc.window_deg, sc.rpm)
     v_max = max_piston_speed(d, sc.p_0)
-    return (f"Ipopt found no current profile that meets the limits (a locally infeasible point) "
-            f"at {sc.rpm:g} rpm and {sc.p_0/1e6:g} MPa: window "
-            f"{T*1e3:.2f} ms, flow-limited piston speed {v_max:.2f} m/s (full stroke and back needs "
-            f"{2*d['y_max']/v_max*1e3:.2f} ms at that speed), landing limits seat "
-            f"{sc.v_seat_max:g} m/s, buffer {sc.v_buffer_max:g} m/s")
+    return (
+        f"Ipopt found no current profile that meets the limits (a locally infeasible point) "
+        f"at {sc.rpm:g} rpm and {sc.p_0 / 1e6:g} MPa: window "
+        f"{T * 1e3:.2f} ms, flow-limited piston speed {v_max:.2f} m/s (full stroke and back needs "
+        f"{2 * d['y_max'] / v_max * 1e3:.2f} ms at that speed), landing limits seat "
+        f"{sc.v_seat_max:g} m/s, buffer {sc.v_buffer_max:g} m/s"
+    )

@@ -91,12 +91,16 @@ class Optimum:
         """
         n = self.result.figures
         f = dict(self.validation.sim.figures)
-        f.update(ta_ceiling_m2s=n["ta_ceiling_m2s"],
-                 ta_ceiling_ratio=f["ta_m2s"] / n["ta_ceiling_m2s"],
-                 v_ceiling_mps=n["v_ceiling_mps"], valid=self.valid,
-                 ta_ratio_nlp=n["ta_ratio"], seat_velocity_nlp_mps=n["seat_velocity_mps"],
-                 buffer_velocity_nlp_mps=n["buffer_velocity_mps"],
-                 min_pressure_nlp_Pa=n["min_pressure_Pa"])
+        f.update(
+            ta_ceiling_m2s=n["ta_ceiling_m2s"],
+            ta_ceiling_ratio=f["ta_m2s"] / n["ta_ceiling_m2s"],
+            v_ceiling_mps=n["v_ceiling_mps"],
+            valid=self.valid,
+            ta_ratio_nlp=n["ta_ratio"],
+            seat_velocity_nlp_mps=n["seat_velocity_mps"],
+            buffer_velocity_nlp_mps=n["buffer_velocity_mps"],
+            min_pressure_nlp_Pa=n["min_pressure_Pa"],
+        )
         if self.step is not None:
             step = self.step.sim.figures
             f["ta_ratio_step"] = step["ta_ratio"]
@@ -108,9 +112,15 @@ class Optimum:
         return self.validation.failed()
 
 
-def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None = None,
-             intervals: int | None = None, progress=None, step=None,
-             sample: float = DEFAULT_SAMPLE) -> Optimum:
+def optimise(
+    prob: Problem,
+    warm: OcpResult | None = None,
+    sim: Simulator | None = None,
+    intervals: int | None = None,
+    progress=None,
+    step=None,
+    sample: float = DEFAULT_SAMPLE,
+) -> Optimum:
     """Optimise the current at the problem's operating point and validate the optimum.
 
     Args:
@@ -135,8 +145,9 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
     res, val, solves, table, phasing = None, None, [], None, None
     if warm is not None and warm.mesh.n_dwell and _rest_share(warm, prob) >= DWELL_MIN_SHARE:
         # a neighbour resting on the buffer: the buffer phase straight from its optimum
-        rested = _buffer_phase(prob, warm, sim, intervals, sample, progress, solves,
-                               DWELL_WARM_MAX_ITER)
+        rested = _buffer_phase(
+            prob, warm, sim, intervals, sample, progress, solves, DWELL_WARM_MAX_ITER
+        )
         if rested is not None and hovers_at_buffer(rested[0]):
             b_res, b_val, b_table, b_phasing = rested
             return _checked(prob, b_res, b_val, solves, step, b_table, b_phasing)
@@ -152,7 +163,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         warm = None
     try:
         res, val, step, table, phasing = _solve_and_validate(
-            prob, warm, sim, intervals, progress, step, sample, solves, refine=warm is None)
+            prob, warm, sim, intervals, progress, step, sample, solves, refine=warm is None
+        )
     except (SolverError, InfeasibleError):
         # from a neighbour's solution Ipopt can fail or declare the problem (locally)
         # infeasible where a cold start succeeds: only a cold start's verdict stands
@@ -164,7 +176,8 @@ def optimise(prob: Problem, warm: OcpResult | None = None, sim: Simulator | None
         if progress:
             progress("warm start did not validate; cold start from the step command")
         res, val, step, table, phasing = _solve_and_validate(
-            prob, None, sim, intervals, progress, None, sample, solves)
+            prob, None, sim, intervals, progress, None, sample, solves
+        )
     return _checked(prob, res, val, solves, step, table, phasing)
 
 
@@ -180,15 +193,18 @@ def _checked(prob, res, val, solves, step, table, phasing) -> Optimum:
             # 8 mm): no verdict on the request
             raise SolverError(
                 f"Ipopt stopped at an acceptable point ({res.stats['status']}) whose lift peaks at "
-                f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm, on "
+                f"{lift * 1e3:.2f} mm, below the required {min_lift * 1e3:g} mm, on "
                 f"{res.mesh.n_flight} intervals: that is no proof that the request is infeasible",
-                prob.path, "use fewer [ocp] intervals (the default 60 converges), or raise "
-                "[ocp] max_iter")
+                prob.path,
+                "use fewer [ocp] intervals (the default 60 converges), or raise [ocp] max_iter",
+            )
         raise InfeasibleError(
-            f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0/1e6:g} MPa peaks at "
-            f"{lift*1e3:.2f} mm, below the required {min_lift*1e3:g} mm (window "
-            f"{f['window_s']*1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
-            prob.path, "raise the supply pressure, lower the speed, or lower [scenario] min_lift")
+            f"the best lift at {prob.scenario.rpm:g} rpm and {prob.scenario.p_0 / 1e6:g} MPa peaks at "
+            f"{lift * 1e3:.2f} mm, below the required {min_lift * 1e3:g} mm (window "
+            f"{f['window_s'] * 1e3:.2f} ms, flow-limited piston speed {f['v_ceiling_mps']:.2f} m/s)",
+            prob.path,
+            "raise the supply pressure, lower the speed, or lower [scenario] min_lift",
+        )
     return Optimum(res, val, solves, step, table, phasing)
 
 
@@ -196,13 +212,18 @@ def _record(res: OcpResult, level: int) -> dict:
     """One solve of the pipeline: level, Ipopt status, iterations, wall time [s], and whether it
     started from another solution (``warm``: a neighbour, the coarse-start optimum or the
     previous homotopy level)."""
-    return dict(level=level, intervals=res.mesh.n_flight, buffer_phase=res.mesh.n_dwell > 0,
-                warm=bool(res.stats["warm_started"]),
-                **{k: res.stats[k] for k in ("status", "iterations", "wall_s")})
+    return dict(
+        level=level,
+        intervals=res.mesh.n_flight,
+        buffer_phase=res.mesh.n_dwell > 0,
+        warm=bool(res.stats["warm_started"]),
+        **{k: res.stats[k] for k in ("status", "iterations", "wall_s")},
+    )
 
 
-def _solve(solves: list, prob: Problem, level: int, from_solution: bool | None = None,
-           **kw) -> OcpResult:
+def _solve(
+    solves: list, prob: Problem, level: int, from_solution: bool | None = None, **kw
+) -> OcpResult:
     """``ocp.solve(prob, level=level, **kw)``, recorded in ``solves`` as it ends (``_record``).
     A solve that raises is recorded too - status ``failed: <error>``, the iterations of its
     Ipopt attempts (``exc.attempts``; 0 where the error carries none), its wall time [s] - and
@@ -214,12 +235,17 @@ def _solve(solves: list, prob: Problem, level: int, from_solution: bool | None =
         res = ocp.solve(prob, level=level, **kw)
     except (SolverError, InfeasibleError) as exc:
         mesh = ocp.Mesh.of(prob, kw.get("intervals"), kw.get("dwell", False))
-        solves.append(dict(
-            level=level, intervals=mesh.n_flight, buffer_phase=mesh.n_dwell > 0,
-            warm=kw.get("warm") is not None if from_solution is None else from_solution,
-            status=f"failed: {type(exc).__name__}",
-            iterations=int(sum(a["iterations"] for a in exc.attempts)),
-            wall_s=time.perf_counter() - t0))
+        solves.append(
+            dict(
+                level=level,
+                intervals=mesh.n_flight,
+                buffer_phase=mesh.n_dwell > 0,
+                warm=kw.get("warm") is not None if from_solution is None else from_solution,
+                status=f"failed: {type(exc).__name__}",
+                iterations=int(sum(a["iterations"] for a in exc.attempts)),
+                wall_s=time.perf_counter() - t0,
+            )
+        )
         raise
     rec = _record(res, level)
     if from_solution is not None:
@@ -228,8 +254,9 @@ def _solve(solves: list, prob: Problem, level: int, from_solution: bool | None =
     return res
 
 
-def validated_table(res: OcpResult, sim: Simulator, sample: float, progress=None,
-                    retime: bool = True):
+def validated_table(
+    res: OcpResult, sim: Simulator, sample: float, progress=None, retime: bool = True
+):
     """Validate the optimum's table on the sample grid; if only landing checks fail, try the
     landing re-timing (not with ``retime`` False: see :func:`retimed`). Returns (validation,
     table, phasing or None)."""
@@ -275,17 +302,27 @@ def _buffer_phase(prob, res, sim, intervals, sample, progress, solves, max_iter=
     start = dict(warm=res)
     for attempt in range(2):
         try:  # from a solution or its exact run: no cold start
-            rested = _solve(solves, prob, 0, from_solution=True, intervals=intervals,
-                            dwell=True, retry=False, max_iter=max_iter,
-                            **start)
+            rested = _solve(
+                solves,
+                prob,
+                0,
+                from_solution=True,
+                intervals=intervals,
+                dwell=True,
+                retry=False,
+                max_iter=max_iter,
+                **start,
+            )
         except (SolverError, InfeasibleError):
             return None
         val, table, phasing = validated_table(rested, sim, sample, progress)
         if val.valid:
             return rested, val, table, phasing
         if progress and attempt == 0:
-            progress(f"buffer phase failed validation ({val.failed()[0]['name']}); once more "
-                     "from its exact run")
+            progress(
+                f"buffer phase failed validation ({val.failed()[0]['name']}); once more "
+                "from its exact run"
+            )
         start = dict(guess=val.sim)
     return None
 
@@ -310,8 +347,7 @@ def hovers_at_buffer(res: OcpResult) -> bool:
     return 1.0 - tau_open - tau_close >= DWELL_MIN_SHARE
 
 
-def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solves,
-                        refine=True):
+def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solves, refine=True):
     """Homotopy from level 0 (cold, from the step command) or the warm level, then validation
     and the buffer phase where the valve hovers at the buffer, then up to EXTRA_LEVELS further
     reductions and the refined mesh while the validation fails. Returns (result, validation,
@@ -327,13 +363,15 @@ def _solve_and_validate(prob, warm, sim, intervals, progress, step, sample, solv
     hovers = hovers_at_buffer(res)
     val, table, phasing = validated_table(res, sim, sample, progress, retime=not hovers)
     if hovers:
-        rested, (val, table, phasing) = _rest_on_buffer(prob, res, sim, intervals, sample,
-                                                        progress, solves, table, val)
+        rested, (val, table, phasing) = _rest_on_buffer(
+            prob, res, sim, intervals, sample, progress, solves, table, val
+        )
         if rested is not None:
             b_res, b_val, b_table, b_phasing = rested
             return b_res, b_val, step, b_table, b_phasing
-    res, val, table, phasing = _repaired(prob, res, level, sim, intervals, sample, progress,
-                                         solves, refine, (val, table, phasing))
+    res, val, table, phasing = _repaired(
+        prob, res, level, sim, intervals, sample, progress, solves, refine, (val, table, phasing)
+    )
     return res, val, step, table, phasing
 
 
@@ -352,8 +390,9 @@ def _homotopy(prob, warm, intervals, progress, step, solves) -> tuple[OcpResult,
         if progress:
             progress(f"solving on the coarse mesh, {coarse} intervals")
         try:
-            res = _solve(solves, prob, 0, intervals=coarse,
-                         guess=None if step is None else step.sim)
+            res = _solve(
+                solves, prob, 0, intervals=coarse, guess=None if step is None else step.sim
+            )
         except (SolverError, InfeasibleError):
             res = None
     # a warm start from a converged neighbour begins at its (fine) smoothing level
@@ -365,8 +404,14 @@ def _homotopy(prob, warm, intervals, progress, step, solves) -> tuple[OcpResult,
             progress(f"solving, smoothing level {level}")
         from_coarse = warm is None and res is not None and res.mesh.n_flight != n_mesh
         try:
-            res = _solve(solves, prob, level, warm=res, intervals=intervals,
-                         guess=None if (step is None or from_coarse) else step.sim)
+            res = _solve(
+                solves,
+                prob,
+                level,
+                warm=res,
+                intervals=intervals,
+                guess=None if (step is None or from_coarse) else step.sim,
+            )
         except (SolverError, InfeasibleError):
             if not from_coarse:
                 raise
@@ -410,8 +455,9 @@ def _repaired(prob, res, level, sim, intervals, sample, progress, solves, refine
         # solve once more on a mesh that resolves it, started from this solution
         n_ref = ocp.refined_intervals(prob, res.mesh.n_flight)
         if progress:
-            progress(f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} "
-                     "intervals")
+            progress(
+                f"validation failed ({val.failed()[0]['name']}); refined mesh, {n_ref} intervals"
+            )
         try:
             fine = _solve(solves, prob, level, warm=res, intervals=n_ref, polish=True)
         except (SolverError, InfeasibleError):

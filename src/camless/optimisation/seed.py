@@ -52,16 +52,28 @@ def _plain(obj: Any) -> Any:
 
 def dumps(res: OcpResult) -> bytes:
     """The NPZ bytes of a solution (see the module docstring)."""
-    meta = dict(format=FORMAT, schema=SCHEMA, rpm=res.prob.scenario.rpm,
-                p_0_Pa=res.prob.scenario.p_0, problem=res.prob.name,
-                mesh=dataclasses.asdict(res.mesh), figures=res.figures, stats=res.stats,
-                smoothing=res.smoothing, warm_keys=sorted(res.warm))
-    arrays = dict(t=res.t, states=res.states, current=res.current, table_t=res.table.t,
-                  table_i=res.table.i)
+    meta = dict(
+        format=FORMAT,
+        schema=SCHEMA,
+        rpm=res.prob.scenario.rpm,
+        p_0_Pa=res.prob.scenario.p_0,
+        problem=res.prob.name,
+        mesh=dataclasses.asdict(res.mesh),
+        figures=res.figures,
+        stats=res.stats,
+        smoothing=res.smoothing,
+        warm_keys=sorted(res.warm),
+    )
+    arrays = dict(
+        t=res.t, states=res.states, current=res.current, table_t=res.table.t, table_i=res.table.i
+    )
     arrays.update({WARM_PREFIX + k: v for k, v in res.warm.items()})
     buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v, dtype=float) for k, v in arrays.items()},
-             **{META: np.array(json.dumps(_plain(meta), allow_nan=True))})
+    np.savez(
+        buf,
+        **{k: np.asarray(v, dtype=float) for k, v in arrays.items()},
+        **{META: np.array(json.dumps(_plain(meta), allow_nan=True))},
+    )
     return buf.getvalue()
 
 
@@ -92,8 +104,13 @@ def _meta(arrays: dict[str, np.ndarray]) -> dict:
         raise SeedError("not a camless warm start")
     if meta.get("schema") != SCHEMA:
         raise SeedError(f"schema {meta.get('schema')!r}, this code reads schema {SCHEMA}")
-    for key, kind in (("mesh", dict), ("figures", dict), ("stats", dict), ("smoothing", dict),
-                      ("warm_keys", list)):
+    for key, kind in (
+        ("mesh", dict),
+        ("figures", dict),
+        ("stats", dict),
+        ("smoothing", dict),
+        ("warm_keys", list),
+    ):
         if not isinstance(meta.get(key), kind):
             raise SeedError(f"metadata entry {key!r} missing or not a {kind.__name__}")
     return meta
@@ -125,10 +142,15 @@ def loads(data: bytes, prob: Problem) -> OcpResult:
     meta = _meta(arrays)
     sc = prob.scenario
     if meta.get("rpm") != sc.rpm or meta.get("p_0_Pa") != sc.p_0:
-        raise SeedError(f"stored for {meta.get('rpm')} rpm / {meta.get('p_0_Pa')} Pa, not for "
-                        f"{sc.rpm:g} rpm / {sc.p_0:g} Pa")
-    t, states, current = (_float_array(arrays, "t", 1), _float_array(arrays, "states", 2),
-                          _float_array(arrays, "current", 1))
+        raise SeedError(
+            f"stored for {meta.get('rpm')} rpm / {meta.get('p_0_Pa')} Pa, not for "
+            f"{sc.rpm:g} rpm / {sc.p_0:g} Pa"
+        )
+    t, states, current = (
+        _float_array(arrays, "t", 1),
+        _float_array(arrays, "states", 2),
+        _float_array(arrays, "current", 1),
+    )
     table = CurrentTable(_float_array(arrays, "table_t", 1), _float_array(arrays, "table_i", 1))
     if states.shape[0] != t.size or current.size != t.size or table.i.size != table.t.size:
         raise SeedError("trajectory or table arrays differ in length")
@@ -137,5 +159,15 @@ def loads(data: bytes, prob: Problem) -> OcpResult:
     for key, n in (("x", n_w), ("lam_x", n_w), ("lam_g", n_g)):
         if key in warm and n is not None and warm[key].size != n:
             raise SeedError(f"solver vector {key!r} has {warm[key].size} entries, not {n}")
-    return OcpResult(prob, _mesh(meta["mesh"]), t, states, current, table, meta["figures"],
-                     meta["stats"], meta["smoothing"], warm)
+    return OcpResult(
+        prob,
+        _mesh(meta["mesh"]),
+        t,
+        states,
+        current,
+        table,
+        meta["figures"],
+        meta["stats"],
+        meta["smoothing"],
+        warm,
+    )

@@ -51,9 +51,17 @@ SEAT_APPROACH = 0.3  # the NLP seats with v(T) in [-margin, -SEAT_APPROACH * mar
 # is scaled by intervals / OBJ_REF_INTERVALS so that its tolerances mean the same as on the
 # default mesh (unscaled, fine meshes stop at 'acceptable' points far from the optimum)
 OBJ_REF_INTERVALS = 60
-IPOPT_OPTS = {"linear_solver": "mumps", "print_level": 0, "sb": "yes", "tol": 1e-7,
-              "acceptable_tol": 1e-4, "acceptable_iter": 10, "mu_strategy": "adaptive",
-              "nlp_scaling_method": "none", "mumps_pivtol": 1e-4}
+IPOPT_OPTS = {
+    "linear_solver": "mumps",
+    "print_level": 0,
+    "sb": "yes",
+    "tol": 1e-7,
+    "acceptable_tol": 1e-4,
+    "acceptable_iter": 10,
+    "mu_strategy": "adaptive",
+    "nlp_scaling_method": "none",
+    "mumps_pivtol": 1e-4,
+}
 
 
 def radau_basis(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -95,9 +103,20 @@ def parameter_layout(mesh: Mesh) -> Layout:
     [m/s^2], seat force margin), the gas pressure at every collocation point [Pa] and the
     interval lengths that are parameters (graded: the flight's, fractions of the window; dwell:
     the buffer phase's, fractions of it)."""
-    blocks = [("drive", len(PARAM_NAMES)), ("T", 1), ("t_pre", 1), ("t_post", 1),
-              ("eps", N_EPS), ("reg", 1), ("F_scale", 1), ("v_seat", 1), ("v_buffer", 1),
-              ("a_env", 1), ("f_margin", 1), ("p_gas", (1, mesh.K * mesh.degree))]
+    blocks = [
+        ("drive", len(PARAM_NAMES)),
+        ("T", 1),
+        ("t_pre", 1),
+        ("t_post", 1),
+        ("eps", N_EPS),
+        ("reg", 1),
+        ("F_scale", 1),
+        ("v_seat", 1),
+        ("v_buffer", 1),
+        ("a_env", 1),
+        ("f_margin", 1),
+        ("p_gas", (1, mesh.K * mesh.degree)),
+    ]
     if mesh.n_dwell:
         blocks.append(("dwell_fractions", mesh.n_dwell))
     elif mesh.n_stroke > 0:
@@ -118,15 +137,17 @@ def _interval_function(mf, C: np.ndarray, B: np.ndarray, has_cap: bool) -> ca.Fu
     pc, par = ca.MX.sym("pc", 1, d), ca.MX.sym("par", len(PARAM_NAMES))
     eps, S = ca.MX.sym("eps", N_EPS), ca.MX.sym("S", NZ)
     Xsi = Zk[:, 1:] * ca.repmat(S, 1, d)
-    rhs, aux = mf.f.map(d)(Xsi[:NX, :], Xsi[IZ_I, :], pc, ca.repmat(par, 1, d),
-                           ca.repmat(eps, 1, d))
+    rhs, aux = mf.f.map(d)(
+        Xsi[:NX, :], Xsi[IZ_I, :], pc, ca.repmat(par, 1, d), ca.repmat(eps, 1, d)
+    )
     dz = ca.mtimes(Zk, ca.DM(C))  # derivative w.r.t. tau at the collocation points
     res = ca.vertcat(dz[:NX, :] - hk * rhs / ca.repmat(S[:NX], 1, d), dz[IZ_I, :] - hk * uk)
     P = named(par)
     y_pts = Xsi[IX["y"], :]
     if has_cap:
-        area = curtain_area(y_pts, P["d_v"], P["A_port"],
-                            smooth_eps=PORT_CAP_SMOOTHING * P["A_port"])
+        area = curtain_area(
+            y_pts, P["d_v"], P["A_port"], smooth_eps=PORT_CAP_SMOOTHING * P["A_port"]
+        )
     else:
         area = curtain_area(y_pts, P["d_v"])
     ta_k = hk * ca.mtimes(area, ca.DM(B))
@@ -151,7 +172,7 @@ class _Symbols:
     def forces(self, k: int) -> ca.MX:
         """The opening force at the collocation points of interval k."""
         d = self.mesh.degree
-        return self.F_net[:, k * d:(k + 1) * d]
+        return self.F_net[:, k * d : (k + 1) * d]
 
     def point(self, k: int, j: int) -> ca.MX:
         """Z at point j (0: the interval start) of interval k."""
@@ -163,9 +184,11 @@ def _flight_fractions(mesh: Mesh, x: dict, p: dict):
     stroke shares and the buffer phase's grading on dwell meshes, constants on uniform ones."""
     if mesh.n_dwell:
         tau_o, tau_c = x["phases"][0], x["phases"][1]
-        return ca.horzcat(ca.repmat(tau_o / mesh.n_open, 1, mesh.n_open),
-                          (1 - tau_o - tau_c) * p["dwell_fractions"].T,
-                          ca.repmat(tau_c / mesh.n_close, 1, mesh.n_close))
+        return ca.horzcat(
+            ca.repmat(tau_o / mesh.n_open, 1, mesh.n_open),
+            (1 - tau_o - tau_c) * p["dwell_fractions"].T,
+            ca.repmat(tau_c / mesh.n_close, 1, mesh.n_close),
+        )
     if mesh.n_stroke > 0:
         return p["flight_fractions"].T
     return ca.DM(np.full(mesh.n_flight, 1.0 / mesh.n_flight)).T
@@ -178,11 +201,20 @@ def _symbols(mesh: Mesh, interval: ca.Function, x: dict, p: dict) -> _Symbols:
     S = ca.vertcat(*state_scales(P["x_max"], P["y_max"], P["i_max"]))
     u_sc = P["di_dt_max"] / P["i_max"]  # NLP rate U -> rate over i_max [1/s]
     fr_pre, fr_post = mesh.held_fractions()
-    h = ca.horzcat(p["t_pre"] * ca.DM(fr_pre).T, p["T"] * _flight_fractions(mesh, x, p),
-                   p["t_post"] * ca.DM(fr_post).T)
-    res, ta, F_net = interval.map(K)(x["Z"], x["U"].T * u_sc, h, p["p_gas"],
-                                     ca.repmat(p["drive"], 1, K), ca.repmat(p["eps"], 1, K),
-                                     ca.repmat(S, 1, K))
+    h = ca.horzcat(
+        p["t_pre"] * ca.DM(fr_pre).T,
+        p["T"] * _flight_fractions(mesh, x, p),
+        p["t_post"] * ca.DM(fr_post).T,
+    )
+    res, ta, F_net = interval.map(K)(
+        x["Z"],
+        x["U"].T * u_sc,
+        h,
+        p["p_gas"],
+        ca.repmat(p["drive"], 1, K),
+        ca.repmat(p["eps"], 1, K),
+        ca.repmat(S, 1, K),
+    )
     return _Symbols(mesh, x, p, P, S, h, res, ta, F_net)
 
 
@@ -208,7 +240,7 @@ def _dynamics(g: _Constraints, s: _Symbols) -> None:
     on_buffer = m.dwell_intervals()
     moving = [k for k in m.flight_intervals() if k not in on_buffer]
     for k in range(m.K):
-        blk = s.res[:, k * d:(k + 1) * d]
+        blk = s.res[:, k * d : (k + 1) * d]
         g.add(blk if k in moving else blk[HELD_ROWS, :], 0.0, 0.0, "collocation")
         if k + 1 < m.K:
             # the interval's end is its last Radau point (tau_d = 1)
@@ -229,8 +261,13 @@ def _seat(g: _Constraints, s: _Symbols, mf) -> None:
     g.add((Fn_pre - F_t) / p["F_scale"], -np.inf, 0.0, "seat_hold_pre")
     g.add((Fn_post - F_t * (1 - p["f_margin"])) / p["F_scale"], -np.inf, 0.0, "seat_hold_post")
     z0 = s.point(m.n_pre, 0)
-    _, aux0 = mf.f(z0[:NX] * s.S[:NX], z0[IZ_I] * s.S[IZ_I], p["p_gas"][0, m.n_pre * m.degree],
-                   p["drive"], p["eps"])
+    _, aux0 = mf.f(
+        z0[:NX] * s.S[:NX],
+        z0[IZ_I] * s.S[IZ_I],
+        p["p_gas"][0, m.n_pre * m.degree],
+        p["drive"],
+        p["eps"],
+    )
     g.add((aux0[AUX_NAMES.index("F_net")] - F_t) / p["F_scale"], 0.0, np.inf, "liftoff")
 
 
@@ -245,7 +282,7 @@ def _buffer(g: _Constraints, s: _Symbols) -> None:
     F_t, F_scale = s.P["F_t"], s.p["F_scale"]
     k_last = on_buffer[-1]
     Fn_buf = ca.horzcat(*[s.forces(k) for k in on_buffer[:-2]])
-    Fn_end = ca.horzcat(s.forces(k_last - 1), s.forces(k_last)[:, :d - 1])
+    Fn_end = ca.horzcat(s.forces(k_last - 1), s.forces(k_last)[:, : d - 1])
     Fn_leave = s.forces(k_last)[:, d - 1]
     g.add((Fn_buf - BUFFER_PUSH * F_t) / F_scale, 0.0, np.inf, "buffer_hold")
     g.add((Fn_end + F_t * (1 - s.p["f_margin"])) / F_scale, 0.0, np.inf, "buffer_hold_end")
@@ -258,13 +295,18 @@ def _envelopes(g: _Constraints, s: _Symbols) -> None:
     towards the seat and the buffer, so that the exact run lands softly even when its timing
     differs slightly from the NLP's."""
     d, p = s.mesh.degree, s.p
-    Zf = ca.horzcat(*[s.x["Z"][:, k * (d + 1) + 1:(k + 1) * (d + 1)]
-                      for k in s.mesh.flight_intervals()])
+    Zf = ca.horzcat(
+        *[s.x["Z"][:, k * (d + 1) + 1 : (k + 1) * (d + 1)] for k in s.mesh.flight_intervals()]
+    )
     yf = Zf[IX["y"], :] * s.S[IX["y"]]
     vf = Zf[IX["v"], :] * s.S[IX["v"]]
     g.add(vf + ca.sqrt(p["v_seat"] ** 2 + 2 * p["a_env"] * yf), 0.0, np.inf, "seat_envelope")
-    g.add(ca.sqrt(p["v_buffer"] ** 2 + 2 * p["a_env"] * (s.P["y_max"] - yf)) - vf, 0.0, np.inf,
-          "buffer_envelope")
+    g.add(
+        ca.sqrt(p["v_buffer"] ** 2 + 2 * p["a_env"] * (s.P["y_max"] - yf)) - vf,
+        0.0,
+        np.inf,
+        "buffer_envelope",
+    )
 
 
 def _objective(s: _Symbols) -> tuple[ca.MX, ca.MX]:
@@ -289,8 +331,9 @@ class Transcription:
         self.x, self.p = variable_layout(mesh), parameter_layout(mesh)
         mf = model.build("smooth", flow_force)
         w, p = self.x.sym("w"), self.p.sym("p")
-        s = _symbols(mesh, _interval_function(mf, self.C, self.B, has_cap), self.x.views(w),
-                     self.p.views(p))
+        s = _symbols(
+            mesh, _interval_function(mf, self.C, self.B, has_cap), self.x.views(w), self.p.views(p)
+        )
         g = _Constraints()
         _dynamics(g, s)
         _seat(g, s, mf)
@@ -323,8 +366,9 @@ class Transcription:
         if key not in self._solvers:
             t0 = time.perf_counter()
             if self._nlp_sx is None:
-                F = ca.Function("nlp", [self.nlp["x"], self.nlp["p"]],
-                                [self.nlp["f"], self.nlp["g"]]).expand()
+                F = ca.Function(
+                    "nlp", [self.nlp["x"], self.nlp["p"]], [self.nlp["f"], self.nlp["g"]]
+                ).expand()
                 xs, ps = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
                 f, g = F(xs, ps)
                 self._nlp_sx = {"x": xs, "p": ps, "f": f, "g": g}
@@ -332,9 +376,11 @@ class Transcription:
             nopts.update(self._derivatives)
             s = ca.nlpsol("camless", "ipopt", self._oracle(), nopts)
             if not self._derivatives:
-                self._derivatives = {"grad_f": s.get_function("nlp_grad_f"),
-                                     "jac_g": s.get_function("nlp_jac_g"),
-                                     "hess_lag": s.get_function("nlp_hess_l")}
+                self._derivatives = {
+                    "grad_f": s.get_function("nlp_grad_f"),
+                    "jac_g": s.get_function("nlp_jac_g"),
+                    "hess_lag": s.get_function("nlp_hess_l"),
+                }
             self._solvers[key] = s
             self.build_s += time.perf_counter() - t0
             _INSTANCE_BUILD_S[0] += time.perf_counter() - t0
@@ -364,8 +410,9 @@ class Transcription:
         starts, hs = [], []
         pre, fl, post = m.fractions(T, stroke_zone(prob))
         if m.n_dwell:
-            fl = m.phase_fractions(*phases, dwell_grading(prob, m, phases) if ratio is None
-                                   else ratio)
+            fl = m.phase_fractions(
+                *phases, dwell_grading(prob, m, phases) if ratio is None else ratio
+            )
         for fr, dur, t0 in zip((pre, fl, post), (t_pre, T, t_post), (-t_pre, 0.0, T)):
             edges = t0 + dur * np.concatenate([[0.0], np.cumsum(fr)])
             starts.extend(edges[:-1])
@@ -423,11 +470,20 @@ def parameters(tr: Transcription, prob: Problem, eps: np.ndarray, phases=None) -
     T = window_time(sc.window_deg, sc.rpm)
     tc = tr.times(prob, phases).reshape(m.K, m.degree + 1)[:, 1:].ravel()
     margin = o["landing_margin"]
-    blocks = dict(drive=model.param_vector(prob), T=T, t_pre=sc.t_pre, t_post=sc.t_post,
-                  eps=eps, reg=o["reg_weight"], F_scale=prob.drive["A"] * sc.p_0,
-                  v_seat=margin * sc.v_seat_max, v_buffer=margin * sc.v_buffer_max,
-                  a_env=o["landing_decel"], f_margin=o["seat_force_margin"],
-                  p_gas=sc.gas(crank_angle(np.clip(tc, 0.0, None), sc.rpm)))
+    blocks = dict(
+        drive=model.param_vector(prob),
+        T=T,
+        t_pre=sc.t_pre,
+        t_post=sc.t_post,
+        eps=eps,
+        reg=o["reg_weight"],
+        F_scale=prob.drive["A"] * sc.p_0,
+        v_seat=margin * sc.v_seat_max,
+        v_buffer=margin * sc.v_buffer_max,
+        a_env=o["landing_decel"],
+        f_margin=o["seat_force_margin"],
+        p_gas=sc.gas(crank_angle(np.clip(tc, 0.0, None), sc.rpm)),
+    )
     if "dwell_fractions" in tr.p:
         blocks["dwell_fractions"] = m.dwell_fractions(dwell_grading(prob, m, phases))
     if "flight_fractions" in tr.p:
@@ -447,8 +503,8 @@ def _state_bounds(m: Mesh, prob: Problem, s_hold: np.ndarray):
     lo[:, IZ_I], hi[:, IZ_I] = -1.0, 1.0
     f0, f1 = m.n_pre * (dg + 1), (m.n_pre + m.n_flight) * (dg + 1) - 1  # flight start and end
     lo[:, IX["y"]] = hi[:, IX["y"]] = lo[:, IX["v"]] = hi[:, IX["v"]] = 0.0
-    lo[f0:f1 + 1, IX["y"]], hi[f0:f1 + 1, IX["y"]] = 0.0, 1.0
-    lo[f0:f1 + 1, IX["v"]], hi[f0:f1 + 1, IX["v"]] = -FREE_BOUND, FREE_BOUND
+    lo[f0 : f1 + 1, IX["y"]], hi[f0 : f1 + 1, IX["y"]] = 0.0, 1.0
+    lo[f0 : f1 + 1, IX["v"]], hi[f0 : f1 + 1, IX["v"]] = -FREE_BOUND, FREE_BOUND
     # flight start: on the seat at rest; flight end: on the seat, soft landing
     lo[f0, IX["y"]] = hi[f0, IX["y"]] = lo[f0, IX["v"]] = hi[f0, IX["v"]] = 0.0
     lo[f1, IX["y"]] = hi[f1, IX["y"]] = 0.0
@@ -460,7 +516,7 @@ def _state_bounds(m: Mesh, prob: Problem, s_hold: np.ndarray):
     # after seating the current pulls shut (i <= 0) and the table ends in the holding state
     # (current i_hold, spool on the B-to-supply side), so a controller that keeps the last value
     # holds the valve shut
-    hi[f1 + 1:, IZ_I] = 0.0
+    hi[f1 + 1 :, IZ_I] = 0.0
     lo[-1, IZ_I] = hi[-1, IZ_I] = sc.i_hold / d["i_max"]
     hi[-1, IX["x"]] = 0.0
     return lo, hi
@@ -478,7 +534,7 @@ def _buffer_bounds(lo: np.ndarray, hi: np.ndarray, m: Mesh, prob: Problem) -> No
     rows = slice(k0 * (dg + 1), (k1 + 1) * (dg + 1))
     lo[rows, IX["y"]] = hi[rows, IX["y"]] = 1.0
     lo[rows, IX["v"]] = hi[rows, IX["v"]] = 0.0
-    lo[k0 * (dg + 1):(k1 - 1) * (dg + 1), IX["x"]] = BUFFER_SPOOL
+    lo[k0 * (dg + 1) : (k1 - 1) * (dg + 1), IX["x"]] = BUFFER_SPOOL
     hi[rows, IX["x"]] = BUFFER_SPOOL_MAX
     arrive, leave = k0 * (dg + 1) - 1, (k1 + 1) * (dg + 1)
     lo[arrive, IX["y"]] = hi[arrive, IX["y"]] = 1.0
@@ -497,5 +553,7 @@ def bounds(tr: Transcription, prob: Problem, s_hold: np.ndarray | None = None):
     if m.n_dwell:
         _buffer_bounds(lo, hi, m, prob)
     ub_u = prob.drive["di_dt_max"] / rate_scale(prob)  # = 1
-    return (tr.pack(lo, np.full(m.K, -ub_u), np.full(2, TAU_STROKE[0])),
-            tr.pack(hi, np.full(m.K, ub_u), np.full(2, TAU_STROKE[1])))
+    return (
+        tr.pack(lo, np.full(m.K, -ub_u), np.full(2, TAU_STROKE[0])),
+        tr.pack(hi, np.full(m.K, ub_u), np.full(2, TAU_STROKE[1])),
+    )

@@ -34,8 +34,13 @@ def ta_agreement(res: OcpResult, run: SimResult) -> dict:
     """The check that the exact run's time-area agrees with the NLP's within ``ta_tol``."""
     f = run.figures
     rel = f["ta_m2s"] / res.figures["ta_m2s"] - 1 if res.figures["ta_m2s"] > 0 else float("inf")
-    return dict(name="time-area agrees with the NLP", ok=bool(abs(rel) <= res.prob.ocp["ta_tol"]),
-                value=rel, limit=res.prob.ocp["ta_tol"], unit="relative")
+    return dict(
+        name="time-area agrees with the NLP",
+        ok=bool(abs(rel) <= res.prob.ocp["ta_tol"]),
+        value=rel,
+        limit=res.prob.ocp["ta_tol"],
+        unit="relative",
+    )
 
 
 def verdict(res: OcpResult, run: SimResult) -> Validation:

@@ -38,9 +38,15 @@ def rated_flow(prob: Problem, i: float | None = None) -> dict:
     par[model.PARAM_NAMES.index("p_0")] = p0
     _, aux = model.build("exact", prob.flow_force).f(st, i, 0.0, par, [0, 0])
     q = float(aux[model.AUX_NAMES.index("Q_A")])
-    return dict(i_A=i, x_m=float(st[IX["x"]]), x_over_x_max=float(st[IX["x"]] / d["x_max"]),
-                Q_m3s=q, Q_lpm=q * 6e4, phi_rad=float(st[IX["phi"]]),
-                dp_s_Pa=float(d["k_phi"] * st[IX["phi"]]))
+    return dict(
+        i_A=i,
+        x_m=float(st[IX["x"]]),
+        x_over_x_max=float(st[IX["x"]] / d["x_max"]),
+        Q_m3s=q,
+        Q_lpm=q * 6e4,
+        phi_rad=float(st[IX["phi"]]),
+        dp_s_Pa=float(d["k_phi"] * st[IX["phi"]]),
+    )
 
 
 def step_response(prob: Problem, t_end: float = 15e-3) -> dict:
@@ -63,12 +69,23 @@ def step_response(prob: Problem, t_end: float = 15e-3) -> dict:
         s[rows] = z
         return np.array(f(s, i, 0.0, par, [1.0, 0.0])[0]).ravel()[rows]
 
-    sol = solve_ivp(rhs, (0, t_end), np.zeros(4), method="Radau", rtol=1e-8,
-                    atol=[1e-9, 1e-6, 1e-10, 1e-7], max_step=2e-5, dense_output=True)
+    sol = solve_ivp(
+        rhs,
+        (0, t_end),
+        np.zeros(4),
+        method="Radau",
+        rtol=1e-8,
+        atol=[1e-9, 1e-6, 1e-10, 1e-7],
+        max_step=2e-5,
+        dense_output=True,
+    )
     if sol.status < 0:
-        raise SolverError(f"the spool's step response on the rated-flow bench could not be "
-                          f"integrated ({sol.message})", prob.path,
-                          "check the servovalve's parameters ([drive] J_z, c_phi, m_s, c_s)")
+        raise SolverError(
+            f"the spool's step response on the rated-flow bench could not be "
+            f"integrated ({sol.message})",
+            prob.path,
+            "check the servovalve's parameters ([drive] J_z, c_phi, m_s, c_s)",
+        )
     t = np.linspace(0, t_end, 30001)
     x = sol.sol(t)[2]
     reverses = bool(np.any(sol.sol(t)[3][1:] < -1e-9))
@@ -79,11 +96,19 @@ def step_response(prob: Problem, t_end: float = 15e-3) -> dict:
         return float(t[k[0]]) if k.size else math.nan
 
     phi = sol.sol(t)[0]
-    J, K = d["J_z"], d["k_s"] * d["l_s"] ** 2 + d["chi"] * math.pi * d["d_d"] ** 2 / 4 * d["l_h"] * d["k_phi"]
-    return dict(t10_s=first(0.1), t63_s=first(0.632), t90_s=first(0.9),
-                overshoot=float(max(x.max() / x_final - 1, 0.0)),
-                peak_dp_s_Pa=float(d["k_phi"] * np.max(np.abs(phi))),
-                armature_hz=math.sqrt(K / J) / (2 * math.pi), spool_reverses=reverses)
+    J, K = (
+        d["J_z"],
+        d["k_s"] * d["l_s"] ** 2 + d["chi"] * math.pi * d["d_d"] ** 2 / 4 * d["l_h"] * d["k_phi"],
+    )
+    return dict(
+        t10_s=first(0.1),
+        t63_s=first(0.632),
+        t90_s=first(0.9),
+        overshoot=float(max(x.max() / x_final - 1, 0.0)),
+        peak_dp_s_Pa=float(d["k_phi"] * np.max(np.abs(phi))),
+        armature_hz=math.sqrt(K / J) / (2 * math.pi),
+        spool_reverses=reverses,
+    )
 
 
 def report(prob: Problem) -> dict:

@@ -18,7 +18,7 @@ so that a built function serves every problem file and operating point.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -147,8 +147,9 @@ def drive_equations(s, i, p_cyl, par, ops, flow_force: str = "metering") -> dict
     dv = (F_net - P["F_t"] * ops.sign_valve(v) - P["C"] * v) / P["m"]
 
     rhs = ca.vertcat(omega, domega, xd, dxd, dpA, dpB, v, dv)
-    return dict(rhs=rhs, Q_A=Q_A, Q_B=Q_B, Q_p=Q_p, F_net=F_net, F_spool=F_spool,
-                dp_s=dp_s, F_hd=F_hd)
+    return dict(
+        rhs=rhs, Q_A=Q_A, Q_B=Q_B, Q_p=Q_p, F_net=F_net, F_spool=F_spool, dp_s=dp_s, F_hd=F_hd
+    )
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,7 @@ class ModelFunctions:
     n_w: int
 
 
-@lru_cache(maxsize=None)
+@cache
 def build(variant: str, flow_force: str = "metering") -> ModelFunctions:
     """CasADi Function of the 'exact' or 'smooth' model (cached: built once per process)."""
     ops_cls = {"exact": ExactOps, "smooth": SmoothOps}[variant]
@@ -170,13 +171,19 @@ def build(variant: str, flow_force: str = "metering") -> ModelFunctions:
     w = ca.SX.sym("w", ops_cls.n_w)
     eq = drive_equations(s, i, p_cyl, par, ops_cls(w), flow_force)
     aux = ca.vertcat(*[eq[n] for n in AUX_NAMES])
-    f = ca.Function(f"drive_{variant}", [s, i, p_cyl, par, w], [eq["rhs"], aux],
-                    ["s", "i", "p_cyl", "par", "w"], ["rhs", "aux"])
+    f = ca.Function(
+        f"drive_{variant}",
+        [s, i, p_cyl, par, w],
+        [eq["rhs"], aux],
+        ["s", "i", "p_cyl", "par", "w"],
+        ["rhs", "aux"],
+    )
     return ModelFunctions(f, ops_cls.n_w)
 
 
-def steady_state(prob: Problem, i: float, free: tuple[str, ...], state0: np.ndarray,
-                 p_0: float | None = None) -> np.ndarray:
+def steady_state(
+    prob: Problem, i: float, free: tuple[str, ...], state0: np.ndarray, p_0: float | None = None
+) -> np.ndarray:
     """Steady state of the exact model (no Coulomb friction) at current ``i`` [A].
 
     ``free`` names the states solved for (among phi, x, p_A, p_B); the others keep ``state0``.
@@ -191,8 +198,12 @@ def steady_state(prob: Problem, i: float, free: tuple[str, ...], state0: np.ndar
     unit = {"phi": 1e-3, "x": d["x_max"], "p_A": 1e6, "p_B": 1e6}
     res_row = {"phi": IX["omega"], "x": IX["x_dot"], "p_A": IX["p_A"], "p_B": IX["p_B"]}
     leak = d["k_v"] * p0 + 1e-12
-    res_scale = {"phi": d["J_z"] / (d["k_i"] * d["i_max"]), "x": d["m_s"] / (d["k_s"] * d["x_max"]),
-                 "p_A": d["V_A0"] / d["E_c"] / leak, "p_B": d["V_B0"] / d["E_c"] / leak}
+    res_scale = {
+        "phi": d["J_z"] / (d["k_i"] * d["i_max"]),
+        "x": d["m_s"] / (d["k_s"] * d["x_max"]),
+        "p_A": d["V_A0"] / d["E_c"] / leak,
+        "p_B": d["V_B0"] / d["E_c"] / leak,
+    }
     z = ca.SX.sym("z", len(free))
     st = [ca.SX(float(v)) for v in state0]
     for k, n in enumerate(free):
@@ -200,13 +211,17 @@ def steady_state(prob: Problem, i: float, free: tuple[str, ...], state0: np.ndar
     rhs, _ = fx(ca.vertcat(*st), i, 0.0, par, ca.DM([0, 0]))
     res = ca.vertcat(*[rhs[res_row[n]] * res_scale[n] for n in free])
     g = ca.Function("g", [z], [res])
-    rf = ca.rootfinder("steady", "newton", g, {"abstol": 1e-12, "max_iter": 200,
-                                                "error_on_fail": False})
+    rf = ca.rootfinder(
+        "steady", "newton", g, {"abstol": 1e-12, "max_iter": 200, "error_on_fail": False}
+    )
     guess = np.array([state0[IX[n]] / unit[n] for n in free])
     zs = np.array(rf(guess)).ravel()
     if not np.all(np.isfinite(zs)) or np.max(np.abs(np.array(g(zs)))) > 1e-6:
-        raise InputError(f"no steady state of the drive at i = {i*1e3:g} mA", prob.path,
-                         "check the servovalve parameters and the holding current")
+        raise InputError(
+            f"no steady state of the drive at i = {i * 1e3:g} mA",
+            prob.path,
+            "check the servovalve parameters and the holding current",
+        )
     out = np.array(state0, dtype=float)
     for k, n in enumerate(free):
         out[IX[n]] = zs[k] * unit[n]
@@ -228,8 +243,11 @@ def hold_state(prob: Problem, i_hold: float | None = None) -> np.ndarray:
     st = steady_state(prob, i0, ("phi", "x", "p_A", "p_B"), s0)
     lo, hi = d["p_z"] - 1e-6 * p0, p0 * (1 + 1e-6)
     if not (lo <= st[IX["p_A"]] <= hi and lo <= st[IX["p_B"]] <= hi):
-        raise InputError(f"no physical holding state at i = {i0*1e3:g} mA (chamber pressures "
-                         f"{st[IX['p_A']]/1e6:.3g} / {st[IX['p_B']]/1e6:.3g} MPa): with the spool "
-                         "centred both chambers are shut off", prob.path,
-                         "start the current table at a non-zero current, e.g. the holding current")
+        raise InputError(
+            f"no physical holding state at i = {i0 * 1e3:g} mA (chamber pressures "
+            f"{st[IX['p_A']] / 1e6:.3g} / {st[IX['p_B']] / 1e6:.3g} MPa): with the spool "
+            "centred both chambers are shut off",
+            prob.path,
+            "start the current table at a non-zero current, e.g. the holding current",
+        )
     return st

@@ -47,7 +47,7 @@ def walther_coefficients(nu_40: float, nu_100: float) -> tuple[float, float]:
 def kinematic_viscosity(oil: Oil, T: float) -> float:
     """Kinematic viscosity [m^2/s] at temperature T [K] (ASTM D341)."""
     A, B = walther_coefficients(oil.nu_40, oil.nu_100)
-    return (10.0 ** 10.0 ** (A - B * math.log10(T)) - WALTHER_SHIFT) * 1e-6
+    return (10.0**10.0 ** (A - B * math.log10(T)) - WALTHER_SHIFT) * 1e-6
 
 
 def density_ratio(oil: Oil, T_from: float, T_to: float) -> float:
@@ -60,8 +60,13 @@ def parameter_factors(oil: Oil, T_from: float, T_to: float) -> dict[str, float]:
     """Factor on each oil-dependent drive parameter from oil temperature T_from to T_to [K]."""
     r_rho = density_ratio(oil, T_from, T_to)
     r_mu = r_rho * kinematic_viscosity(oil, T_to) / kinematic_viscosity(oil, T_from)
-    return {"C": r_mu, "k_v": 1.0 / r_mu, "c_s": math.sqrt(r_rho), "rho": r_rho,
-            "E_c": math.exp(oil.E_c_temperature_coefficient * (T_to - T_from))}
+    return {
+        "C": r_mu,
+        "k_v": 1.0 / r_mu,
+        "c_s": math.sqrt(r_rho),
+        "rho": r_rho,
+        "E_c": math.exp(oil.E_c_temperature_coefficient * (T_to - T_from)),
+    }
 
 
 def at_temperature(prob: Problem, T: float) -> Problem:
@@ -69,9 +74,12 @@ def at_temperature(prob: Problem, T: float) -> Problem:
     from the temperature they are at now. InputError if the file declares no [oil]."""
     oil = prob.oil
     if oil is None:
-        raise InputError("the problem file declares no [oil] table, so its drive cannot be moved "
-                         "to another oil temperature", prob.path,
-                         "add an [oil] table, see problems/intake_4ws2em10.toml")
+        raise InputError(
+            "the problem file declares no [oil] table, so its drive cannot be moved "
+            "to another oil temperature",
+            prob.path,
+            "add an [oil] table, see problems/intake_4ws2em10.toml",
+        )
     if T == oil.temperature:
         return prob
     f = parameter_factors(oil, oil.temperature, T)
@@ -86,6 +94,10 @@ def oil_summary(prob: Problem) -> dict | None:
     oil = prob.oil
     if oil is None:
         return None
-    return dict(temperature_C=oil.temperature_C, T_ref_C=oil.T_ref - KELVIN_AT_0C,
-                nu_m2ps=kinematic_viscosity(oil, oil.temperature), rho_kgpm3=prob.drive["rho"],
-                E_c_Pa=prob.drive["E_c"])
+    return dict(
+        temperature_C=oil.temperature_C,
+        T_ref_C=oil.T_ref - KELVIN_AT_0C,
+        nu_m2ps=kinematic_viscosity(oil, oil.temperature),
+        rho_kgpm3=prob.drive["rho"],
+        E_c_Pa=prob.drive["E_c"],
+    )

@@ -90,7 +90,9 @@ def ceiling_lift(t, T: float, y_max: float, v_max: float):
     return np.where((t >= 0) & (t <= T), np.maximum(y, 0.0), 0.0)
 
 
-def ceiling_time_area(T: float, y_max: float, d_v: float, v_max: float, A_port: float = 0.0) -> float:
+def ceiling_time_area(
+    T: float, y_max: float, d_v: float, v_max: float, A_port: float = 0.0
+) -> float:
     """Flow-limited ceiling of the time-area [m^2 s]: the trapezoid of ceiling_lift."""
     if not A_port > 0:
         t_r = y_max / v_max

@@ -31,22 +31,34 @@ def read_input_file(path: str | Path, what: str, max_bytes: int, hint: str) -> b
     if stat.S_ISDIR(st.st_mode):
         raise InputError(f"is a folder, not a {what}", where, hint)
     if not stat.S_ISREG(st.st_mode):
-        kind = "a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else \
-            "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else \
-            "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file"
-        raise InputError(f"is {kind}, not a regular file: a {what} is read from a file", where,
-                         hint)
+        kind = (
+            "a FIFO (named pipe)"
+            if stat.S_ISFIFO(st.st_mode)
+            else "a device"
+            if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+            else "a socket"
+            if stat.S_ISSOCK(st.st_mode)
+            else "not a file"
+        )
+        raise InputError(
+            f"is {kind}, not a regular file: a {what} is read from a file", where, hint
+        )
     if st.st_size > max_bytes:
-        raise InputError(f"the {what} is {_size(st.st_size)}, more than the {_size(max_bytes)} "
-                         f"a {what} may have", where, hint)
+        raise InputError(
+            f"the {what} is {_size(st.st_size)}, more than the {_size(max_bytes)} "
+            f"a {what} may have",
+            where,
+            hint,
+        )
     try:
         with open(p, "rb", buffering=0) as fh:
             data = fh.read(max_bytes + 1)
     except OSError as exc:
         raise InputError(f"cannot read the {what} ({exc.strerror or exc})", where) from None
     if len(data) > max_bytes:  # grew after the check
-        raise InputError(f"the {what} is larger than the {_size(max_bytes)} a {what} may have",
-                         where, hint)
+        raise InputError(
+            f"the {what} is larger than the {_size(max_bytes)} a {what} may have", where, hint
+        )
     return data
 
 

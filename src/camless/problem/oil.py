@@ -40,7 +40,7 @@ Parse = Callable[[Any, str, str], float]
 
 # key: (SI unit, meaning)
 OIL: dict[str, tuple[str, str]] = {
-    "grade": ("", "ISO VG viscosity grade, e.g. \"ISO VG 46\""),
+    "grade": ("", 'ISO VG viscosity grade, e.g. "ISO VG 46"'),
     "nu_40": ("m^2/s", "kinematic viscosity at 40 C"),
     "nu_100": ("m^2/s", "kinematic viscosity at 100 C"),
     "T_ref": ("kelvin", "oil temperature at which the [drive] values hold"),
@@ -99,18 +99,23 @@ def parse_temperature(text: Any, where: str, parse: Parse) -> float:
         value = parse(s, "kelvin", where)
     lo, hi = T_RANGE
     if not lo <= value <= hi:
-        raise InputError(f"oil temperature {value - KELVIN_AT_0C:g} C is outside "
-                         f"{lo - KELVIN_AT_0C:g} .. {hi - KELVIN_AT_0C:g} C", where,
-                         'give it in degrees Celsius, e.g. "70 degC" or 70')
+        raise InputError(
+            f"oil temperature {value - KELVIN_AT_0C:g} C is outside "
+            f"{lo - KELVIN_AT_0C:g} .. {hi - KELVIN_AT_0C:g} C",
+            where,
+            'give it in degrees Celsius, e.g. "70 degC" or 70',
+        )
     return value
 
 
 def _grade(raw: Any, where: str) -> tuple[float, float]:
     m = re.fullmatch(r"\s*(?:ISO\s*)?VG\s*(\d+)\s*", str(raw), re.IGNORECASE)
     if m is None or int(m.group(1)) not in ISO_VG:
-        raise InputError(f"unknown grade {raw!r}", where,
-                         f"one of {', '.join(f'ISO VG {g}' for g in ISO_VG)}, or give nu_40 "
-                         "and nu_100")
+        raise InputError(
+            f"unknown grade {raw!r}",
+            where,
+            f"one of {', '.join(f'ISO VG {g}' for g in ISO_VG)}, or give nu_40 and nu_100",
+        )
     nu40, nu100 = ISO_VG[int(m.group(1))]
     return nu40 * 1e-6, nu100 * 1e-6
 
@@ -137,20 +142,34 @@ def read_oil(table: Any, path: str, parse: Parse) -> Oil | None:
     for key in ("nu_40", "nu_100"):  # explicit viscosities override the grade's
         if key in table:
             vals[key] = parse(entry(table[key], f"{where} {key}")[0], "m^2/s", f"{where} {key}")
-    missing = [k for k in ("nu_40", "nu_100", "T_ref", "thermal_expansion",
-                           "E_c_temperature_coefficient") if k not in vals]
+    missing = [
+        k
+        for k in ("nu_40", "nu_100", "T_ref", "thermal_expansion", "E_c_temperature_coefficient")
+        if k not in vals
+    ]
     if missing:
-        raise InputError(f"missing key(s): {', '.join(missing)}", where,
-                         "see the [oil] table of problems/intake_4ws2em10.toml (a grade stands "
-                         "for nu_40 and nu_100)")
+        raise InputError(
+            f"missing key(s): {', '.join(missing)}",
+            where,
+            "see the [oil] table of problems/intake_4ws2em10.toml (a grade stands "
+            "for nu_40 and nu_100)",
+        )
     if not vals["nu_40"] > vals["nu_100"] > 0:
-        raise InputError(f"nu_40 = {vals['nu_40'] * 1e6:g} mm^2/s must exceed nu_100 = "
-                         f"{vals['nu_100'] * 1e6:g} mm^2/s > 0 (oil thins as it warms)", where)
+        raise InputError(
+            f"nu_40 = {vals['nu_40'] * 1e6:g} mm^2/s must exceed nu_100 = "
+            f"{vals['nu_100'] * 1e6:g} mm^2/s > 0 (oil thins as it warms)",
+            where,
+        )
     if not 0 <= vals["thermal_expansion"] < 0.01:
-        raise InputError(f"thermal_expansion = {vals['thermal_expansion']:g} 1/K is not an oil's "
-                         "(mineral oils: about 7e-4 1/K)", f"{where} thermal_expansion")
+        raise InputError(
+            f"thermal_expansion = {vals['thermal_expansion']:g} 1/K is not an oil's "
+            "(mineral oils: about 7e-4 1/K)",
+            f"{where} thermal_expansion",
+        )
     if not -0.05 < vals["E_c_temperature_coefficient"] <= 0.0:
-        raise InputError(f"E_c_temperature_coefficient = {vals['E_c_temperature_coefficient']:g}"
-                         " 1/K must lie in -0.05 .. 0 (the bulk modulus falls as oil warms)",
-                         f"{where} E_c_temperature_coefficient")
+        raise InputError(
+            f"E_c_temperature_coefficient = {vals['E_c_temperature_coefficient']:g}"
+            " 1/K must lie in -0.05 .. 0 (the bulk modulus falls as oil warms)",
+            f"{where} E_c_temperature_coefficient",
+        )
     return Oil(temperature=vals["T_ref"], **vals)

@@ -79,7 +79,11 @@ DRIVE: dict[str, tuple[str, str, str | None]] = {
     "c_q": ("", "orifice flow coefficient", "pos"),
     "rho": ("kg/m^3", "oil density", "pos"),
     "p_z": ("Pa", "return pressure (absolute)", "pos"),
-    "p_min": ("Pa", "lowest admissible chamber pressure, cavitation / air release (absolute)", "pos"),
+    "p_min": (
+        "Pa",
+        "lowest admissible chamber pressure, cavitation / air release (absolute)",
+        "pos",
+    ),
     "p_max": ("Pa", "highest admissible chamber pressure (absolute)", "pos"),
     "A": ("m^2", "piston working area (annulus of the double-rod piston)", "pos"),
     "k_v": ("m^3/(s*Pa)", "piston leakage coefficient A<->B", "nonneg"),
@@ -103,7 +107,11 @@ SCENARIO: dict[str, tuple[str, str, str | None]] = {
     "rpm": ("rpm_engine", "engine speed (rpm)", "pos"),
     "window_deg": ("deg", "opening window, lift-off to seating, in crank degrees", "pos"),
     "p_0": ("Pa", "supply pressure (absolute)", "pos"),
-    "i_hold": ("A", "holding current before lift-off and after seating (negative: B to supply)", None),
+    "i_hold": (
+        "A",
+        "holding current before lift-off and after seating (negative: B to supply)",
+        None,
+    ),
     "v_seat_max": ("m/s", "largest seating (impact) velocity", "pos"),
     "v_buffer_max": ("m/s", "largest buffer impact velocity", "pos"),
     "t_pre": ("s", "pre-lift time: current may move before lift-off by this much", "pos"),
@@ -126,17 +134,38 @@ OCP: dict[str, tuple[str, str, str | None]] = {
     "ta_tol": ("", "allowed relative TA difference NLP vs. simulation", "pos"),
     "window_tol": ("", "allowed lift-off / seating offset, as a fraction of the window", "pos"),
     "max_iter": ("", "Ipopt iteration limit per solve", "pos"),
-    "landing_margin": ("", "fraction of each impact limit the NLP may use (robustness margin)", "pos"),
-    "landing_decel": ("m/s^2", "deceleration of the landing envelopes towards seat and buffer", "pos"),
-    "coarse_start": ("", "flight intervals of the first cold solve, whose optimum starts the "
-                     "default mesh's (0: start the default mesh from the step command)", "nonneg"),
-    "seat_force_margin": ("", "after seating the opening force stays <= (1 - margin) F_t (and "
-                          "in the last two buffer intervals the closing force)",
-                          "nonneg"),
-    "stroke_share": ("", "share of the flight intervals in the two stroke zones (0: uniform "
-                     "flight mesh)", "nonneg"),
-    "stroke_zone": ("", "length of each stroke zone, in flow-limited full-stroke times "
-                    "y_max / v_max", "pos"),
+    "landing_margin": (
+        "",
+        "fraction of each impact limit the NLP may use (robustness margin)",
+        "pos",
+    ),
+    "landing_decel": (
+        "m/s^2",
+        "deceleration of the landing envelopes towards seat and buffer",
+        "pos",
+    ),
+    "coarse_start": (
+        "",
+        "flight intervals of the first cold solve, whose optimum starts the "
+        "default mesh's (0: start the default mesh from the step command)",
+        "nonneg",
+    ),
+    "seat_force_margin": (
+        "",
+        "after seating the opening force stays <= (1 - margin) F_t (and "
+        "in the last two buffer intervals the closing force)",
+        "nonneg",
+    ),
+    "stroke_share": (
+        "",
+        "share of the flight intervals in the two stroke zones (0: uniform flight mesh)",
+        "nonneg",
+    ),
+    "stroke_zone": (
+        "",
+        "length of each stroke zone, in flow-limited full-stroke times y_max / v_max",
+        "pos",
+    ),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -159,8 +188,14 @@ OCP_DEFAULTS: dict[str, float] = {
     "stroke_share": 0.0,
     "stroke_zone": 2.0,
 }
-_INTEGER_OCP = {"intervals", "pre_intervals", "degree", "homotopy_steps", "max_iter",
-                "coarse_start"}
+_INTEGER_OCP = {
+    "intervals",
+    "pre_intervals",
+    "degree",
+    "homotopy_steps",
+    "max_iter",
+    "coarse_start",
+}
 # the counts that set the size of the NLP or the work of a solve: (lowest, highest, why)
 INTERVALS_RANGE = (5, 2000)  # flight intervals, the same as the command line's --intervals
 OCP_COUNT_RANGE: dict[str, tuple[int, int, str]] = {
@@ -216,15 +251,22 @@ class Problem:
     oil: Oil | None = None  # [oil], camless.problem.oil
     uncertainty: Uncertainty | None = None  # [uncertainty], camless.problem.uncertainty
 
-    def with_operating_point(self, rpm: float | None = None, p_0: float | None = None,
-                             v_seat_max: float | None = None,
-                             v_buffer_max: float | None = None) -> "Problem":
+    def with_operating_point(
+        self,
+        rpm: float | None = None,
+        p_0: float | None = None,
+        v_seat_max: float | None = None,
+        v_buffer_max: float | None = None,
+    ) -> Problem:
         """A copy at another speed / supply pressure / landing limit, checked again."""
         sc = self.scenario
-        sc = replace(sc, rpm=sc.rpm if rpm is None else float(rpm),
-                     p_0=sc.p_0 if p_0 is None else float(p_0),
-                     v_seat_max=sc.v_seat_max if v_seat_max is None else float(v_seat_max),
-                     v_buffer_max=sc.v_buffer_max if v_buffer_max is None else float(v_buffer_max))
+        sc = replace(
+            sc,
+            rpm=sc.rpm if rpm is None else float(rpm),
+            p_0=sc.p_0 if p_0 is None else float(p_0),
+            v_seat_max=sc.v_seat_max if v_seat_max is None else float(v_seat_max),
+            v_buffer_max=sc.v_buffer_max if v_buffer_max is None else float(v_buffer_max),
+        )
         prob = replace(self, scenario=sc)
         check_consistency(prob, where="command line")
         return prob
@@ -234,10 +276,19 @@ class Problem:
         sc = self.scenario
         out: dict[str, Any] = dict(self.drive)
         out["flow_force"] = self.flow_force
-        out.update(rpm=sc.rpm, window_deg=sc.window_deg, p_0=sc.p_0, i_hold=sc.i_hold,
-                   v_seat_max=sc.v_seat_max, v_buffer_max=sc.v_buffer_max,
-                   t_pre=sc.t_pre, t_post=sc.t_post, min_lift=sc.min_lift,
-                   gas_crank_deg=list(sc.gas.crank_deg), gas_p_cyl_Pa=list(sc.gas.p_cyl))
+        out.update(
+            rpm=sc.rpm,
+            window_deg=sc.window_deg,
+            p_0=sc.p_0,
+            i_hold=sc.i_hold,
+            v_seat_max=sc.v_seat_max,
+            v_buffer_max=sc.v_buffer_max,
+            t_pre=sc.t_pre,
+            t_post=sc.t_post,
+            min_lift=sc.min_lift,
+            gas_crank_deg=list(sc.gas.crank_deg),
+            gas_p_cyl_Pa=list(sc.gas.p_cyl),
+        )
         return out
 
 
@@ -246,20 +297,42 @@ class Problem:
 # "*", "/", spaces and parentheses ("6 MPa", "2.0e-13 m^3/(s*Pa)", "50 1/s"). Anything else is
 # refused before pint sees it: pint evaluates arithmetic ("10**10**10 Pa" never returns) and fails
 # on some inputs with exceptions of its own.
-_NUMBER = re.compile(r"\s*([+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:e[+-]?\d+)?"
-                     r"|(?:nan|inf(?:inity)?)(?!\w)))\s*(.*?)\s*", re.IGNORECASE | re.DOTALL)
+_NUMBER = re.compile(
+    r"\s*([+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:e[+-]?\d+)?"
+    r"|(?:nan|inf(?:inity)?)(?!\w)))\s*(.*?)\s*",
+    re.IGNORECASE | re.DOTALL,
+)
 _UNIT_CHARS = re.compile(r"[\w\s*/^().+-]*")
 _FACTOR = re.compile(r"1|[^\W\d]\w*(?:\^[+-]?\d{1,2})?")
 _MAX_TEXT = 200
 # engine speed: an angle per time. A bare frequency ("50 Hz", "50 1/s", "3000/min") is refused:
 # pint reads it as rad/s (50 Hz -> 477 rpm), and "per second" may as well mean engine cycles.
-_SPEED_ANGLES = {"radian", "degree", "turn", "rev", "rpm_engine", "revolutions_per_minute",
-                 "revolutions_per_second"}
-_DIMENSION_NAMES = {"Pa": "a pressure", "m": "a length", "s": "a time", "A": "a current",
-                    "kg": "a mass", "N": "a force", "m/s": "a velocity", "m^2": "an area",
-                    "m^3": "a volume", "deg": "an angle", "rpm_engine": "an engine speed",
-                    "A/s": "a current rate", "m^3/s": "a flow", "N/m": "a stiffness",
-                    "": "a plain number"}
+_SPEED_ANGLES = {
+    "radian",
+    "degree",
+    "turn",
+    "rev",
+    "rpm_engine",
+    "revolutions_per_minute",
+    "revolutions_per_second",
+}
+_DIMENSION_NAMES = {
+    "Pa": "a pressure",
+    "m": "a length",
+    "s": "a time",
+    "A": "a current",
+    "kg": "a mass",
+    "N": "a force",
+    "m/s": "a velocity",
+    "m^2": "an area",
+    "m^3": "a volume",
+    "deg": "an angle",
+    "rpm_engine": "an engine speed",
+    "A/s": "a current rate",
+    "m^3/s": "a flow",
+    "N/m": "a stiffness",
+    "": "a plain number",
+}
 _HINT = 'a number and a unit, e.g. "6 MPa", "3000 rpm", "0.05 m/s"'
 _SHOWN = 60  # characters of a long value echoed in a message
 P_ATM = 101325.0  # Pa: standard atmosphere, the offset between gauge and absolute pressures
@@ -278,8 +351,12 @@ def shown(value: Any) -> str:
 def _unit_factors(text: str, where: str, raw: Any) -> list[str]:
     """The unit names of a unit expression (checked against the grammar above)."""
     if not _UNIT_CHARS.fullmatch(text):
-        raise InputError(f"cannot read {raw!r} as a quantity: the unit holds characters that are "
-                         "not part of a unit", where, _HINT)
+        raise InputError(
+            f"cannot read {raw!r} as a quantity: the unit holds characters that are "
+            "not part of a unit",
+            where,
+            _HINT,
+        )
     depth = 0
     for ch in text:
         depth += {"(": 1, ")": -1}.get(ch, 0)
@@ -292,8 +369,12 @@ def _unit_factors(text: str, where: str, raw: Any) -> list[str]:
         if not tok:
             continue
         if not _FACTOR.fullmatch(tok):
-            raise InputError(f"cannot read {raw!r} as a quantity: {tok!r} is not a unit (unit "
-                             "names with integer powers, joined by '*' and '/')", where, _HINT)
+            raise InputError(
+                f"cannot read {raw!r} as a quantity: {tok!r} is not a unit (unit "
+                "names with integer powers, joined by '*' and '/')",
+                where,
+                _HINT,
+            )
         if tok != "1":
             names.append(tok.split("^")[0])
     return names
@@ -309,26 +390,34 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
     import pint
 
     if isinstance(text, bool):
-        raise InputError(f"expected a quantity such as \"6 MPa\", got the boolean "
-                         f"{str(text).lower()}", where)
+        raise InputError(
+            f'expected a quantity such as "6 MPa", got the boolean {str(text).lower()}', where
+        )
     if isinstance(text, (int, float)):
         if unit in ("", "rpm_engine") or float(text) == 0.0:
             value = float(text)
             if not math.isfinite(value):
                 raise InputError(f"value {text!r} is not finite", where)
             return value
-        raise InputError(f"value {text!r} has no unit; expected {_dimension(unit)} in "
-                         f"{unit_label(unit)}", where,
-                         f'write it with its unit, e.g. "{text} {unit_label(unit)}"')
+        raise InputError(
+            f"value {text!r} has no unit; expected {_dimension(unit)} in {unit_label(unit)}",
+            where,
+            f'write it with its unit, e.g. "{text} {unit_label(unit)}"',
+        )
     if not isinstance(text, str):
-        raise InputError(f"expected a quantity string such as \"6 MPa\", got {shown(text)}", where)
+        raise InputError(f'expected a quantity string such as "6 MPa", got {shown(text)}', where)
     if len(text) > _MAX_TEXT:
-        raise InputError(f"{shown(text)} is too long for a quantity: a number and a unit take at "
-                         f"most {_MAX_TEXT} characters", where, _HINT)
+        raise InputError(
+            f"{shown(text)} is too long for a quantity: a number and a unit take at "
+            f"most {_MAX_TEXT} characters",
+            where,
+            _HINT,
+        )
     m = _NUMBER.fullmatch(text)
     if m is None:
-        raise InputError(f"cannot read {text!r} as a quantity: it does not start with a number",
-                         where, _HINT)
+        raise InputError(
+            f"cannot read {text!r} as a quantity: it does not start with a number", where, _HINT
+        )
     number, unit_text = m.group(1), m.group(2)
     if unit_text.startswith("/"):  # "3000/min"
         unit_text = "1" + unit_text
@@ -346,11 +435,15 @@ def parse_quantity(text: Any, unit: str, where: str) -> float:
     try:
         value = float(q.to(unit or "dimensionless").magnitude)
     except pint.errors.DimensionalityError:
-        expected = ("a plain number (dimensionless)" if unit == "" else
-                    f"{_dimension(unit)} in {unit_label(unit)} "
-                    f"({u.Quantity(1.0, unit).dimensionality})")
-        raise InputError(f"{text!r} has dimension {q.dimensionality}, expected {expected}",
-                         where) from None
+        expected = (
+            "a plain number (dimensionless)"
+            if unit == ""
+            else f"{_dimension(unit)} in {unit_label(unit)} "
+            f"({u.Quantity(1.0, unit).dimensionality})"
+        )
+        raise InputError(
+            f"{text!r} has dimension {q.dimensionality}, expected {expected}", where
+        ) from None
     except Exception as exc:
         raise InputError(f"cannot convert {text!r} to {unit_label(unit)} ({exc})", where) from None
     if not math.isfinite(value):
@@ -372,12 +465,18 @@ def _check_not_gauge(text: str, number: str, names: list[str], where: str) -> No
             example = f"{text} is {p_abs / 1e6:.5g} MPa absolute"
         except InputError:
             example = "6 MPa gauge is 6.1013 MPa absolute"
-        raise InputError(f"{shown(text)}: pressures are absolute; a gauge pressure is not accepted",
-                         where, f"write the absolute pressure, p_abs = p_gauge + 0.1013 MPa "
-                         f"({example})")
+        raise InputError(
+            f"{shown(text)}: pressures are absolute; a gauge pressure is not accepted",
+            where,
+            f"write the absolute pressure, p_abs = p_gauge + 0.1013 MPa ({example})",
+        )
     if any(n in _ABSOLUTE_WORDS for n in low):
-        raise InputError(f"{shown(text)}: pressures are absolute already; give the number and the "
-                         "pressure unit alone", where, 'e.g. "6 MPa" or "60 bar"')
+        raise InputError(
+            f"{shown(text)}: pressures are absolute already; give the number and the "
+            "pressure unit alone",
+            where,
+            'e.g. "6 MPa" or "60 bar"',
+        )
 
 
 def _check_speed_units(text: str, names: list[str], where: str) -> None:
@@ -386,8 +485,10 @@ def _check_speed_units(text: str, names: list[str], where: str) -> None:
     if any(n.lower().startswith("cycle") for n in names) or not canon & _SPEED_ANGLES:
         raise InputError(
             f"{text!r} is a frequency without an angle: as an engine speed it is ambiguous "
-            "(revolutions or engine cycles per second?) and would be read as rad/s", where,
-            'give revolutions: "3000 rpm", "50 rps" or "50 rev/s" (= 3000 rpm), or "314.16 rad/s"')
+            "(revolutions or engine cycles per second?) and would be read as rad/s",
+            where,
+            'give revolutions: "3000 rpm", "50 rps" or "50 rev/s" (= 3000 rpm), or "314.16 rad/s"',
+        )
 
 
 def _dimension(unit: str) -> str:
@@ -422,8 +523,9 @@ def _entry_value(raw: Any, where: str) -> tuple[Any, dict[str, str]]:
     return raw, {}
 
 
-def _read_table(table: Any, schema, optional: dict[str, float], where: str, path: str,
-                notes: dict, skip=()) -> dict[str, float]:
+def _read_table(
+    table: Any, schema, optional: dict[str, float], where: str, path: str, notes: dict, skip=()
+) -> dict[str, float]:
     if not isinstance(table, dict):
         raise InputError(f"[{where}] must be a table, got {table!r}", path)
     out: dict[str, float] = {}
@@ -441,8 +543,11 @@ def _read_table(table: Any, schema, optional: dict[str, float], where: str, path
             notes[key] = note
     missing = [k for k in schema if k not in out and k not in optional]
     if missing:
-        raise InputError(f"missing key(s): {', '.join(missing)}", f"{path}: [{where}]",
-                         "add them with value and unit, see problems/intake_4ws2em10.toml")
+        raise InputError(
+            f"missing key(s): {', '.join(missing)}",
+            f"{path}: [{where}]",
+            "add them with value and unit, see problems/intake_4ws2em10.toml",
+        )
     for k, v in optional.items():
         out.setdefault(k, v)
     return out
@@ -461,32 +566,44 @@ def _read_gas(raw: Any, path: str) -> GasTrace:
         raise _unknown(sorted(extra)[0], ("crank_deg", "p_cyl", "unit", "source", "meaning"), where)
     for key in ("crank_deg", "p_cyl", "unit"):
         if key not in raw:
-            raise InputError(f"missing key '{key}'", where,
-                             'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"')
+            raise InputError(
+                f"missing key '{key}'",
+                where,
+                'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"',
+            )
     cr, pc = raw["crank_deg"], raw["p_cyl"]
     if not (isinstance(cr, list) and isinstance(pc, list)) or len(cr) != len(pc) or len(cr) < 1:
-        raise InputError(f"'crank_deg' and 'p_cyl' must be lists of the same length, got "
-                         f"{shown(cr)} and {shown(pc)}", where)
+        raise InputError(
+            f"'crank_deg' and 'p_cyl' must be lists of the same length, got "
+            f"{shown(cr)} and {shown(pc)}",
+            where,
+        )
     if len(cr) > MAX_GAS_POINTS:
-        raise InputError(f"the gas trace has {len(cr)} points, more than {MAX_GAS_POINTS}", where,
-                         "sample it more coarsely (it is interpolated linearly)")
+        raise InputError(
+            f"the gas trace has {len(cr)} points, more than {MAX_GAS_POINTS}",
+            where,
+            "sample it more coarsely (it is interpolated linearly)",
+        )
     crank, pres = _numbers(cr, "crank_deg", where), _numbers(pc, "p_cyl", where)
     if np.any(np.diff(crank) <= 0):
         raise InputError(f"'crank_deg' must increase strictly, got {shown(cr)}", where)
     unit = raw["unit"]
     if not isinstance(unit, str):
-        raise InputError(f"'unit' must be a pressure unit such as \"MPa\", got {shown(unit)}",
-                         where)
+        raise InputError(
+            f"'unit' must be a pressure unit such as \"MPa\", got {shown(unit)}", where
+        )
     # the trace is a gauge pressure by definition: "MPa gauge" says the same as "MPa"
     unit = " ".join(w for w in unit.split() if w.lower() not in ("gauge", "gage"))
     scale = parse_quantity(f"1 {unit}", "Pa", f"{where} unit")
     lo, hi = GAS_RANGE
     for k, v in enumerate(pres):
         if not lo <= float(v) * scale <= hi:
-            raise InputError(f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:.4g} "
-                             f".. {hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure "
-                             "would be negative, above the highest cylinder pressure of an engine",
-                             where)
+            raise InputError(
+                f"p_cyl[{k}] = {v:g} {unit} (gauge) lies outside {lo / 1e6:.4g} "
+                f".. {hi / 1e6:.4g} MPa: below -0.1013 MPa the absolute pressure "
+                "would be negative, above the highest cylinder pressure of an engine",
+                where,
+            )
     return GasTrace(tuple(crank.tolist()), tuple((pres * scale).tolist()))
 
 
@@ -494,8 +611,11 @@ def _numbers(values: list, key: str, where: str) -> np.ndarray:
     """A list of plain finite numbers (TOML integers or floats) as an array."""
     for k, v in enumerate(values):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise InputError(f"'{key}' must hold plain numbers, got {shown(v)} at position {k}",
-                             where, "crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = \"MPa\"")
+            raise InputError(
+                f"'{key}' must hold plain numbers, got {shown(v)} at position {k}",
+                where,
+                'crank_deg = [0, 60], p_cyl = [0.2, 0.0], unit = "MPa"',
+            )
         if not math.isfinite(v):
             raise InputError(f"'{key}' holds the non-finite number {v!r} at position {k}", where)
     return np.array(values, dtype=float)
@@ -509,14 +629,19 @@ def load_problem(path: str | Path) -> Problem:
     try:
         text = raw.decode("utf-8-sig")  # a byte-order mark (some editors write one) is dropped
     except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise InputError(f"file is not UTF-8 text (byte {exc.start} on line {line}: "
-                         f"{raw[exc.start:exc.start + 1]!r})", str(p),
-                         "save it as UTF-8; a problem file is TOML text") from None
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(
+            f"file is not UTF-8 text (byte {exc.start} on line {line}: "
+            f"{raw[exc.start : exc.start + 1]!r})",
+            str(p),
+            "save it as UTF-8; a problem file is TOML text",
+        ) from None
     if not text.strip():
-        raise InputError("the file is empty", str(p),
-                         "a problem file has [drive] and [scenario], see "
-                         "problems/intake_4ws2em10.toml")
+        raise InputError(
+            "the file is empty",
+            str(p),
+            "a problem file has [drive] and [scenario], see problems/intake_4ws2em10.toml",
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -532,7 +657,7 @@ def _toml_error(exc: Exception, text: str, where: str) -> InputError:
     and tables by name (tomllib says only "Cannot overwrite a value")."""
     msg = str(exc)
     m = _TOML_AT.search(msg)
-    what = msg[:m.start()] if m else msg
+    what = msg[: m.start()] if m else msg
     lines = text.splitlines()
     if m and m.group(1):
         lineno, col = int(m.group(1)), int(m.group(2))
@@ -540,10 +665,11 @@ def _toml_error(exc: Exception, text: str, where: str) -> InputError:
         lineno = max(len(lines), 1)
         col = len(lines[-1]) + 1 if lines else 1
     line = lines[lineno - 1] if 0 < lineno <= len(lines) else ""
-    header = next((ln.strip() for ln in reversed(lines[:lineno - 1])
-                   if re.match(r"\s*\[", ln)), None)
+    header = next(
+        (ln.strip() for ln in reversed(lines[: lineno - 1]) if re.match(r"\s*\[", ln)), None
+    )
     table = f" in {header}" if header else " at the top level"
-    shown = f'\n  line {lineno}: {line.strip()[:120]}' if line.strip() else ""
+    shown = f"\n  line {lineno}: {line.strip()[:120]}" if line.strip() else ""
     hint = "fix the syntax at that line and column"
     if what.startswith("Cannot overwrite a value"):
         key = line.split("=", 1)[0].strip() if "=" in line else "?"
@@ -577,12 +703,18 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
             raise InputError(f"missing table [{key}]", path)
     notes: dict[str, dict[str, str]] = {}
     drive_tab = data["drive"]
-    drive = _read_table(drive_tab, DRIVE, DRIVE_OPTIONAL, "drive", path, notes, skip=("flow_force",))
-    flow_force = drive_tab.get("flow_force", "metering") if isinstance(drive_tab, dict) else "metering"
+    drive = _read_table(
+        drive_tab, DRIVE, DRIVE_OPTIONAL, "drive", path, notes, skip=("flow_force",)
+    )
+    flow_force = (
+        drive_tab.get("flow_force", "metering") if isinstance(drive_tab, dict) else "metering"
+    )
     flow_force, _ = _entry_value(flow_force, f"{path}: [drive] flow_force")
     if flow_force not in DRIVE_CHOICES["flow_force"]:
-        raise InputError(f"flow_force must be one of {DRIVE_CHOICES['flow_force']}, got {flow_force!r}",
-                         f"{path}: [drive] flow_force")
+        raise InputError(
+            f"flow_force must be one of {DRIVE_CHOICES['flow_force']}, got {flow_force!r}",
+            f"{path}: [drive] flow_force",
+        )
 
     sc_tab = data["scenario"]
     if not isinstance(sc_tab, dict):
@@ -595,7 +727,9 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
     if isinstance(rpm_raw, list):
         if not rpm_raw:
             raise InputError("rpm list is empty", f"{path}: [scenario] rpm")
-        rpm_list = tuple(parse_quantity(r, "rpm_engine", f"{path}: [scenario] rpm") for r in rpm_raw)
+        rpm_list = tuple(
+            parse_quantity(r, "rpm_engine", f"{path}: [scenario] rpm") for r in rpm_raw
+        )
         sc_plain["rpm"] = rpm_raw[0]
     else:
         sc_plain["rpm"] = rpm_raw
@@ -613,30 +747,51 @@ def problem_from_dict(data: dict, path: str = "<problem>") -> Problem:
             raise InputError(f"must be a whole number, got {ocp[k]!r}", f"{path}: [ocp] {k}")
         lo, hi, why = OCP_COUNT_RANGE[k]
         if not (lo <= ocp[k] <= hi or (k == "coarse_start" and ocp[k] == 0)):
-            raise InputError(f"{k} = {ocp[k]:g} is outside {lo} .. {hi} ({why})",
-                             f"{path}: [ocp] {k}", f"{OCP[k][1]}: default {OCP_DEFAULTS[k]:g}")
+            raise InputError(
+                f"{k} = {ocp[k]:g} is outside {lo} .. {hi} ({why})",
+                f"{path}: [ocp] {k}",
+                f"{OCP[k][1]}: default {OCP_DEFAULTS[k]:g}",
+            )
         ocp[k] = int(ocp[k])
     if not ocp["stroke_share"] <= 0.9:
-        raise InputError(f"the stroke zones' share of the flight intervals must be 0..0.9 (the "
-                         f"dwell between keeps the rest), got {ocp['stroke_share']:g}",
-                         f"{path}: [ocp] stroke_share", "e.g. 0.75, or 0 for a uniform mesh")
+        raise InputError(
+            f"the stroke zones' share of the flight intervals must be 0..0.9 (the "
+            f"dwell between keeps the rest), got {ocp['stroke_share']:g}",
+            f"{path}: [ocp] stroke_share",
+            "e.g. 0.75, or 0 for a uniform mesh",
+        )
 
     name = data.get("name", Path(path).stem)
     if not isinstance(name, str) or not name.strip():
         raise InputError(f"'name' must be a non-empty string, got {name!r}", path)
     if re.search(r"[/\\\x00-\x1f]", name) or name.strip() in (".", ".."):
-        raise InputError(f"'name' = {shown(name)} names the result folder (results/<name>/): it "
-                         "may not hold a path separator or be '.' or '..'", path,
-                         'e.g. name = "intake_4ws2em10"')
+        raise InputError(
+            f"'name' = {shown(name)} names the result folder (results/<name>/): it "
+            "may not hold a path separator or be '.' or '..'",
+            path,
+            'e.g. name = "intake_4ws2em10"',
+        )
     if len(name.encode("utf-8")) > MAX_NAME_BYTES:
-        raise InputError(f"'name' = {shown(name)} names the result folder (results/<name>/) and is "
-                         f"{len(name.encode('utf-8'))} bytes long; a folder name has at most "
-                         f"{MAX_NAME_BYTES}", path, "give a shorter name")
+        raise InputError(
+            f"'name' = {shown(name)} names the result folder (results/<name>/) and is "
+            f"{len(name.encode('utf-8'))} bytes long; a folder name has at most "
+            f"{MAX_NAME_BYTES}",
+            path,
+            "give a shorter name",
+        )
     if not isinstance(data.get("description", ""), str):
         raise InputError(f"'description' must be a string, got {data['description']!r}", path)
-    prob = Problem(name=name, path=path, drive=drive, flow_force=flow_force, scenario=scenario,
-                   ocp=ocp, notes=notes, oil=read_oil(data.get("oil"), path, parse_quantity),
-                   uncertainty=read_uncertainty(data.get("uncertainty"), path, parse_quantity, DRIVE))
+    prob = Problem(
+        name=name,
+        path=path,
+        drive=drive,
+        flow_force=flow_force,
+        scenario=scenario,
+        ocp=ocp,
+        notes=notes,
+        oil=read_oil(data.get("oil"), path, parse_quantity),
+        uncertainty=read_uncertainty(data.get("uncertainty"), path, parse_quantity, DRIVE),
+    )
     check_consistency(prob, where=path)
     return prob
 
@@ -655,16 +810,25 @@ def check_consistency(prob: Problem, where: str) -> None:
     src = f" of {prob.path}" if cli else ""
     mpa = lambda v: f"{v / 1e6:g} MPa"  # noqa: E731
     if not s.p_0 > d["p_z"]:
-        raise InputError(f"supply pressure p_0 = {mpa(s.p_0)} must exceed the return pressure "
-                         f"[drive] p_z = {mpa(d['p_z'])}{src} (both absolute)", where,
-                         "pressures are absolute: 6 MPa gauge is 6.1 MPa absolute")
+        raise InputError(
+            f"supply pressure p_0 = {mpa(s.p_0)} must exceed the return pressure "
+            f"[drive] p_z = {mpa(d['p_z'])}{src} (both absolute)",
+            where,
+            "pressures are absolute: 6 MPa gauge is 6.1 MPa absolute",
+        )
     if not d["p_min"] < d["p_z"]:
-        raise InputError(f"[drive] p_min = {mpa(d['p_min'])} must lie below the return pressure "
-                         f"[drive] p_z = {mpa(d['p_z'])}", where)
+        raise InputError(
+            f"[drive] p_min = {mpa(d['p_min'])} must lie below the return pressure "
+            f"[drive] p_z = {mpa(d['p_z'])}",
+            where,
+        )
     if not d["p_max"] > s.p_0:
-        raise InputError(f"supply pressure p_0 = {mpa(s.p_0)} must lie below the highest "
-                         f"admissible pressure [drive] p_max = {mpa(d['p_max'])}{src}", where,
-                         "raise p_max or lower the supply pressure")
+        raise InputError(
+            f"supply pressure p_0 = {mpa(s.p_0)} must lie below the highest "
+            f"admissible pressure [drive] p_max = {mpa(d['p_max'])}{src}",
+            where,
+            "raise p_max or lower the supply pressure",
+        )
     if s.p_0 > 1e9:
         raise InputError(f"supply pressure {mpa(s.p_0)} is not a hydraulic pressure", where)
     lo, hi = RPM_RANGE
@@ -672,8 +836,11 @@ def check_consistency(prob: Problem, where: str) -> None:
         if not lo <= r <= hi:
             raise InputError(f"engine speed {r:g} rpm is outside {lo:g} .. {hi:g} rpm", where)
     if not s.window_deg < 720.0:
-        raise InputError(f"[scenario] window_deg = {s.window_deg:g} deg must be shorter than one "
-                         "engine cycle (720 deg)", where)
+        raise InputError(
+            f"[scenario] window_deg = {s.window_deg:g} deg must be shorter than one "
+            "engine cycle (720 deg)",
+            where,
+        )
     for r in (s.rpm, *s.rpm_list):
         cycle = 720.0 / (6.0 * r)
         span = s.t_pre + s.window_deg / (6.0 * r) + s.t_post
@@ -681,29 +848,50 @@ def check_consistency(prob: Problem, where: str) -> None:
             raise InputError(
                 f"at {r:g} rpm, [scenario] t_pre + window + t_post = {s.t_pre * 1e3:g} + "
                 f"{s.window_deg / (6.0 * r) * 1e3:.3g} + {s.t_post * 1e3:g} ms = "
-                f"{span * 1e3:.3g} ms exceeds one engine cycle (720 deg = {cycle * 1e3:.3g} ms)", where,
-                "shorten t_pre / t_post or lower the speed")
+                f"{span * 1e3:.3g} ms exceeds one engine cycle (720 deg = {cycle * 1e3:.3g} ms)",
+                where,
+                "shorten t_pre / t_post or lower the speed",
+            )
     for r in (s.rpm, *s.rpm_list):
         _check_slew_rate(d, s, r, where)
     if not d["c_q"] <= 1.0:
-        raise InputError(f"[drive] c_q = {d['c_q']:g} must lie in 0 < c_q <= 1: a discharge "
-                         "coefficient is the fraction of the ideal orifice flow", where,
-                         "sharp-edged orifices have c_q = 0.6 .. 0.7")
+        raise InputError(
+            f"[drive] c_q = {d['c_q']:g} must lie in 0 < c_q <= 1: a discharge "
+            "coefficient is the fraction of the ideal orifice flow",
+            where,
+            "sharp-edged orifices have c_q = 0.6 .. 0.7",
+        )
     check_time_scales(d, where, s.p_0)
     if not abs(s.i_hold) <= d["i_max"]:
-        raise InputError(f"[scenario] |i_hold| = {abs(s.i_hold)*1e3:g} mA exceeds i_max = "
-                         f"{d['i_max']*1e3:g} mA", where)
+        raise InputError(
+            f"[scenario] |i_hold| = {abs(s.i_hold) * 1e3:g} mA exceeds i_max = "
+            f"{d['i_max'] * 1e3:g} mA",
+            where,
+        )
     if not s.i_hold < 0:
-        raise InputError(f"[scenario] i_hold = {s.i_hold*1e3:g} mA must be negative: the valve is "
-                         "held shut with chamber B on supply", where)
+        raise InputError(
+            f"[scenario] i_hold = {s.i_hold * 1e3:g} mA must be negative: the valve is "
+            "held shut with chamber B on supply",
+            where,
+        )
     if not s.min_lift <= d["y_max"]:
-        raise InputError(f"[scenario] min_lift = {s.min_lift*1e3:g} mm exceeds [drive] y_max = "
-                         f"{d['y_max']*1e3:g} mm", where)
-    for key, top, closed in (("landing_margin", 1.0, True), ("homotopy_factor", 1.0, False),
-                             ("ta_tol", 1.0, False), ("window_tol", 1.0, False)):
+        raise InputError(
+            f"[scenario] min_lift = {s.min_lift * 1e3:g} mm exceeds [drive] y_max = "
+            f"{d['y_max'] * 1e3:g} mm",
+            where,
+        )
+    for key, top, closed in (
+        ("landing_margin", 1.0, True),
+        ("homotopy_factor", 1.0, False),
+        ("ta_tol", 1.0, False),
+        ("window_tol", 1.0, False),
+    ):
         if not (o[key] <= top if closed else o[key] < top):
-            raise InputError(f"[ocp] {key} = {o[key]:g} must be {'<=' if closed else '<'} {top:g}"
-                             f" ({OCP[key][1]})", where)
+            raise InputError(
+                f"[ocp] {key} = {o[key]:g} must be {'<=' if closed else '<'} {top:g}"
+                f" ({OCP[key][1]})",
+                where,
+            )
 
 
 def _check_slew_rate(d: dict[str, float], s: Scenario, rpm: float, where: str) -> None:
@@ -717,9 +905,11 @@ def _check_slew_rate(d: dict[str, float], s: Scenario, rpm: float, where: str) -
             f"at {rpm:g} rpm the current cannot reach i_max within the window: at [drive] "
             f"di_dt_max = {d['di_dt_max']:.3g} A/s it rises from i_hold = {s.i_hold * 1e3:g} mA to "
             f"i_max = {d['i_max'] * 1e3:g} mA in {_duration(rise)}, longer than t_pre + window = "
-            f"{_duration(span)}", where,
+            f"{_duration(span)}",
+            where,
             f"di_dt_max of at least {(d['i_max'] - s.i_hold) / span:.3g} A/s (the shipped "
-            "problem's amplifier: 200 A/s, 30 mA in 0.15 ms)")
+            "problem's amplifier: 200 A/s, 30 mA in 0.15 ms)",
+        )
 
 
 def _duration(t: float) -> str:
@@ -732,25 +922,39 @@ def _duration(t: float) -> str:
 MIN_TIME_SCALE = 1e-7  # s: a mode above 1.6 MHz, far faster than any part of a servovalve drive
 
 
-def time_scales(d: dict[str, float], p_0: float | None = None
-                ) -> list[tuple[float, str, tuple[str, ...]]]:
+def time_scales(
+    d: dict[str, float], p_0: float | None = None
+) -> list[tuple[float, str, tuple[str, ...]]]:
     """The drive's fastest time scales [s]: (value, formula, the keys behind it); with the supply
     pressure ``p_0`` [Pa] also the chamber's pressure time constant V_0 / (E_c G), G the flow
     conductance of a fully open metering edge at half the supply drop."""
     K_a = d["k_s"] * d["l_s"] ** 2 + d["chi"] * math.pi * d["d_d"] ** 2 / 4 * d["l_h"] * d["k_phi"]
     V = min(d["V_A0"], d["V_B0"])
-    out = [(math.sqrt(d["J_z"] / K_a), "sqrt(J_z / K_armature)", ("J_z", "k_s", "l_s", "k_phi")),
-           (math.sqrt(d["m"] * V / (d["E_c"] * d["A"] ** 2)), "sqrt(m V_0 / (E_c A^2))",
-            ("m", "V_A0", "V_B0", "E_c", "A"))]
-    for mass, damping, what in (("J_z", "c_phi", "armature"), ("m_s", "c_s", "spool"),
-                                ("m", "C", "piston")):
+    out = [
+        (math.sqrt(d["J_z"] / K_a), "sqrt(J_z / K_armature)", ("J_z", "k_s", "l_s", "k_phi")),
+        (
+            math.sqrt(d["m"] * V / (d["E_c"] * d["A"] ** 2)),
+            "sqrt(m V_0 / (E_c A^2))",
+            ("m", "V_A0", "V_B0", "E_c", "A"),
+        ),
+    ]
+    for mass, damping, what in (
+        ("J_z", "c_phi", "armature"),
+        ("m_s", "c_s", "spool"),
+        ("m", "C", "piston"),
+    ):
         if d[damping] > 0:
             out.append((d[mass] / d[damping], f"{mass} / {damping} ({what})", (mass, damping)))
     if p_0 is not None and p_0 > d["p_z"]:
         area = d["c_q"] * math.pi * d["d_s"] * d["x_max"]
         G = area / math.sqrt(d["rho"] * (p_0 - d["p_z"]))  # dQ/dp at (p_0 - p_z) / 2 per edge
-        out.append((V / (d["E_c"] * G), "V_0 / (E_c G) (chamber pressure)",
-                    ("V_A0", "c_q", "d_s", "x_max", "E_c")))
+        out.append(
+            (
+                V / (d["E_c"] * G),
+                "V_0 / (E_c G) (chamber pressure)",
+                ("V_A0", "c_q", "d_s", "x_max", "E_c"),
+            )
+        )
     return out
 
 
@@ -763,4 +967,6 @@ def check_time_scales(d: dict[str, float], where: str, p_0: float | None = None)
             f"[drive] {values} give the time scale {formula} = {tau:.3g} s, below the "
             f"{MIN_TIME_SCALE:g} s the exact simulator can integrate: no part of a servovalve "
             "drive moves that fast (the shipped problem's time scales are 46 us .. 4.5 ms)",
-            where, f"check {' and '.join(keys[:2])} against the data of the drive")
+            where,
+            f"check {' and '.join(keys[:2])} against the data of the drive",
+        )

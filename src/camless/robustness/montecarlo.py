@@ -28,9 +28,19 @@ from camless.simulation.current import CurrentTable
 from camless.simulation.simulator import Simulator
 
 SOFT_CHECKS = ("seat impact velocity", "buffer impact velocity")
-FIGURES = ("seat_velocity_mps", "buffer_velocity_mps", "ta_ratio", "liftoff_s", "seating_s",
-           "min_pressure_Pa", "max_pressure_Pa", "max_spool_m", "max_lift_m", "buffer_hits",
-           "seat_hits")
+FIGURES = (
+    "seat_velocity_mps",
+    "buffer_velocity_mps",
+    "ta_ratio",
+    "liftoff_s",
+    "seating_s",
+    "min_pressure_Pa",
+    "max_pressure_Pa",
+    "max_spool_m",
+    "max_lift_m",
+    "buffer_hits",
+    "seat_hits",
+)
 N_TRACES = 40  # samples whose lift and velocity are kept for the fan plot
 TRACE_POINTS = 1500
 CHUNKS_PER_WORKER = 8  # chunks per worker: the progress bar's steps
@@ -74,27 +84,31 @@ class MonteCarlo:
     check_names: list[str] = field(default_factory=list)
 
 
-def run_one(prob: Problem, table: CurrentTable, names: list[str], row: np.ndarray,
-            keep_trace: bool = False) -> Sample:
+def run_one(
+    prob: Problem, table: CurrentTable, names: list[str], row: np.ndarray, keep_trace: bool = False
+) -> Sample:
     """Simulate and check one sample."""
     try:
         p, tab = sampling.drawn_drive(prob, table, names, row)
         res = Simulator(p).run(tab)
     except (SolverError, InputError) as exc:
         return Sample({k: float("nan") for k in FIGURES}, {}, str(exc).splitlines()[0])
-    figs = {k: (float("nan") if res.figures[k] is None else float(res.figures[k]))
-            for k in FIGURES}
+    figs = {k: (float("nan") if res.figures[k] is None else float(res.figures[k])) for k in FIGURES}
     checks = {c["name"]: c["ok"] for c in check_run(p, res)}
     trace = None
     if keep_trace:
         grid = np.linspace(res.t[0], res.t[-1], TRACE_POINTS)
-        trace = (grid, np.interp(grid, res.t, res.states[:, IX["y"]]),
-                 np.interp(grid, res.t, res.states[:, IX["v"]]))
+        trace = (
+            grid,
+            np.interp(grid, res.t, res.states[:, IX["y"]]),
+            np.interp(grid, res.t, res.states[:, IX["v"]]),
+        )
     return Sample(figs, checks, wall_s=res.wall_s, trace=trace)
 
 
-def run_rows(prob: Problem, table: CurrentTable, names: list[str], rows: np.ndarray,
-             traces: int = 0) -> list[Sample]:
+def run_rows(
+    prob: Problem, table: CurrentTable, names: list[str], rows: np.ndarray, traces: int = 0
+) -> list[Sample]:
     """Simulate rows in order; the first ``traces`` rows keep their trace (a chunk's task)."""
     return [run_one(prob, table, names, r, k < traces) for k, r in enumerate(rows)]
 
@@ -104,9 +118,16 @@ def _chunks(n: int, parts: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def run_batch(prob: Problem, table: CurrentTable, names: list[str], X: np.ndarray,
-              workers: int = 1, scheduler: str | None = None, traces: int = 0,
-              on_progress: Callable[[int, int], None] | None = None) -> list[Sample]:
+def run_batch(
+    prob: Problem,
+    table: CurrentTable,
+    names: list[str],
+    X: np.ndarray,
+    workers: int = 1,
+    scheduler: str | None = None,
+    traces: int = 0,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> list[Sample]:
     """Every row of X, in order; the first ``traces`` rows keep their traces."""
     n = len(X)
     parallel = workers > 1 or scheduler is not None
@@ -161,10 +182,17 @@ def _run_dask(tasks, scheduler: str, finished) -> None:
         client.close()
 
 
-def monte_carlo(prob: Problem, table: CurrentTable, spreads: dict[str, Spread], n: int,
-                seed: int = 0, workers: int = 1, scheduler: str | None = None,
-                oat: bool = True,
-                on_progress: Callable[[int, int], None] | None = None) -> MonteCarlo:
+def monte_carlo(
+    prob: Problem,
+    table: CurrentTable,
+    spreads: dict[str, Spread],
+    n: int,
+    seed: int = 0,
+    workers: int = 1,
+    scheduler: str | None = None,
+    oat: bool = True,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> MonteCarlo:
     """n drawn drives and (with ``oat``) the one-at-a-time rows, all on the exact simulator.
     ``on_progress(done, total)`` counts runs (the nominal run, samples, one-at-a-time rows)."""
     if n < 1:
@@ -175,12 +203,33 @@ def monte_carlo(prob: Problem, table: CurrentTable, spreads: dict[str, Spread], 
     labels, rows = sampling.one_at_a_time(prob, spreads) if oat else ([], np.empty((0, len(names))))
     nominal = sampling.nominal_row(prob, names)
     allrows = np.vstack([nominal[None, :], X, rows])
-    runs = run_batch(prob, table, names, allrows, workers, scheduler, traces=1 + N_TRACES,
-                     on_progress=on_progress)
-    check_names = list(runs[0].checks) or [c["name"] for c in check_run(
-        prob, Simulator(prob).run(table))]
-    return MonteCarlo(names, spreads, X, runs[1:1 + n], labels, rows, runs[1 + n:], runs[0], nominal, seed,
-                      time.perf_counter() - wall, check_names)
+    runs = run_batch(
+        prob,
+        table,
+        names,
+        allrows,
+        workers,
+        scheduler,
+        traces=1 + N_TRACES,
+        on_progress=on_progress,
+    )
+    check_names = list(runs[0].checks) or [
+        c["name"] for c in check_run(prob, Simulator(prob).run(table))
+    ]
+    return MonteCarlo(
+        names,
+        spreads,
+        X,
+        runs[1 : 1 + n],
+        labels,
+        rows,
+        runs[1 + n :],
+        runs[0],
+        nominal,
+        seed,
+        time.perf_counter() - wall,
+        check_names,
+    )
 
 
 def summary(mc: MonteCarlo) -> dict:
@@ -189,30 +238,55 @@ def summary(mc: MonteCarlo) -> dict:
     n = len(mc.samples)
     soft = sum(s.soft for s in mc.samples)
     fig = {k: np.array([s.figures[k] for s in mc.samples]) for k in FIGURES}
-    checks = {c: stats.rate_interval(sum(s.checks.get(c, False) for s in mc.samples), n)
-              for c in mc.check_names}
+    checks = {
+        c: stats.rate_interval(sum(s.checks.get(c, False) for s in mc.samples), n)
+        for c in mc.check_names
+    }
     all_ok = sum(bool(s.checks) and all(s.checks.values()) for s in mc.samples)
     seat = fig["seat_velocity_mps"]
     worst = int(np.argmax(np.where(np.isfinite(seat), seat, np.inf)))
     S = stats.first_order_indices(mc.X, seat)
-    sens = sorted(({"input": k, "S1": (None if not np.isfinite(v) else float(v))}
-                   for k, v in zip(mc.names, S)), key=lambda r: -(r["S1"] or 0.0))
+    sens = sorted(
+        (
+            {"input": k, "S1": (None if not np.isfinite(v) else float(v))}
+            for k, v in zip(mc.names, S)
+        ),
+        key=lambda r: -(r["S1"] or 0.0),
+    )
     return dict(
-        samples=n, seed=mc.seed, failed_runs=sum(not s.simulated for s in mc.samples),
+        samples=n,
+        seed=mc.seed,
+        failed_runs=sum(not s.simulated for s in mc.samples),
         soft_landing=stats.rate_interval(soft, n),
         all_checks=stats.rate_interval(all_ok, n),
         checks=checks,
-        percentiles={k: stats.percentiles(fig[k]) for k in
-                     ("seat_velocity_mps", "buffer_velocity_mps", "ta_ratio", "liftoff_s",
-                      "seating_s", "min_pressure_Pa", "max_spool_m")},
-        worst=dict(sample=worst, inputs=dict(zip(mc.names, mc.X[worst].tolist())),
-                   figures=mc.samples[worst].figures, message=mc.samples[worst].message),
+        percentiles={
+            k: stats.percentiles(fig[k])
+            for k in (
+                "seat_velocity_mps",
+                "buffer_velocity_mps",
+                "ta_ratio",
+                "liftoff_s",
+                "seating_s",
+                "min_pressure_Pa",
+                "max_spool_m",
+            )
+        },
+        worst=dict(
+            sample=worst,
+            inputs=dict(zip(mc.names, mc.X[worst].tolist())),
+            figures=mc.samples[worst].figures,
+            message=mc.samples[worst].message,
+        ),
         one_at_a_time=oat_table(mc),
-        sensitivity=dict(output="seat_velocity_mps", method="first-order Sobol' indices, "
-                         "given-data binning estimator (camless.robustness.stats)",
-                         samples_used=int(np.isfinite(seat).sum()), indices=sens),
-        nominal=dict(figures=mc.nominal.figures, checks=mc.nominal.checks,
-                     soft=mc.nominal.soft),
+        sensitivity=dict(
+            output="seat_velocity_mps",
+            method="first-order Sobol' indices, "
+            "given-data binning estimator (camless.robustness.stats)",
+            samples_used=int(np.isfinite(seat).sum()),
+            indices=sens,
+        ),
+        nominal=dict(figures=mc.nominal.figures, checks=mc.nominal.checks, soft=mc.nominal.soft),
         sim_wall_s=stats.percentiles(np.array([s.wall_s for s in mc.samples])),
         wall_s=mc.wall_s,
     )
@@ -224,9 +298,15 @@ def oat_table(mc: MonteCarlo) -> list[dict]:
     rows: dict[str, dict] = {}
     col = {k: i for i, k in enumerate(mc.names)}
     for (name, side), s, x in zip(mc.oat_labels, mc.oat, mc.oat_X):
-        r = rows.setdefault(name, dict(input=name, nominal=float(mc.nominal_row[col[name]]),
-                                       spread=mc.spreads[name].describe(),
-                                       source=mc.spreads[name].source))
+        r = rows.setdefault(
+            name,
+            dict(
+                input=name,
+                nominal=float(mc.nominal_row[col[name]]),
+                spread=mc.spreads[name].describe(),
+                source=mc.spreads[name].source,
+            ),
+        )
         r[f"{side}_value"] = float(x[col[name]])
         r[f"{side}_seat_velocity_mps"] = _num(s.figures["seat_velocity_mps"])
         r[f"{side}_buffer_velocity_mps"] = _num(s.figures["buffer_velocity_mps"])

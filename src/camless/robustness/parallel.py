@@ -14,7 +14,6 @@ import time
 
 from camless.errors import InputError
 
-
 PARENT_POLL_S = 0.1  # how often a spawned worker checks that its parent process is alive
 PR_SET_PDEATHSIG = 1  # Linux prctl option: a signal to the process when its parent dies
 EXIT_PARENT_GONE = 130  # a worker's exit status once its parent has gone (as an interrupt)
@@ -23,8 +22,12 @@ EXIT_PARENT_GONE = 130  # a worker's exit status once its parent has gone (as an
 def process_pool(workers: int) -> cf.ProcessPoolExecutor:
     """A pool of ``workers`` spawned processes (no fork: CasADi and threads do not survive it)
     that die with this process (:func:`watch_parent`)."""
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                  initializer=watch_parent, initargs=(os.getpid(),))
+    return cf.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=watch_parent,
+        initargs=(os.getpid(),),
+    )
 
 
 def stop_if_orphaned(parent_pid: int | None) -> None:
@@ -69,10 +72,14 @@ def dask_client(scheduler: str):
     try:
         from distributed import Client
     except ImportError:
-        raise InputError("--scheduler needs dask.distributed", "--scheduler",
-                         "pip install 'camless[dask]'") from None
+        raise InputError(
+            "--scheduler needs dask.distributed", "--scheduler", "pip install 'camless[dask]'"
+        ) from None
     try:
         return Client(scheduler, timeout="20s")
     except (OSError, TimeoutError) as exc:
-        raise InputError(f"cannot connect to the dask scheduler ({exc})", "--scheduler",
-                         "give the scheduler's address, e.g. tcp://127.0.0.1:8786") from None
+        raise InputError(
+            f"cannot connect to the dask scheduler ({exc})",
+            "--scheduler",
+            "give the scheduler's address, e.g. tcp://127.0.0.1:8786",
+        ) from None

@@ -39,8 +39,11 @@ def nominal_value(prob: Problem, name: str) -> float:
         return float(prob.scenario.p_0)
     if name == "oil_temperature":
         if prob.oil is None:
-            raise InputError("[uncertainty] oil_temperature needs an [oil] table", prob.path,
-                             "add an [oil] table, see problems/intake_4ws2em10.toml")
+            raise InputError(
+                "[uncertainty] oil_temperature needs an [oil] table",
+                prob.path,
+                "add an [oil] table, see problems/intake_4ws2em10.toml",
+            )
         return float(prob.oil.temperature)
     return float(INPUTS[name][2])
 
@@ -64,22 +67,28 @@ def draw(prob: Problem, spreads: dict[str, Spread], n: int, seed: int) -> np.nda
     """n samples (rows) of the inputs of ``spreads`` (columns, in their order)."""
     names = list(spreads)
     if not names:
-        raise InputError("the uncertainty case declares no input", prob.path,
-                         "add entries to [uncertainty]")
+        raise InputError(
+            "the uncertainty case declares no input", prob.path, "add entries to [uncertainty]"
+        )
     u = qmc.Halton(d=len(names), scramble=True, seed=np.random.default_rng(seed)).random(n)
     p_0 = prob.scenario.p_0
-    cols = [spread_value(spreads[k], u[:, j], nominal_value(prob, k), p_0)
-            for j, k in enumerate(names)]
+    cols = [
+        spread_value(spreads[k], u[:, j], nominal_value(prob, k), p_0) for j, k in enumerate(names)
+    ]
     for k, col in zip(names, cols):
         if (k in DRIVE and DRIVE[k][2] == "pos" or k == "p_0") and not np.all(col > 0):
-            raise InputError(f"the spread of {k} draws values <= 0 (lowest {col.min():g} "
-                             f"{DRIVE.get(k, ('Pa',))[0]})", f"{prob.path}: [uncertainty] {k}",
-                             "narrow the spread; it must keep the parameter positive")
+            raise InputError(
+                f"the spread of {k} draws values <= 0 (lowest {col.min():g} "
+                f"{DRIVE.get(k, ('Pa',))[0]})",
+                f"{prob.path}: [uncertainty] {k}",
+                "narrow the spread; it must keep the parameter positive",
+            )
     return np.column_stack(cols)
 
 
-def one_at_a_time(prob: Problem, spreads: dict[str, Spread]) -> tuple[list[tuple[str, str]],
-                                                                       np.ndarray]:
+def one_at_a_time(
+    prob: Problem, spreads: dict[str, Spread]
+) -> tuple[list[tuple[str, str]], np.ndarray]:
     """Rows with every input nominal but one at its low or high bound (uniform and range: the
     bounds; normal: +-OAT_SIGMAS sigma; ripple: +-amplitude); labels (input, "low"/"high")."""
     names = list(spreads)
@@ -103,8 +112,9 @@ def nominal_row(prob: Problem, names: list[str]) -> np.ndarray:
     return np.array([nominal_value(prob, k) for k in names])
 
 
-def drawn_drive(prob: Problem, table: CurrentTable, names: list[str],
-                row: np.ndarray) -> tuple[Problem, CurrentTable]:
+def drawn_drive(
+    prob: Problem, table: CurrentTable, names: list[str], row: np.ndarray
+) -> tuple[Problem, CurrentTable]:
     """The problem and current table of one sample (every input at its value in ``row``)."""
     x = dict(zip(names, (float(v) for v in row)))
     factors = {k: x[k] / prob.drive[k] for k in names if k in prob.drive}

@@ -25,11 +25,25 @@ PERCENTILES = (50.0, 95.0, 99.0)
 def rate_interval(k: int, n: int, confidence: float = CONFIDENCE) -> dict:
     """k successes in n: rate and its Clopper-Pearson (exact binomial) interval."""
     if n == 0:
-        return dict(k=0, n=0, rate=None, low=None, high=None, confidence=confidence,
-                    method="Clopper-Pearson")
+        return dict(
+            k=0,
+            n=0,
+            rate=None,
+            low=None,
+            high=None,
+            confidence=confidence,
+            method="Clopper-Pearson",
+        )
     ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="exact")
-    return dict(k=int(k), n=int(n), rate=k / n, low=float(ci.low), high=float(ci.high),
-                confidence=confidence, method="Clopper-Pearson")
+    return dict(
+        k=int(k),
+        n=int(n),
+        rate=k / n,
+        low=float(ci.low),
+        high=float(ci.high),
+        confidence=confidence,
+        method="Clopper-Pearson",
+    )
 
 
 def percentiles(values: np.ndarray) -> dict:
@@ -38,8 +52,12 @@ def percentiles(values: np.ndarray) -> dict:
     v = np.asarray(values, dtype=float)
     ok = v[np.isfinite(v)]
     out = {f"p{q:g}": (float(np.percentile(ok, q)) if ok.size else None) for q in PERCENTILES}
-    out.update(n=int(ok.size), missing=int(v.size - ok.size),
-               min=float(ok.min()) if ok.size else None, max=float(ok.max()) if ok.size else None)
+    out.update(
+        n=int(ok.size),
+        missing=int(v.size - ok.size),
+        min=float(ok.min()) if ok.size else None,
+        max=float(ok.max()) if ok.size else None,
+    )
     return out
 
 

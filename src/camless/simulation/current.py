@@ -56,7 +56,9 @@ class CurrentTable:
     def t_end(self) -> float:
         return float(self.t[-1])
 
-    def resampled(self, dt: float, t0: float | None = None, t1: float | None = None) -> CurrentTable:
+    def resampled(
+        self, dt: float, t0: float | None = None, t1: float | None = None
+    ) -> CurrentTable:
         """The same input on a uniform grid of step dt [s] (the controller's sample grid)."""
         t0 = self.t_start if t0 is None else t0
         t1 = self.t_end if t1 is None else t1
@@ -70,8 +72,9 @@ class CurrentTable:
 I_MAX_TOL = 1e-6
 
 
-def check_table(table: CurrentTable, i_max: float, where: str,
-                lines: list[int] | None = None) -> CurrentTable:
+def check_table(
+    table: CurrentTable, i_max: float, where: str, lines: list[int] | None = None
+) -> CurrentTable:
     """Raise InputError for NaN, non-increasing time, too few rows or |i| > i_max.
 
     ``lines`` are the file's line numbers of the rows (messages then name the line, else the row).
@@ -84,23 +87,33 @@ def check_table(table: CurrentTable, i_max: float, where: str,
     if t.ndim != 1 or i.shape != t.shape:
         raise InputError("time and current columns differ in length", where)
     if len(t) < 2:
-        raise InputError(f"a current table needs at least 2 rows, got {len(t)}", where,
-                         "give the current at two instants at least (linear in between)")
+        raise InputError(
+            f"a current table needs at least 2 rows, got {len(t)}",
+            where,
+            "give the current at two instants at least (linear in between)",
+        )
     bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(i)))
     if bad.size:
         k = int(bad[0])
-        raise InputError(f"{at(k)}: t = {t[k]:g} s, current = {i[k]:g} A is not a finite number",
-                         where)
+        raise InputError(
+            f"{at(k)}: t = {t[k]:g} s, current = {i[k]:g} A is not a finite number", where
+        )
     steps = np.diff(t)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0])
-        raise InputError(f"time does not increase at {at(k + 1)} (t = {t[k + 1]:g} s after "
-                         f"{t[k]:g} s)", where, "sort the table by time, one row per instant")
+        raise InputError(
+            f"time does not increase at {at(k + 1)} (t = {t[k + 1]:g} s after {t[k]:g} s)",
+            where,
+            "sort the table by time, one row per instant",
+        )
     over = np.flatnonzero(np.abs(i) > i_max * (1 + I_MAX_TOL))
     if over.size:
         k = int(over[0])
-        raise InputError(f"current {i[k]*1e3:g} mA at {at(k)} exceeds i_max = {i_max*1e3:g} mA",
-                         where, "scale the table or raise i_max in the problem file")
+        raise InputError(
+            f"current {i[k] * 1e3:g} mA at {at(k)} exceeds i_max = {i_max * 1e3:g} mA",
+            where,
+            "scale the table or raise i_max in the problem file",
+        )
     return table
 
 
@@ -116,9 +129,12 @@ def check_slew(table: CurrentTable, di_dt_max: float, where: str) -> CurrentTabl
     over = np.flatnonzero(rate > di_dt_max * (1 + SLEW_TOL))
     if over.size:
         k = int(over[0])
-        raise InputError(f"the current changes at {rate[k]:.6g} A/s between rows {k + 1} and "
-                         f"{k + 2}, faster than di_dt_max = {di_dt_max:g} A/s", where,
-                         "keep the table within the slew limit or raise di_dt_max")
+        raise InputError(
+            f"the current changes at {rate[k]:.6g} A/s between rows {k + 1} and "
+            f"{k + 2}, faster than di_dt_max = {di_dt_max:g} A/s",
+            where,
+            "keep the table within the slew limit or raise di_dt_max",
+        )
     return table
 
 
@@ -134,16 +150,25 @@ def check_span(table: CurrentTable, window_s: float, cycle_s: float, where: str)
     t0, t1 = table.t_start, table.t_end
     ms = 1e3
     if t0 > 0.0:
-        raise InputError(f"the table starts at t = {t0 * ms:g} ms, after the intended lift-off at "
-                         "t = 0", where, "start it at or before 0 (the pre-lift part is negative "
-                         "time), e.g. at -t_pre")
+        raise InputError(
+            f"the table starts at t = {t0 * ms:g} ms, after the intended lift-off at t = 0",
+            where,
+            "start it at or before 0 (the pre-lift part is negative time), e.g. at -t_pre",
+        )
     if t1 < window_s:
-        raise InputError(f"the table ends at t = {t1 * ms:g} ms, before the window end T = "
-                         f"{window_s * ms:.4g} ms", where,
-                         "extend it to T at least (to T + t_post to see the landing)")
+        raise InputError(
+            f"the table ends at t = {t1 * ms:g} ms, before the window end T = "
+            f"{window_s * ms:.4g} ms",
+            where,
+            "extend it to T at least (to T + t_post to see the landing)",
+        )
     if t1 - t0 > cycle_s:
-        raise InputError(f"the table spans {(t1 - t0) * ms:g} ms, longer than one engine cycle "
-                         f"({cycle_s * ms:.4g} ms)", where, "one valve event per table")
+        raise InputError(
+            f"the table spans {(t1 - t0) * ms:g} ms, longer than one engine cycle "
+            f"({cycle_s * ms:.4g} ms)",
+            where,
+            "one valve event per table",
+        )
     return table
 
 
@@ -160,24 +185,40 @@ def _columns(header: list[str], where: str) -> tuple[int, str, int, str]:
         names = [h for h in header if h in cols]
         valid = ", ".join(cols)
         if len(names) > 1:
-            raise InputError(f"the header has {len(names)} {kind} columns ({', '.join(names)})",
-                             where, f"keep one {kind} column")
+            raise InputError(
+                f"the header has {len(names)} {kind} columns ({', '.join(names)})",
+                where,
+                f"keep one {kind} column",
+            )
         if not names:
             sep = next((c for c in (";", "\t", "|") if len(header) == 1 and c in header[0]), None)
             if sep:
-                raise InputError(f"the header {header[0]!r} is one field: the file separates its "
-                                 f"fields by {sep!r}, not by commas", where,
-                                 "save it as comma-separated CSV")
+                raise InputError(
+                    f"the header {header[0]!r} is one field: the file separates its "
+                    f"fields by {sep!r}, not by commas",
+                    where,
+                    "save it as comma-separated CSV",
+                )
             near = [h for h in header if like.fullmatch(h)]
             if near:
-                raise InputError(f"column {near[0]!r} is a {kind} in a unit the table does not "
-                                 f"take; expected one of {valid}", where,
-                                 f"convert and rename it, e.g. to {next(iter(cols))}")
-            raise InputError(f"no {kind} column ({valid}) in the header {header}", where,
-                             "name the columns with their units, e.g. t_s,current_A")
+                raise InputError(
+                    f"column {near[0]!r} is a {kind} in a unit the table does not "
+                    f"take; expected one of {valid}",
+                    where,
+                    f"convert and rename it, e.g. to {next(iter(cols))}",
+                )
+            raise InputError(
+                f"no {kind} column ({valid}) in the header {header}",
+                where,
+                "name the columns with their units, e.g. t_s,current_A",
+            )
         found[kind] = names[0]
-    return (header.index(found["time"]), found["time"], header.index(found["current"]),
-            found["current"])
+    return (
+        header.index(found["time"]),
+        found["time"],
+        header.index(found["current"]),
+        found["current"],
+    )
 
 
 def read_csv_rows(path: str | Path, what: str = "table") -> list[tuple[int, list[str]]]:
@@ -190,10 +231,13 @@ def read_csv_rows(path: str | Path, what: str = "table") -> list[tuple[int, list
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise InputError(f"the file is not UTF-8 text (byte {exc.start} on line {line}: "
-                         f"{raw[exc.start:exc.start + 1]!r})", where,
-                         "save it as UTF-8 CSV") from None
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(
+            f"the file is not UTF-8 text (byte {exc.start} on line {line}: "
+            f"{raw[exc.start : exc.start + 1]!r})",
+            where,
+            "save it as UTF-8 CSV",
+        ) from None
     try:
         reader = csv.reader(io.StringIO(text, newline=""))
         rows = []
@@ -201,9 +245,12 @@ def read_csv_rows(path: str | Path, what: str = "table") -> list[tuple[int, list
             if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
                 rows.append((reader.line_num, r))
                 if len(rows) > MAX_TABLE_ROWS + 1:
-                    raise InputError(f"the table has more than {MAX_TABLE_ROWS} rows", where,
-                                     "sample it more coarsely: 1 us over one engine cycle at "
-                                     "100 rpm is 1.2 million rows")
+                    raise InputError(
+                        f"the table has more than {MAX_TABLE_ROWS} rows",
+                        where,
+                        "sample it more coarsely: 1 us over one engine cycle at "
+                        "100 rpm is 1.2 million rows",
+                    )
     except csv.Error as exc:
         raise InputError(f"cannot read as CSV ({exc})", where) from None
     return rows
@@ -228,8 +275,9 @@ def read_current_csv(path: str | Path, i_max: float) -> CurrentTable:
             t.append(float(r[kt]))
             i.append(float(r[ki]))
         except ValueError:
-            raise InputError(f"line {n}: {r[kt]!r} ({tcol}) / {r[ki]!r} ({icol}) is not a number",
-                             where) from None
+            raise InputError(
+                f"line {n}: {r[kt]!r} ({tcol}) / {r[ki]!r} ({icol}) is not a number", where
+            ) from None
         lines.append(n)
     table = CurrentTable(np.array(t) * _TIME_COLS[tcol], np.array(i) * _CURR_COLS[icol])
     return check_table(table, i_max, where, lines)
@@ -240,23 +288,39 @@ def read_command(path: str | Path, prob) -> CurrentTable:
     check_span against the problem's window and engine cycle at its speed."""
     sc = prob.scenario
     table = read_current_csv(path, prob.drive["i_max"])
-    return check_span(table, window_time(sc.window_deg, sc.rpm), 720.0 / deg_per_s(sc.rpm), str(path))
+    return check_span(
+        table, window_time(sc.window_deg, sc.rpm), 720.0 / deg_per_s(sc.rpm), str(path)
+    )
 
 
 def current_rows(table: CurrentTable, rpm: float) -> tuple[list[str], np.ndarray]:
     """Header and rows (t_s, crank_deg, current_A) of a current table at engine speed [rpm]."""
-    return ["t_s", "crank_deg", "current_A"], np.column_stack([table.t, crank_angle(table.t, rpm),
-                                                               table.i])
+    return ["t_s", "crank_deg", "current_A"], np.column_stack(
+        [table.t, crank_angle(table.t, rpm), table.i]
+    )
 
 
-def step_command(i_max: float, i_hold: float, di_dt: float, t_on: float, t_off: float,
-                 t_start: float, t_end: float) -> CurrentTable:
+def step_command(
+    i_max: float,
+    i_hold: float,
+    di_dt: float,
+    t_on: float,
+    t_off: float,
+    t_start: float,
+    t_end: float,
+) -> CurrentTable:
     """Step command: hold, full +i_max from t_on, reversed to -i_max at t_off, ramps at di_dt."""
     r_up = (i_max - i_hold) / di_dt
     r_dn = 2 * i_max / di_dt
     t_off = max(t_off, t_on + r_up)
-    knots = [(t_start, i_hold), (t_on, i_hold), (t_on + r_up, i_max), (t_off, i_max),
-             (t_off + r_dn, -i_max), (t_end, -i_max)]
+    knots = [
+        (t_start, i_hold),
+        (t_on, i_hold),
+        (t_on + r_up, i_max),
+        (t_off, i_max),
+        (t_off + r_dn, -i_max),
+        (t_end, -i_max),
+    ]
     t = np.array([k[0] for k in knots])
     i = np.array([k[1] for k in knots])
     keep = np.concatenate([[True], np.diff(t) > 0])

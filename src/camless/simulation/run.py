@@ -70,8 +70,9 @@ def run_figures(prob: Problem, run: SimResult, checks: list[dict]) -> dict:
     fig = dict(run.figures)
     v_cap = max_piston_speed(d, sc.p_0)
     ta_ceil = ceiling_time_area(fig["window_s"], d["y_max"], d["d_v"], v_cap, d["A_port"])
-    fig.update(ta_ceiling_m2s=ta_ceil, ta_ceiling_ratio=fig["ta_m2s"] / ta_ceil,
-               max_piston_speed_mps=v_cap)
+    fig.update(
+        ta_ceiling_m2s=ta_ceil, ta_ceiling_ratio=fig["ta_m2s"] / ta_ceil, max_piston_speed_mps=v_cap
+    )
     fig["valid"] = all(c["ok"] for c in checks)
     return fig
 
@@ -79,8 +80,9 @@ def run_figures(prob: Problem, run: SimResult, checks: list[dict]) -> dict:
 RESULT_TABLE = "current.csv"  # the current table of a result folder
 
 
-def command_table(prob: Problem, command: str | Path,
-                  progress: Callable[[str], None] | None = None) -> tuple[CurrentTable, str]:
+def command_table(
+    prob: Problem, command: str | Path, progress: Callable[[str], None] | None = None
+) -> tuple[CurrentTable, str]:
     """The current table of a command and its label for titles and folder names.
 
     Args:
@@ -103,14 +105,20 @@ def command_table(prob: Problem, command: str | Path,
     path = Path(command)
     if path.is_dir():
         if not (path / RESULT_TABLE).is_file():
-            raise InputError(f"the folder holds no {RESULT_TABLE}", str(path),
-                             "give a result folder of 'camless optimise' or a CSV file")
+            raise InputError(
+                f"the folder holds no {RESULT_TABLE}",
+                str(path),
+                "give a result folder of 'camless optimise' or a CSV file",
+            )
         return read_command(path / RESULT_TABLE, prob), path.name
     return read_command(path, prob), path.stem
 
 
-def simulate_command(prob: Problem, command: str | Path | CurrentTable = STEP,
-                     progress: Callable[[str], None] | None = None) -> CommandRun:
+def simulate_command(
+    prob: Problem,
+    command: str | Path | CurrentTable = STEP,
+    progress: Callable[[str], None] | None = None,
+) -> CommandRun:
     """Simulate a current command exactly and check it against the problem's limits.
 
     Args:

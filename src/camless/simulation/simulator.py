@@ -29,18 +29,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from camless.physics import model
-from camless.simulation.current import CurrentTable
 from camless.errors import InputError, SolverError
+from camless.physics import model
 from camless.physics.model import IX, NX, PARAM_NAMES
-from camless.problem.parameters import Problem, time_scales
 from camless.physics.timing import cam_time_area, crank_angle, curtain_area, deg_per_s, window_time
+from camless.problem.parameters import Problem, time_scales
+from camless.simulation.current import CurrentTable
 
 STUCK = 0
 MIN_SPAN = 1e-6  # s, shortest run
@@ -58,7 +58,7 @@ _IF, _ISP = model.AUX_NAMES.index("F_net"), model.AUX_NAMES.index("F_spool")
 _CHUNK = 256  # output-grid points per evaluation of the mapped aux function
 
 
-@lru_cache(maxsize=None)
+@cache
 def _functions(flow_force: str):
     """rhs, dense Jacobian, event forces and aux of the exact model with mode masks.
 
@@ -180,12 +180,20 @@ class Checkpoint:
         """A copy to continue with ``table``, which must agree with the checkpoint's up to t."""
         kt, ki = self.knots
         n = len(kt)
-        if not (len(table.t) > n and np.array_equal(table.t[:n], kt)
-                and np.array_equal(table.i[:n], ki)):
+        if not (
+            len(table.t) > n and np.array_equal(table.t[:n], kt) and np.array_equal(table.i[:n], ki)
+        ):
             raise ValueError("the table differs from the checkpoint's before the checkpoint time")
-        return Checkpoint(self.t, self.s.copy(), _Mode(self.mode.spool, self.mode.valve),
-                          list(self.events), list(self.segs), self.h_max, head=self.head,
-                          since=self.t)
+        return Checkpoint(
+            self.t,
+            self.s.copy(),
+            _Mode(self.mode.spool, self.mode.valve),
+            list(self.events),
+            list(self.segs),
+            self.h_max,
+            head=self.head,
+            since=self.t,
+        )
 
 
 @dataclass
@@ -207,7 +215,18 @@ class Simulator:
         d = self.prob.drive
         p0 = self.prob.scenario.p_0
         self._atol = self.atol_scale * np.array(
-            [1e-3, 10.0, d["x_max"], 1.0, p0, p0, d["y_max"], 1.0, np.pi * d["d_v"] * d["y_max"] * 1e-2])
+            [
+                1e-3,
+                10.0,
+                d["x_max"],
+                1.0,
+                p0,
+                p0,
+                d["y_max"],
+                1.0,
+                np.pi * d["d_v"] * d["y_max"] * 1e-2,
+            ]
+        )
         self._rpm = self.prob.scenario.rpm
         gas = self.prob.scenario.gas
         self._gas = (np.asarray(gas.crank_deg, dtype=float), np.asarray(gas.p_cyl, dtype=float))
@@ -238,9 +257,16 @@ class Simulator:
         """Gas pressure [Pa gauge] at time t [s] (the scenario's trace over crank angle)."""
         return self.prob.scenario.gas(crank_angle(t, self._rpm))
 
-    def run(self, table: CurrentTable, t0: float | None = None, t1: float | None = None,
-            s0: np.ndarray | None = None, stop_after_liftoff: bool = False,
-            n_out: int = 4000, resume: Checkpoint | None = None) -> SimResult:
+    def run(
+        self,
+        table: CurrentTable,
+        t0: float | None = None,
+        t1: float | None = None,
+        s0: np.ndarray | None = None,
+        stop_after_liftoff: bool = False,
+        n_out: int = 4000,
+        resume: Checkpoint | None = None,
+    ) -> SimResult:
         """Integrate from t0 (default: table start) to t1 (default: table end) [s].
 
         ``s0`` defaults to the holding steady state at the table's first current.
@@ -266,8 +292,9 @@ class Simulator:
         pc = self.p_cyl(grid)
         aux = _aux_on_grid(self._funcs[3], states, cur, pc, self._par)
         figs = self._figures(grid, states, cur, run.events, float(run.s[NX]))
-        return SimResult(grid, states[:, :NX], cur, aux, pc, run.events, figs,
-                         time.perf_counter() - wall)
+        return SimResult(
+            grid, states[:, :NX], cur, aux, pc, run.events, figs, time.perf_counter() - wall
+        )
 
     def checkpoint(self, table: CurrentTable, t_c: float) -> Checkpoint:
         """The run of ``table`` from its start up to ``t_c`` [s] (a knot of the table), to be
@@ -286,9 +313,11 @@ class Simulator:
         d = self.prob.drive
         t0 = table.t_start if t0 is None else t0
         if not t1 - t0 >= MIN_SPAN:
-            raise InputError(f"the simulated span {t0:g} .. {t1:g} s is shorter than "
-                             f"{MIN_SPAN:g} s", self.prob.path,
-                             "give a current table that covers the window")
+            raise InputError(
+                f"the simulated span {t0:g} .. {t1:g} s is shorter than {MIN_SPAN:g} s",
+                self.prob.path,
+                "give a current table that covers the window",
+            )
         s = np.zeros(_NS)
         s[:NX] = self._hold_state(float(table(t0))) if s0 is None else s0
         run = Checkpoint(t0, s, _Mode(), [], [], self.step_bound(table, t0, t1))
@@ -304,8 +333,9 @@ class Simulator:
     def _numeric(self, table: CurrentTable) -> _Numeric:
         return _Numeric(self._funcs, self._par, table, *self._gas, deg_per_s(self._rpm))
 
-    def _integrate(self, run: Checkpoint, table: CurrentTable, t1: float,
-                   stop_after_liftoff: bool) -> None:
+    def _integrate(
+        self, run: Checkpoint, table: CurrentTable, t1: float, stop_after_liftoff: bool
+    ) -> None:
         """Integrate ``run`` in place from its time to t1 [s], mode by mode (events switch)."""
         num = self._numeric(table)
         y_max = self.prob.drive["y_max"]
@@ -314,15 +344,28 @@ class Simulator:
             num.set_mode(mode.w())
             evs, kinds = self._events(mode, num)
             try:
-                sol = solve_ivp(num.rhs, (t, t1), s, method=self.method, jac=num.jac, events=evs,
-                                rtol=self.rtol, atol=self._atol, max_step=run.h_max,
-                                dense_output=True)
+                sol = solve_ivp(
+                    num.rhs,
+                    (t, t1),
+                    s,
+                    method=self.method,
+                    jac=num.jac,
+                    events=evs,
+                    rtol=self.rtol,
+                    atol=self._atol,
+                    max_step=run.h_max,
+                    dense_output=True,
+                )
             except (ValueError, ArithmeticError):  # an event function that cannot be bracketed
-                raise _integration_failed(t, "a contact or stick-slip event could not be located",
-                                          self.prob) from None
+                raise _integration_failed(
+                    t, "a contact or stick-slip event could not be located", self.prob
+                ) from None
             if sol.status < 0 or not np.all(np.isfinite(sol.y)):
-                why = ("the integrator could not keep its error within the tolerance"
-                       if sol.status < 0 else "the drive's state left the finite numbers")
+                why = (
+                    "the integrator could not keep its error within the tolerance"
+                    if sol.status < 0
+                    else "the drive's state left the finite numbers"
+                )
                 raise _integration_failed(float(sol.t[-1]), why, self.prob)
             run.segs.append((sol.t, sol.y.T, sol.sol))
             t = float(sol.t[-1])
@@ -370,8 +413,9 @@ class Simulator:
                 ev(lambda tt, ss: ss[iy] - y_max, 1, "buffer_impact")
         return evs, kinds
 
-    def _switch(self, mode: _Mode, kind: str, t: float, s: np.ndarray, num: _Numeric, events,
-                y_max):
+    def _switch(
+        self, mode: _Mode, kind: str, t: float, s: np.ndarray, num: _Numeric, events, y_max
+    ):
         """Apply an event to mode and state; True if it was the lift-off."""
         d = self.prob.drive
         F_net, F_sp = (float(f) for f in num.forces(t, s))
@@ -413,8 +457,14 @@ class Simulator:
         T = window_time(sc.window_deg, sc.rpm)
         ta_cam = cam_time_area(T, d["y_max"], d["d_v"], d["A_port"])
         lo = next((e for e in events if e["kind"] == "liftoff"), None)
-        seat = next((e for e in events if e["kind"] == "seat_impact"
-                     and lo is not None and e["t"] > lo["t"]), None)
+        seat = next(
+            (
+                e
+                for e in events
+                if e["kind"] == "seat_impact" and lo is not None and e["t"] > lo["t"]
+            ),
+            None,
+        )
         buf = [e for e in events if e["kind"] == "buffer_impact"]
         pA, pB = states[:, IX["p_A"]], states[:, IX["p_B"]]
         p_low = float(min(pA.min(), pB.min()))
@@ -499,10 +549,12 @@ def _integration_failed(t: float, why: str, prob: Problem) -> SolverError:
     tau, formula, _ = min(time_scales(prob.drive, prob.scenario.p_0))
     return SolverError(
         f"exact simulation failed at t = {t * 1e3:.3f} ms: {why} (the drive's fastest time scale "
-        f"is {formula} = {tau:.3g} s)", prob.path,
+        f"is {formula} = {tau:.3g} s)",
+        prob.path,
         "check the drive's masses, damping and stiffnesses ([drive] J_z, c_phi, m_s, c_s, m, C, "
         "E_c), the supply pressure and the gas trace against the drive's data; a current "
-        "table with steps far steeper than di_dt_max can also cause it")
+        "table with steps far steeper than di_dt_max can also cause it",
+    )
 
 
 def window_offsets(fig: dict) -> tuple[float, float]:

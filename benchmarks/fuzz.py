@@ -237,6 +237,11 @@ class Fuzz:
             (self.work / name).write_bytes(text if isinstance(text, bytes) else text.encode())
         argv = argv + (["--out", str(self.work / "out")] if argv[0] in ("simulate", "optimise")
                        else [])
+        if self.log:  # the example under way: a run killed in a C call that no alarm can
+            # interrupt leaves it here
+            self.log.with_suffix(".current.json").write_text(json.dumps(dict(
+                phase=phase, argv=argv, files={k: v if isinstance(v, str) else repr(v)
+                                               for k, v in files.items()})))
         t0 = time.perf_counter()
         signal.setitimer(signal.ITIMER_PROF, TIMEOUT_S)
         signal.alarm(WALL_LIMIT_S)

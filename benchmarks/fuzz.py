@@ -332,6 +332,14 @@ class Fuzz:
         argv = argv + (
             ["--out", str(self.work / "out")] if argv[0] in ("simulate", "optimise") else []
         )
+        if self.log:  # the example under way: a run killed in a C call that no alarm can
+            # interrupt leaves it here
+            current = dict(
+                phase=phase,
+                argv=argv,
+                files={k: v if isinstance(v, str) else repr(v) for k, v in files.items()},
+            )
+            self.log.with_suffix(".current.json").write_text(json.dumps(current))
         t0 = time.perf_counter()
         signal.setitimer(signal.ITIMER_PROF, TIMEOUT_S)
         signal.alarm(WALL_LIMIT_S)

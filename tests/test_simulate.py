@@ -5,18 +5,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from camless.errors import SolverError
 from camless.physics import model
 from camless.physics.model import AUX_NAMES, IX, NX
 from camless.physics.timing import window_time
-from camless.problem.parameters import GasTrace
+from camless.problem.parameters import GasTrace, load_problem
 from camless.simulation import simulator as simulate
 from camless.simulation.baseline import step_baseline
-from camless.simulation.current import CurrentTable
-from camless.simulation.simulator import Simulator
+from camless.simulation.current import CurrentTable, read_command
+from camless.simulation.simulator import MAX_SEGMENTS, Simulator
 
 
 @pytest.fixture(scope="module")
@@ -305,3 +307,17 @@ def test_a_checkpoint_refuses_a_table_that_differs_before_it(problem, step):
         sim.run(_phased(table, early, 5e-6), resume=cp)
     with pytest.raises(ValueError, match="no inner knot"):
         sim.checkpoint(table, a + 3e-6)
+
+
+def test_chattering_friction_stops_with_a_message():
+    """A spool stiction force far below its other forces (F_ts = 1e-12 N in the fuzz script's
+    base problem and table) makes the spool switch between stuck and sliding without end: the
+    run stops after MAX_SEGMENTS switches with a SolverError (exit 4) that names the friction
+    forces, instead of running for minutes."""
+    base = Path(__file__).parent / "bad_inputs"
+    prob = load_problem(base / "valid.toml")
+    pr = replace(prob, drive=dict(prob.drive, F_ts=1e-12))
+    table = read_command(base / "valid.csv", pr)
+    with pytest.raises(SolverError, match=f"more than {MAX_SEGMENTS} switches") as err:
+        Simulator(pr).run(table)
+    assert err.value.exit_code == 4 and "F_ts" in str(err.value)

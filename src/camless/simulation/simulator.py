@@ -44,6 +44,9 @@ from camless.simulation.current import CurrentTable
 
 STUCK = 0
 MIN_SPAN = 1e-6  # s, shortest run
+# most mode switches (contacts, stick-slip) of one run; the bundled drives need 7-27, a friction
+# force too small to hold the spool or the valve chatters between stuck and sliding without end
+MAX_SEGMENTS = 2000
 
 
 # packed input of the numeric functions: z = [s (NX + 1), i, p_cyl, par, w]
@@ -370,6 +373,8 @@ class Simulator:
             run.segs.append((sol.t, sol.y.T, sol.sol))
             t = float(sol.t[-1])
             s = sol.y[:, -1].copy()
+            if len(run.segs) > MAX_SEGMENTS:
+                raise _chattering(t, self.prob)
             if sol.status == 0:
                 break
             # which event ended the segment
@@ -554,6 +559,19 @@ def _integration_failed(t: float, why: str, prob: Problem) -> SolverError:
         "check the drive's masses, damping and stiffnesses ([drive] J_z, c_phi, m_s, c_s, m, C, "
         "E_c), the supply pressure and the gas trace against the drive's data; a current "
         "table with steps far steeper than di_dt_max can also cause it",
+    )
+
+
+def _chattering(t: float, prob: Problem) -> SolverError:
+    """A run that switches friction or contact modes without end: what to change."""
+    d = prob.drive
+    return SolverError(
+        f"exact simulation stopped at t = {t * 1e3:.3f} ms: more than {MAX_SEGMENTS} switches "
+        f"between stuck and sliding or in and out of contact (the drive's friction chatters; "
+        f"spool stiction F_ts = {d['F_ts']:.3g} N, valve friction F_t = {d['F_t']:.3g} N)",
+        prob.path,
+        "check [drive] F_ts and F_t against the drive's data: a stiction force far below the "
+        "spool's and valve's other forces cannot hold them",
     )
 
 

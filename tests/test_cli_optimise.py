@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 import camless.optimisation.pipeline
 from camless.cli import app
-from camless.io.results import AUX_COLUMNS, MARKER, STATE_COLUMNS
+from camless.io.results import AUX_COLUMNS, MARKER, STATE_COLUMNS, write_result_dir
 from camless.optimisation.validate import Validation
 from camless.physics.timing import max_piston_speed, time_area, window_time
 from camless.simulation.current import read_current_csv
@@ -328,8 +328,8 @@ def test_failed_validation_exits_5_and_writes_only_beside_the_target(
     monkeypatch.setattr(camless.optimisation.pipeline, "optimise", lambda *a, **k: bad)
 
     out = tmp_path / "3000rpm_6MPa"
-    out.mkdir()
-    (out / "summary.json").write_text("earlier result\n")
+    write_result_dir(out, {"summary.json": "earlier result\n"}, problem="x", kind="optimum")
+    earlier = sorted(p.name for p in out.iterdir())
     res = runner.invoke(
         app,
         [
@@ -347,7 +347,7 @@ def test_failed_validation_exits_5_and_writes_only_beside_the_target(
     assert "failed validation" in res.stderr and "seat impact velocity" in res.stderr
     assert "Traceback" not in res.output and "FAILED" in res.stdout
     # the target is untouched; the failed optimum went to <out>.failed/
-    assert [p.name for p in out.iterdir()] == ["summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == earlier == [MARKER, "summary.json"]
     assert (out / "summary.json").read_text() == "earlier result\n"
     failed = tmp_path / "3000rpm_6MPa.failed"
     assert {p.name for p in failed.iterdir()} == FILES

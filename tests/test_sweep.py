@@ -27,6 +27,7 @@ from camless.campaigns import outcome, sweep
 from camless.cli import app, parse_sample
 from camless.errors import InfeasibleError, InputError, SolverError, ValidationFailed
 from camless.io import ecu
+from camless.io.results import MARKER
 from camless.io.sweep_store import FolderStore, sha256
 from camless.simulation.current import read_current_csv
 
@@ -177,7 +178,8 @@ def test_sweep_solves_every_speed_warm_started_and_valid(reference):
     for entry in man["speeds"]:
         d = out / entry["folder"]
         assert entry["files"] == {p.name: sha256(p.read_bytes()) for p in d.iterdir()}
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
+    # no temporary, old copy or lock left: the marker is the only hidden file
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [MARKER]
 
 
 def test_map_columns_are_the_current_tables_on_the_crank_grid(reference, problem):

@@ -346,24 +346,6 @@ COLUMNS = (
 )
 
 
-def curve_csv(rows: list[dict]) -> str:
-    lines = [",".join(COLUMNS)]
-    for r in rows:
-        cells = []
-        for c in COLUMNS:
-            v = r.get(c)
-            if isinstance(v, bool):
-                cells.append("true" if v else "false")
-            elif v is None:
-                cells.append("")
-            elif isinstance(v, (int, float)):
-                cells.append(f"{v:.10g}")
-            else:
-                cells.append('"' + str(v).replace('"', "'") + '"')
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
-
-
 def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110) -> Path:
     """Required supply pressure over speed: optimum (soft landing) and step command."""
     R = rows[0]["target_ratio"]

@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from camless.campaigns.pressure import curve_csv, plot_curve
+from camless.campaigns.pressure import COLUMNS as CURVE_COLUMNS
+from camless.campaigns.pressure import plot_curve
 from camless.errors import InputError
 from camless.io import plots
 from camless.io.folders import check_target, make_result_dir
@@ -29,6 +30,7 @@ from camless.io.results import (
     write_file_atomic,
     write_result_dir,
 )
+from camless.io.tables import csv_table
 from camless.optimisation.pipeline import Optimum
 from camless.problem.parameters import Problem
 from camless.simulation.run import CommandRun
@@ -239,7 +241,8 @@ def write_min_pressure(
     rows = [r["row"] for r in results]
     log = [dict(rpm=r["row"]["rpm"], optimum=r["log"], step=r.get("step_log")) for r in results]
     csv_name, json_name, png_name = MIN_PRESSURE_FILES
-    write_file_atomic(out_dir / csv_name, curve_csv(rows))
+    curve = csv_table(CURVE_COLUMNS, [[r.get(c) for c in CURVE_COLUMNS] for r in rows])
+    write_file_atomic(out_dir / csv_name, curve)
     write_json(
         out_dir / json_name,
         dict(

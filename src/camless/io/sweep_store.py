@@ -22,9 +22,7 @@ The ECU map takes a table only if its file still has the hash the manifest holds
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import math
 import shutil
@@ -41,6 +39,7 @@ from camless.errors import InputError
 from camless.io import ecu, report
 from camless.io import results as export
 from camless.io.folders import make_result_dir
+from camless.io.tables import csv_table
 from camless.optimisation import seed
 from camless.physics.timing import cam_time_area, ceiling_time_area, max_piston_speed, window_time
 from camless.problem.parameters import Problem
@@ -376,26 +375,18 @@ def _check_table(path: Path, prob: Problem) -> None:
 # ---------------------------------------------------------------------------------------------
 # aggregate outputs
 def sweep_csv(res: SweepResult) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
+    """sweep.csv: one row per speed (io.tables' convention; a message's first line only)."""
+    rows = []
     for r in res.rpms:
         rec = res.records.get(r, dict(rpm=r, status=NOT_RUN, valid=False))
-        row = []
-        for c in COLUMNS:
-            v = rec.get(c)
-            if c == "window_s" and v is None:
-                v = window_time(res.prob.scenario.window_deg, r)
-            if isinstance(v, bool):
-                row.append("true" if v else "false")
-            elif isinstance(v, (int, float)):
-                row.append(f"{v:.10g}" if math.isfinite(v) else "")
-            elif v is None:
-                row.append("")
-            else:
-                row.append(str(v).splitlines()[0])
-        w.writerow(row)
-    return buf.getvalue()
+        if rec.get("window_s") is None:
+            rec = dict(rec, window_s=window_time(res.prob.scenario.window_deg, r))
+        rows.append([_first_line(rec.get(c)) for c in COLUMNS])
+    return csv_table(COLUMNS, rows)
+
+
+def _first_line(value):
+    return str(value).splitlines()[0] if isinstance(value, str) and value else value
 
 
 def _map_dcm(res: SweepResult) -> str:

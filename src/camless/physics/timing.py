@@ -10,14 +10,9 @@ import math
 import casadi as ca
 import numpy as np
 
-DEG_PER_REV = 360.0  # crank angle of one revolution [deg]
-S_PER_MIN = 60.0  # [s] per minute: engine speeds are in revolutions per minute
+from camless.problem.parameters import deg_per_s  # the one owner: units at the boundary
 
-
-def deg_per_s(rpm):
-    """Crank angular speed [deg/s] at engine speed ``rpm``: 360 deg per revolution over 60 s per
-    minute, 6 n."""
-    return DEG_PER_REV / S_PER_MIN * rpm
+__all__ = ["deg_per_s"]
 
 
 def window_time(window_deg: float, rpm: float) -> float:

@@ -44,6 +44,16 @@ from camless.problem.files import MAX_PROBLEM_BYTES, read_input_file
 from camless.problem.oil import Oil, read_oil
 from camless.problem.uncertainty import Uncertainty, read_uncertainty
 
+DEG_PER_REV = 360.0  # crank angle of one revolution [deg]
+S_PER_MIN = 60.0  # [s] per minute: engine speeds are in revolutions per minute
+
+
+def deg_per_s(rpm):
+    """Crank angular speed [deg/s] at engine speed ``rpm``: 360 deg per revolution over 60 s per
+    minute, 6 n (camless.physics.timing re-exports it)."""
+    return DEG_PER_REV / S_PER_MIN * rpm
+
+
 _UREG = None
 
 
@@ -842,12 +852,12 @@ def check_consistency(prob: Problem, where: str) -> None:
             where,
         )
     for r in (s.rpm, *s.rpm_list):
-        cycle = 720.0 / (6.0 * r)
-        span = s.t_pre + s.window_deg / (6.0 * r) + s.t_post
+        cycle = 2 * DEG_PER_REV / deg_per_s(r)
+        span = s.t_pre + s.window_deg / deg_per_s(r) + s.t_post
         if span > cycle:
             raise InputError(
                 f"at {r:g} rpm, [scenario] t_pre + window + t_post = {s.t_pre * 1e3:g} + "
-                f"{s.window_deg / (6.0 * r) * 1e3:.3g} + {s.t_post * 1e3:g} ms = "
+                f"{s.window_deg / deg_per_s(r) * 1e3:.3g} + {s.t_post * 1e3:g} ms = "
                 f"{span * 1e3:.3g} ms exceeds one engine cycle (720 deg = {cycle * 1e3:.3g} ms)",
                 where,
                 "shorten t_pre / t_post or lower the speed",
@@ -899,7 +909,7 @@ def _check_slew_rate(d: dict[str, float], s: Scenario, rpm: float, where: str) -
     the beginning of the pre-lift phase; a slower amplifier can open no valve in the window (and
     its ramps would span hours: the step command would simulate all of them)."""
     rise = (d["i_max"] - s.i_hold) / d["di_dt_max"]
-    span = s.t_pre + s.window_deg / (6.0 * rpm)
+    span = s.t_pre + s.window_deg / deg_per_s(rpm)
     if rise > span:
         raise InputError(
             f"at {rpm:g} rpm the current cannot reach i_max within the window: at [drive] "

@@ -80,7 +80,8 @@ def test_lift_figure_writes_the_optimum_and_the_lift_comparison(lift_figure, pro
     ta = summary["simulation"]["ta_ratio"]
     assert 1.1 < ta < 1.3
     assert f"TA/TA_cam = {ta:.3f} (valid)" in res.stdout
-    assert f"results: {out}/ (lift_vs_crank.png)" in res.stdout
+    # the line may wrap at the console's width
+    assert f"results: {out}/ (lift_vs_crank.png)".split() == res.stdout.split()[-3:]
     table = read_command(out / "current.csv", problem)  # the exported table reads back
     assert abs(table.i).max() <= problem.drive["i_max"] * (1 + 1e-6)
 
@@ -98,7 +99,7 @@ def test_min_pressure_writes_the_bracket_and_its_searches(min_pressure):
     assert len(rows) == 1
     row = rows[0]
     p_req, p_below = float(row["p_required_Pa"]), float(row["p_below_Pa"])
-    assert row["rpm"] == "3000" and float(row["target_ratio"]) == R
+    assert float(row["rpm"]) == 3000.0 and float(row["target_ratio"]) == R
     assert row["reachable"] == "true" and row["at_floor"] == "false"
     assert p_below < p_req <= 6e6 and p_req - p_below <= TOL
     assert float(row["ratio_at_p_required"]) >= R > float(row["ratio_at_p_below"])

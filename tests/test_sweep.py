@@ -263,7 +263,7 @@ def test_a_process_pool_sweep_gives_the_same_figures(reference, tmp_path, proble
     )
     assert res.exit_code == 0, res.output
     a, b = _rows(ref / "sweep.csv"), _rows(out / "sweep.csv")
-    assert [r["rpm"] for r in b] == ["3500", "3550"]
+    assert [float(r["rpm"]) for r in b] == [3500.0, 3550.0]
     assert [r["warm_started"] for r in b] == ["false", "false"]  # one chain per speed
     assert b[0]["ta_ratio"] == a[0]["ta_ratio"] and b[0]["iterations"] == a[0]["iterations"]
     assert float(b[1]["ta_ratio"]) == pytest.approx(float(a[1]["ta_ratio"]), rel=1e-6)

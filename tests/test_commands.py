@@ -113,4 +113,6 @@ def test_min_pressure_writes_the_bracket_and_its_searches(min_pressure):
     assert "lowest p_0 for TA/TA_cam >= 1.15" in res.stdout
     line = next(ln for ln in res.stdout.splitlines() if "3000" in ln and "│" in ln)
     assert f"{p_req / 1e6:.3f}" in line and f"{p_below / 1e6:.3f}" in line
-    assert f"results: {out}/ (min_pressure.csv, min_pressure.json, min_pressure.png)" in res.stdout
+    # the line may wrap at the console's width
+    said = f"results: {out}/ (min_pressure.csv, min_pressure.json, min_pressure.png)".split()
+    assert said == res.stdout.split()[-len(said) :]

@@ -316,12 +316,10 @@ def calibrate(
             "--rated-flow",
             'e.g. "10 l/min"',
         )
-    rep = calibration.report(prob)
+    rep = calibration.report(prob, q_sheet)
     r, s = rep["rated"], rep["step"]
     lpm = 6e4
     if q_sheet is not None:
-        rep["datasheet_rated_flow_m3s"] = q_sheet
-        rep["rated_flow_error"] = r["Q_m3s"] / q_sheet - 1
         sheet = f"l/min (datasheet {q_sheet * lpm:g}, {100 * rep['rated_flow_error']:+.2f} %)"
     else:
         sheet = "l/min (datasheet: give --rated-flow)"

@@ -32,11 +32,6 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-
-import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from camless.campaigns.outcome import INVALID, VALID, cold_solved, iterations, status_of
 from camless.errors import CamlessError, InfeasibleError, SolverError
@@ -252,7 +247,32 @@ def required_pressure(
     with_step: bool = True,
     p_floor: float = P_FLOOR,
 ) -> dict:
-    """Both searches at the problem's speed. Returns the row (SI) and the evaluators' logs."""
+    """The lowest supply pressure at the problem's speed at which TA/TA_cam reaches ``target``.
+
+    Two bisection searches on p_0: the validated optimum (soft landing) and, with
+    ``with_step``, the step command (hard landings), each between ``p_floor`` and the drive's
+    p_max less its margin.
+
+    Args:
+        prob: the problem at its speed; its supply pressure is the first trial unless
+            ``p_start`` is given.
+        target: the TA/TA_cam to reach.
+        tol: width [Pa] of the bracket at which a search stops.
+        p_start: first trial pressure [Pa abs] (None: the problem's p_0).
+        intervals: collocation intervals (None: the problem's [ocp] intervals).
+        sample: sample time [s] of the validated current tables.
+        seed: earlier optima (``Optimum.seed``) to warm-start trials from.
+        progress: called with a short text before each trial.
+        with_step: also search for the step command.
+        p_floor: lowest pressure [Pa abs] tried.
+
+    Returns:
+        ``{"row": ..., "log": ..., "evaluator": ...}`` (and ``"step_log"`` with
+        ``with_step``): the row of the min_pressure table (SI, the COLUMNS keys), each trial of
+        the optimum's search, and the evaluator holding the valid optima by pressure. A trial
+        that is infeasible or whose solver fails counts as "not reached" and is logged with its
+        status and message.
+    """
     t0 = time.perf_counter()
     p_ceil = prob.drive["p_max"] * (1 - CEIL_MARGIN)
     p_start = prob.scenario.p_0 if p_start is None else p_start
@@ -344,63 +364,3 @@ COLUMNS = (
     "p_ceil_Pa",
     "wall_s",
 )
-
-
-def plot_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110) -> Path:
-    """Required supply pressure over speed: optimum (soft landing) and step command."""
-    R = rows[0]["target_ratio"]
-    p_ceil = rows[0]["p_ceil_Pa"]
-    fig = Figure(figsize=(8, 5.5), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    for key, below, reach, lab, st, c in (
-        (
-            "p_required_Pa",
-            "p_below_Pa",
-            "reachable",
-            "optimum, soft landing (validated)",
-            "o-",
-            "tab:blue",
-        ),
-        (
-            "step_p_required_Pa",
-            "step_p_below_Pa",
-            "step_reachable",
-            "step command (hard landings)",
-            "s--",
-            "tab:orange",
-        ),
-    ):
-        x = [r["rpm"] for r in rows if r.get(key) is not None]
-        y = [r[key] / 1e6 for r in rows if r.get(key) is not None]
-        if x:
-            ax.plot(x, y, st, color=c, label=lab)
-            lo = [r[key] / 1e6 - (r[below] or r[key]) / 1e6 for r in rows if r.get(key) is not None]
-            ax.errorbar(x, y, yerr=[lo, np.zeros(len(lo))], fmt="none", ecolor=c, capsize=3, lw=0.8)
-        miss = [r["rpm"] for r in rows if r.get(reach) is False]
-        if miss:
-            ax.plot(
-                miss,
-                np.full(len(miss), p_ceil / 1e6),
-                "^" if c == "tab:blue" else "v",
-                color=c,
-                ms=10,
-                mfc="none",
-                mew=1.5,
-                label=f"{lab.split(',')[0].split(' (')[0]}: not reached up to p_max",
-            )
-    ax.axhline(
-        p_ceil / 1e6, color="k", ls=":", lw=0.9, label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa"
-    )
-    ax.set_xlabel("engine speed [rpm]")
-    ax.set_ylabel("required supply pressure p_0 [MPa abs]")
-    ax.set_title(
-        f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g}\n"
-        f"({prob.scenario.window_deg:g} deg window; bars: down to the highest pressure "
-        "found not to reach it)",
-        fontsize=10,
-    )
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(Path(path), format="png")
-    return Path(path)

@@ -441,11 +441,27 @@ def run_sweep(
     on_progress: Callable | None = None,
     map_step_deg: float = 1.0,
 ) -> SweepResult:
-    """Run the sweep into ``store`` and write its aggregate files. ``workers``: the number of
-    chains (default: chain_count's). ``on_progress(done, total, rpm, text)`` is called as
-    speeds advance.
+    """One optimum per speed, warm-started along the speed axis, stored speed by speed.
 
-    Raises KeyboardInterrupt through (after noting the finished speeds in the manifest).
+    Args:
+        prob: the problem at its supply pressure and oil temperature.
+        rpms: the speeds [rpm] (sorted here; at most MAX_SPEEDS).
+        store: where each speed's result goes and the aggregate files are written
+            (``camless.io.sweep_store.FolderStore`` for a result folder).
+        workers: the number of warm-start chains run in parallel (None: chain_count's).
+        scheduler: address of a dask.distributed scheduler to run the chains on.
+        resume: keep the speeds the store already holds from an unfinished run.
+        intervals: collocation intervals (None: the problem's [ocp] intervals).
+        sample: sample time [s] of the validated current tables.
+        on_progress: called as ``on_progress(done, total, rpm, text)`` as speeds advance.
+        map_step_deg: crank-angle step [deg] of the ECU map.
+
+    Returns:
+        The :class:`SweepResult` (records per speed, exit code, resume notes).
+
+    Raises:
+        InputError: a speed is out of range or there are too many.
+        KeyboardInterrupt: passed through after the finished speeds are noted in the manifest.
     """
     rpms = sorted(float(r) for r in rpms)
     if len(rpms) > MAX_SPEEDS:

@@ -211,3 +211,63 @@ def plot_lift_compare(path: str | Path, prob: Problem, opt: Optimum, dpi: int = 
     out = Path(path)
     fig.savefig(out, format="png")
     return out
+
+
+def plot_pressure_curve(path: str | Path, prob: Problem, rows: list[dict], dpi: int = 110) -> Path:
+    """Required supply pressure over speed: optimum (soft landing) and step command."""
+    R = rows[0]["target_ratio"]
+    p_ceil = rows[0]["p_ceil_Pa"]
+    fig = Figure(figsize=(8, 5.5), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for key, below, reach, lab, st, c in (
+        (
+            "p_required_Pa",
+            "p_below_Pa",
+            "reachable",
+            "optimum, soft landing (validated)",
+            "o-",
+            "tab:blue",
+        ),
+        (
+            "step_p_required_Pa",
+            "step_p_below_Pa",
+            "step_reachable",
+            "step command (hard landings)",
+            "s--",
+            "tab:orange",
+        ),
+    ):
+        x = [r["rpm"] for r in rows if r.get(key) is not None]
+        y = [r[key] / 1e6 for r in rows if r.get(key) is not None]
+        if x:
+            ax.plot(x, y, st, color=c, label=lab)
+            lo = [r[key] / 1e6 - (r[below] or r[key]) / 1e6 for r in rows if r.get(key) is not None]
+            ax.errorbar(x, y, yerr=[lo, np.zeros(len(lo))], fmt="none", ecolor=c, capsize=3, lw=0.8)
+        miss = [r["rpm"] for r in rows if r.get(reach) is False]
+        if miss:
+            ax.plot(
+                miss,
+                np.full(len(miss), p_ceil / 1e6),
+                "^" if c == "tab:blue" else "v",
+                color=c,
+                ms=10,
+                mfc="none",
+                mew=1.5,
+                label=f"{lab.split(',')[0].split(' (')[0]}: not reached up to p_max",
+            )
+    ax.axhline(
+        p_ceil / 1e6, color="k", ls=":", lw=0.9, label=f"p_max = {prob.drive['p_max'] / 1e6:g} MPa"
+    )
+    ax.set_xlabel("engine speed [rpm]")
+    ax.set_ylabel("required supply pressure p_0 [MPa abs]")
+    ax.set_title(
+        f"{prob.name}: lowest supply pressure for TA/TA_cam >= {R:g}\n"
+        f"({prob.scenario.window_deg:g} deg window; bars: down to the highest pressure "
+        "found not to reach it)",
+        fontsize=10,
+    )
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(Path(path), format="png")
+    return Path(path)

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from camless.campaigns.pressure import COLUMNS as CURVE_COLUMNS
-from camless.campaigns.pressure import plot_curve
 from camless.errors import InputError
 from camless.io import plots
 from camless.io.folders import check_target, make_result_dir
@@ -255,6 +254,6 @@ def write_min_pressure(
         ),
     )
     tmp = out_dir / f".{Path(png_name).stem}.tmp.png"
-    plot_curve(tmp, prob, rows)
+    plots.plot_pressure_curve(tmp, prob, rows)
     tmp.replace(out_dir / png_name)
     return out_dir

@@ -111,6 +111,11 @@ def step_response(prob: Problem, t_end: float = 15e-3) -> dict:
     )
 
 
-def report(prob: Problem) -> dict:
-    """All calibration figures of a problem's servovalve."""
-    return dict(rated=rated_flow(prob), step=step_response(prob))
+def report(prob: Problem, datasheet_flow: float | None = None) -> dict:
+    """All calibration figures of a problem's servovalve; with ``datasheet_flow`` [m^3/s] (the
+    data sheet's rated flow) also that figure and the model's relative error against it."""
+    rep = dict(rated=rated_flow(prob), step=step_response(prob))
+    if datasheet_flow is not None:
+        rep["datasheet_rated_flow_m3s"] = datasheet_flow
+        rep["rated_flow_error"] = rep["rated"]["Q_m3s"] / datasheet_flow - 1
+    return rep

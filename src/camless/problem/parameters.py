@@ -632,7 +632,23 @@ def _numbers(values: list, key: str, where: str) -> np.ndarray:
 
 
 def load_problem(path: str | Path) -> Problem:
-    """Read and check a problem file; raise InputError with file, key and value on any fault."""
+    """Read and check a problem file.
+
+    Every value is parsed with its unit into SI ([drive], [scenario], [limits], [ocp], [oil],
+    [uncertainty]); the drive values hold at the [oil] table's reference temperature.
+
+    Args:
+        path: the TOML problem file (UTF-8; at most MAX_PROBLEM_BYTES).
+
+    Returns:
+        The :class:`Problem` at the file's operating point and oil temperature
+        (``Problem.with_operating_point`` and ``camless.physics.oil.at_temperature`` give
+        others).
+
+    Raises:
+        InputError: the file cannot be read, is no TOML, or a table, key, value or unit is
+            missing, unknown or out of range (the message names the file, key and value).
+    """
     p = Path(path)
     hint = "give the path of a .toml problem file, e.g. problems/intake_4ws2em10.toml"
     raw = read_input_file(p, "problem file", MAX_PROBLEM_BYTES, hint)

@@ -680,7 +680,7 @@ def test_a_numeric_failure_of_the_simulator_names_what_to_change(problem, monkey
     def fails(*args, **kwargs):
         raise ValueError("f(a) and f(b) must have different signs")
 
-    monkeypatch.setattr(simulator, "solve_ivp", fails)
+    monkeypatch.setattr(simulator, "brentq", fails)  # the root finding of the first event
     table = CurrentTable(np.array([-2e-3, 0.0, 16e-3]), np.array([-3e-3, 0.03, -0.03]))
     with pytest.raises(SolverError) as exc:
         simulator.Simulator(problem).run(table)

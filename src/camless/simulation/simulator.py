@@ -26,6 +26,7 @@ segments); ``run(other, resume=checkpoint)`` continues it with a table that agre
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,7 +34,8 @@ from functools import cache
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF, Radau
+from scipy.optimize import brentq
 
 from camless.errors import InputError, SolverError
 from camless.physics import model
@@ -41,12 +43,15 @@ from camless.physics.model import IX, NX, PARAM_NAMES
 from camless.physics.timing import cam_time_area, crank_angle, curtain_area, deg_per_s, window_time
 from camless.problem.parameters import Problem, time_scales
 from camless.simulation.current import CurrentTable
+from camless.simulation.stepping import LsodaStepper, SolverStepper
 
 STUCK = 0
 MIN_SPAN = 1e-6  # s, shortest run
 # most mode switches (contacts, stick-slip) of one run; the bundled drives need 7-27, a friction
 # force too small to hold the spool or the valve chatters between stuck and sliding without end
 MAX_SEGMENTS = 2000
+SOLVERS = {"LSODA": None, "Radau": Radau, "BDF": BDF}  # None: stepping.LsodaStepper
+ROOT_TOL = 4 * np.finfo(float).eps  # relative and absolute time tolerance of an event's root
 
 
 # packed input of the numeric functions: z = [s (NX + 1), i, p_cyl, par, w]
@@ -104,8 +109,9 @@ class _Numeric:
             self._bufs.append((buf, trig))
             outs.append((trig, res))
         (self._tf, self._rf), (self._tj, self._rj), (self._te, self._re) = outs
-        self._tt, self._ti = table.t, table.i
-        self._gd, self._gp, self._cr = gas_deg, gas_p, crank_rate
+        self._cur = _Linear(table.t, table.i)
+        self._gas = _Linear(gas_deg, gas_p)
+        self._cr = crank_rate
 
     def set_mode(self, w):
         self.z[_W] = w
@@ -113,8 +119,8 @@ class _Numeric:
     def set(self, t, s):
         z = self.z
         z[:_NS] = s
-        z[_I] = np.interp(t, self._tt, self._ti)
-        z[_PC] = np.interp(self._cr * t, self._gd, self._gp)
+        z[_I] = self._cur(t)
+        z[_PC] = self._gas(self._cr * t)
 
     def rhs(self, t, s):
         self.set(t, s)
@@ -131,6 +137,30 @@ class _Numeric:
         self.set(t, s)
         self._te()
         return self._re
+
+
+class _Linear:
+    """Piecewise-linear interpolation of one scalar on Python floats, held constant outside the
+    knots (np.interp's rule and arithmetic). The integrator asks for nearby times, so the piece
+    of the last call is tried first and a bisection finds another: well under a microsecond,
+    against several for np.interp on a scalar (its argument conversions)."""
+
+    def __init__(self, x, y):
+        inf = math.inf
+        y = [float(v) for v in y]
+        self._x = [-inf] + [float(v) for v in x] + [inf]  # piece k: [_x[k], _x[k + 1])
+        self._y = [y[0]] + y + [y[-1]]  # value at the piece's start (the outer pieces: ends)
+        self._s = [0.0] + [(b - a) / (d - c) for a, b, c, d in zip(y, y[1:], x, x[1:])] + [0.0]
+        self._set(0)
+
+    def _set(self, k: int) -> None:
+        self.lo, self.hi, self.y0, self.slope = self._x[k], self._x[k + 1], self._y[k], self._s[k]
+        self.x0 = self.lo if k else 0.0  # the first outer piece is constant
+
+    def __call__(self, x: float) -> float:
+        if not self.lo <= x < self.hi:
+            self._set(bisect.bisect_right(self._x, x) - 1)
+        return self.y0 + self.slope * (x - self.x0)
 
 
 @dataclass
@@ -213,6 +243,8 @@ class Simulator:
     _hold: dict = field(init=False, default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
+        if self.method not in SOLVERS:
+            raise ValueError(f"unknown integrator {self.method!r}, expected one of {list(SOLVERS)}")
         self._par = model.param_vector(self.prob)
         self._funcs = _functions(self.prob.flow_force)
         d = self.prob.drive
@@ -345,78 +377,92 @@ class Simulator:
         mode, s, t = run.mode, run.s, run.t
         while t < t1 - 1e-12:
             num.set_mode(mode.w())
-            evs, kinds = self._events(mode, num)
+            events = self._events(mode)
             try:
-                sol = solve_ivp(
-                    num.rhs,
-                    (t, t1),
-                    s,
-                    method=self.method,
-                    jac=num.jac,
-                    events=evs,
-                    rtol=self.rtol,
-                    atol=self._atol,
-                    max_step=run.h_max,
-                    dense_output=True,
-                )
+                ts, ys, dense, kind = self._segment(num, events, t, t1, s, run.h_max)
             except (ValueError, ArithmeticError):  # an event function that cannot be bracketed
                 raise _integration_failed(
                     t, "a contact or stick-slip event could not be located", self.prob
                 ) from None
-            if sol.status < 0 or not np.all(np.isfinite(sol.y)):
-                why = (
-                    "the integrator could not keep its error within the tolerance"
-                    if sol.status < 0
-                    else "the drive's state left the finite numbers"
-                )
-                raise _integration_failed(float(sol.t[-1]), why, self.prob)
-            run.segs.append((sol.t, sol.y.T, sol.sol))
-            t = float(sol.t[-1])
-            s = sol.y[:, -1].copy()
+            run.segs.append((ts, ys, dense))
+            t = float(ts[-1])
+            s = ys[-1].copy()
             if len(run.segs) > MAX_SEGMENTS:
                 raise _chattering(t, self.prob)
-            if sol.status == 0:
+            if kind is None:
                 break
-            # which event ended the segment
-            hit = [k for k, te in enumerate(sol.t_events) if len(te)]
-            kind = kinds[hit[0]]
             stop = self._switch(mode, kind, t, s, num, run.events, y_max)
             if stop and stop_after_liftoff:
                 break
         run.t, run.s = t, s
 
+    def _segment(self, num: _Numeric, events, t0: float, t1: float, s0, h_max: float):
+        """Integrate one mode from t0 until t1 or its first event, step by step.
+
+        The event values come from one force evaluation per accepted step; an event whose
+        value changes sign in its direction over a step is located by brentq on the step's
+        dense output (to ROOT_TOL), the earliest one ends the segment. Returns the times, states
+        and dense output of the segment and the kind of its event (None at t1).
+        """
+        args = (num.rhs, num.jac, t0, s0, t1, self.rtol, self._atol, h_max)
+        cls = SOLVERS[self.method]
+        solver = LsodaStepper(*args) if cls is None else SolverStepper(cls, *args)
+        values = _event_values(num, events)
+        g = values(t0, s0)
+        ts, ys = [t0], [np.array(s0, dtype=float)]
+        while True:
+            if not solver.step():
+                why = "the integrator could not keep its error within the tolerance"
+                raise _integration_failed(solver.t, why, self.prob)
+            t, y = solver.t, solver.y
+            if not math.isfinite(y.sum()):
+                raise _integration_failed(t, "the drive's state left the finite numbers", self.prob)
+            g_new = values(t, y)
+            kind = None
+            hit = [k for k, e in enumerate(events) if _crossed(g[k], g_new[k], e[1])]
+            if hit:
+                sol = solver.dense()
+                roots = [_root(num, events[k], sol, solver.t_old, t) for k in hit]
+                first = int(np.argmin(roots))
+                kind, t = events[hit[first]][0], roots[first]
+                y = sol(t)
+            if ts[-1] != t:
+                ts.append(t)
+                ys.append(y)
+            else:
+                solver.drop_last()
+            if kind is not None or solver.finished:
+                break
+            g = g_new
+        dense = solver.solution(ts) if len(ts) > 1 else None
+        return np.array(ts), np.array(ys), dense, kind
+
     # -- hybrid logic ---------------------------------------------------------------------------
-    def _events(self, mode: _Mode, num: _Numeric):
+    def _events(self, mode: _Mode):
+        """The events of a mode: (kind, direction, value(F, s)) with F = (F_net, F_spool) [N]
+        and s the state; an event happens where its value crosses zero in its direction."""
         d = self.prob.drive
         F_ts, F_t, y_max = d["F_ts"], d["F_t"], d["y_max"]
         ixd, iv, iy = IX["x_dot"], IX["v"], IX["y"]
-        forces = num.forces
-        evs, kinds = [], []
-
-        def ev(fn, direction, kind):
-            fn.terminal = True
-            fn.direction = direction
-            evs.append(fn)
-            kinds.append(kind)
-
+        evs = []
         if mode.spool == STUCK:
-            ev(lambda tt, ss: abs(forces(tt, ss)[1]) - F_ts, 1, "spool_slip")
+            evs.append(("spool_slip", 1, lambda F, ss: abs(F[1]) - F_ts))
         else:
-            ev(lambda tt, ss: ss[ixd], -mode.spool, "spool_zero")
+            evs.append(("spool_zero", -mode.spool, lambda F, ss: ss[ixd]))
         if mode.valve == "seat":
-            ev(lambda tt, ss: forces(tt, ss)[0] - F_t, 1, "liftoff")
+            evs.append(("liftoff", 1, lambda F, ss: F[0] - F_t))
         elif mode.valve == "buffer":
-            ev(lambda tt, ss: forces(tt, ss)[0] + F_t, -1, "leave_buffer")
+            evs.append(("leave_buffer", -1, lambda F, ss: F[0] + F_t))
         elif mode.valve == "stuck":
-            ev(lambda tt, ss: abs(forces(tt, ss)[0]) - F_t, 1, "valve_slip")
+            evs.append(("valve_slip", 1, lambda F, ss: abs(F[0]) - F_t))
         else:
             sgn = 1 if mode.valve == "up" else -1
-            ev(lambda tt, ss: ss[iv], -sgn, "valve_zero")
+            evs.append(("valve_zero", -sgn, lambda F, ss: ss[iv]))
             if sgn < 0:
-                ev(lambda tt, ss: ss[iy], -1, "seat_impact")
+                evs.append(("seat_impact", -1, lambda F, ss: ss[iy]))
             else:
-                ev(lambda tt, ss: ss[iy] - y_max, 1, "buffer_impact")
-        return evs, kinds
+                evs.append(("buffer_impact", 1, lambda F, ss: ss[iy] - y_max))
+        return evs
 
     def _switch(
         self, mode: _Mode, kind: str, t: float, s: np.ndarray, num: _Numeric, events, y_max
@@ -546,6 +592,32 @@ def _aux_on_grid(A_map, states, cur, pc, par) -> np.ndarray:
         trig()
         out[k0:k1] = res[:m]
     return out
+
+
+def _event_values(num: _Numeric, events):
+    """value(t, s): every event's value at (t, s) from one evaluation of the forces."""
+
+    def values(t, s):
+        F = num.forces(t, s)
+        return [fn(F, s) for _, _, fn in events]
+
+    return values
+
+
+def _crossed(g: float, g_new: float, direction: int) -> bool:
+    """The value went from g to g_new through zero in the event's direction (+1 up, -1 down)."""
+    return (g <= 0 <= g_new) if direction > 0 else (g >= 0 >= g_new)
+
+
+def _root(num: _Numeric, event, sol, t_a: float, t_b: float) -> float:
+    """The time in [t_a, t_b] where the event's value on the dense output ``sol`` is zero."""
+    fn = event[2]
+
+    def value(t):
+        s = sol(t)
+        return fn(num.forces(t, s), s)
+
+    return brentq(value, t_a, t_b, xtol=ROOT_TOL, rtol=ROOT_TOL)
 
 
 def _integration_failed(t: float, why: str, prob: Problem) -> SolverError:

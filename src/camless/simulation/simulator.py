@@ -52,6 +52,8 @@ MIN_SPAN = 1e-6  # s, shortest run
 MAX_SEGMENTS = 2000
 SOLVERS = {"LSODA": None, "Radau": Radau, "BDF": BDF}  # None: stepping.LsodaStepper
 ROOT_TOL = 4 * np.finfo(float).eps  # relative and absolute time tolerance of an event's root
+# events whose value is a state alone (velocity zero, contact): no force evaluation
+_STATE_EVENTS = ("spool_zero", "valve_zero", "seat_impact", "buffer_impact")
 
 
 # packed input of the numeric functions: z = [s (NX + 1), i, p_cyl, par, w]
@@ -112,15 +114,20 @@ class _Numeric:
         self._cur = _Linear(table.t, table.i)
         self._gas = _Linear(gas_deg, gas_p)
         self._cr = crank_rate
+        self._t = math.nan  # the time of the inputs in z
 
     def set_mode(self, w):
         self.z[_W] = w
 
     def set(self, t, s):
+        """State and inputs at (t, s); the inputs only for a new t (the corrector iterations
+        of a step evaluate one t with several states: about half the calls)."""
         z = self.z
         z[:_NS] = s
-        z[_I] = self._cur(t)
-        z[_PC] = self._gas(self._cr * t)
+        if t != self._t:
+            z[_I] = self._cur(t)
+            z[_PC] = self._gas(self._cr * t)
+            self._t = t
 
     def rhs(self, t, s):
         self.set(t, s)
@@ -408,6 +415,7 @@ class Simulator:
         cls = SOLVERS[self.method]
         solver = LsodaStepper(*args) if cls is None else SolverStepper(cls, *args)
         values = _event_values(num, events)
+        dirs = [e[1] for e in events]  # a value crossing zero upwards (+1) or downwards (-1)
         g = values(t0, s0)
         ts, ys = [t0], [np.array(s0, dtype=float)]
         while True:
@@ -419,7 +427,11 @@ class Simulator:
                 raise _integration_failed(t, "the drive's state left the finite numbers", self.prob)
             g_new = values(t, y)
             kind = None
-            hit = [k for k, e in enumerate(events) if _crossed(g[k], g_new[k], e[1])]
+            hit = [
+                k
+                for k, d in enumerate(dirs)
+                if (g[k] <= 0 <= g_new[k] if d > 0 else g[k] >= 0 >= g_new[k])
+            ]
             if hit:
                 sol = solver.dense()
                 roots = [_root(num, events[k], sol, solver.t_old, t) for k in hit]
@@ -595,18 +607,16 @@ def _aux_on_grid(A_map, states, cur, pc, par) -> np.ndarray:
 
 
 def _event_values(num: _Numeric, events):
-    """value(t, s): every event's value at (t, s) from one evaluation of the forces."""
+    """value(t, s): every event's value at (t, s), from one evaluation of the forces if an
+    event of the mode needs them (flight with the spool sliding needs none)."""
+    if all(kind in _STATE_EVENTS for kind, _, _ in events):
+        return lambda t, s: [fn(None, s) for _, _, fn in events]
 
     def values(t, s):
         F = num.forces(t, s)
         return [fn(F, s) for _, _, fn in events]
 
     return values
-
-
-def _crossed(g: float, g_new: float, direction: int) -> bool:
-    """The value went from g to g_new through zero in the event's direction (+1 up, -1 down)."""
-    return (g <= 0 <= g_new) if direction > 0 else (g >= 0 >= g_new)
 
 
 def _root(num: _Numeric, event, sol, t_a: float, t_b: float) -> float:

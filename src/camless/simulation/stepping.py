@@ -20,7 +20,6 @@ from scipy.integrate import LSODA, OdeSolution, Radau
 
 _RW_H, _RW_HU, _RW_YH = 11, 10, 20  # rwork: next step size, last step size, Nordsieck array
 _IW_NQU, _IW_NQCUR = 13, 14  # iwork: order of the last step, order of the next
-_MAX_ORDER = 12  # Adams; BDF stops at 5
 
 
 class LsodaStepper:
@@ -36,7 +35,7 @@ class LsodaStepper:
         self.n = len(y0)
         self.t_bound = t_bound
         self.t, self.t_old, self.y = t0, None, np.array(y0, dtype=float)
-        self._t, self._h, self._order, self._yh = [], [], [], []
+        self._steps = []  # per step: (t, h, h_last, order, next order, Nordsieck array as stored)
 
     @property
     def finished(self) -> bool:
@@ -50,40 +49,49 @@ class LsodaStepper:
             return False
         self.t_old, self.t = self.t, ode.t
         self.y = ode._y.copy()
-        self._keep()
+        iw, rw = integ.iwork, integ.rwork
+        q = int(iw[_IW_NQU])
+        self._steps.append(
+            (
+                self.t,
+                float(rw[_RW_H]),
+                rw[_RW_HU],
+                q,
+                iw[_IW_NQCUR],
+                rw[_RW_YH : _RW_YH + (q + 1) * self.n].copy(),
+            )
+        )
         return True
 
-    def _keep(self) -> None:
-        """The last step's Nordsieck history, scaled to the step size LSODA reports (as
-        scipy.integrate's LSODA dense output: the last column may lag one order change)."""
-        iw, rw = self._int.iwork, self._int.rwork
-        order, h = int(iw[_IW_NQU]), float(rw[_RW_H])
-        yh = rw[_RW_YH : _RW_YH + (order + 1) * self.n].reshape(self.n, order + 1, order="F")
-        yh = yh.copy()
-        if iw[_IW_NQCUR] < order:
-            yh[:, order] *= (h / rw[_RW_HU]) ** order
-        self._t.append(self.t)
-        self._h.append(h)
-        self._order.append(order)
-        self._yh.append(yh)
-
     def dense(self):
-        """The last step's dense output: state(t) for t in [t_old, t]."""
-        t, h, yh = self._t[-1], self._h[-1], self._yh[-1]
-        p = np.arange(self._order[-1] + 1)
+        """The last step's dense output: state(t) for t in [t_old, t] (scipy's LsodaDenseOutput
+        arithmetic, so that an event's root is the same to the last bit)."""
+        t, h, order, yh = _history(self._steps[-1], self.n)
+        yh, p = np.ascontiguousarray(yh), np.arange(order + 1)  # C order: numpy's dot as scipy's
         return lambda tq: np.dot(yh, ((tq - t) / h) ** p)
 
     def drop_last(self) -> None:
         """Forget the last step's dense output (a step that ended where the previous did)."""
-        for a in (self._t, self._h, self._order, self._yh):
-            a.pop()
+        self._steps.pop()
 
     def solution(self, ts):
         """Dense output of all steps: a callable of an array of times -> states (n, m)."""
-        yh = np.zeros((len(self._yh), self.n, _MAX_ORDER + 1))
-        for k, (order, y) in enumerate(zip(self._order, self._yh)):
+        hist = [_history(st, self.n) for st in self._steps]
+        yh = np.zeros((len(hist), self.n, max(h[2] for h in hist) + 1))
+        for k, (_, _, order, y) in enumerate(hist):
             yh[k, :, : order + 1] = y
-        return _Nordsieck(np.array(self._t), np.array(self._h), yh)
+        return _Nordsieck(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]), yh)
+
+
+def _history(step, n: int):
+    """(t, h, order, Nordsieck array (n, order + 1)) of a stored step, its last column scaled to
+    the step size h when LSODA is about to lower the order (as scipy's LSODA dense output)."""
+    t, h, h_last, order, order_next, raw = step
+    yh = raw.reshape(n, order + 1, order="F")
+    if order_next < order:
+        yh = yh.copy()
+        yh[:, order] *= (h / h_last) ** order
+    return t, h, order, yh
 
 
 class _Nordsieck:
@@ -96,9 +104,12 @@ class _Nordsieck:
     def __call__(self, tq):
         tq = np.asarray(tq, dtype=float)
         k = np.minimum(np.searchsorted(self.ends, tq, side="left"), len(self.ends) - 1)
-        x = (tq - self.ends[k]) / self.h[k]
-        powers = x[:, None] ** np.arange(_MAX_ORDER + 1)  # (m, orders)
-        return np.einsum("mno,mo->nm", self.yh[k], powers)
+        x = ((tq - self.ends[k]) / self.h[k])[:, None]
+        yh = self.yh[k]  # (m, n, order + 1), Horner's scheme over the order
+        y = yh[:, :, -1]
+        for p in range(yh.shape[2] - 2, -1, -1):
+            y = y * x + yh[:, :, p]
+        return y.T
 
 
 class SolverStepper:

@@ -2,7 +2,7 @@
 convergence, and the single-shooting baseline side by side.
 
     .venv/bin/python benchmarks/run.py [--quick] [--out results/benchmark/results.json]
-                                      [--only cold,sim,sweep,mesh,shooting]
+                                      [--only cold,sim,sweep,mesh,shooting,exact,montecarlo,sweepwall]
 
 Prints a table and writes the figures as JSON (default results/benchmark/results.json, the
 table beside it as results.txt). The issue's
@@ -33,6 +33,11 @@ mesh            25, 40, 50, 60 (the default), 100, 200, 400 flight intervals at 
                 Each Ipopt call of the study is capped at MESH_SOLVE_CAP_S of wall time.
 single shooting benchmarks/single_shooting.py at 3000 rpm / 6 MPa (SLSQP around the exact
                 simulator, 16-knot spline, capped at 10 min).
+exact, montecarlo, sweepwall
+                the exact simulator's rows (benchmarks/speed_rows.py): one exact simulation of
+                the committed 3000 rpm optimum's table, a 1000-sample Monte Carlo on 2 workers,
+                the sweep's wall time over its solve time. Alone (``--only`` of these) they skip
+                the NLP build and the memory row.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ sys.path.insert(0, str(HERE))
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
+import speed_rows  # noqa: E402
 from camless.io.results import json_safe  # noqa: E402
 from camless.optimisation import ocp  # noqa: E402
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, optimise, validated_table  # noqa: E402
@@ -59,7 +65,8 @@ from camless.problem.parameters import load_problem  # noqa: E402
 from camless.simulation.simulator import Simulator  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
-SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
+NLP_SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
+SECTIONS = (*NLP_SECTIONS, "exact", "montecarlo", "sweepwall")
 MESH_TA_TOL = 0.005  # the default mesh: coarsest whose validated TA is within 0.5 % of 400's
 
 
@@ -498,8 +505,10 @@ def main() -> None:
         started=time.strftime("%Y-%m-%d %H:%M:%S"),
     )
     t_all = time.perf_counter()
-    log("build ...")
-    res["build"] = bench_build(base)
+    nlp = bool(only & set(NLP_SECTIONS))
+    if nlp:
+        log("build ...")
+        res["build"] = bench_build(base)
     optimum = None
     if "cold" in only or "sim" in only or "shooting" in only:
         log("cold solves ...")
@@ -531,8 +540,18 @@ def main() -> None:
         ss["wall_ratio_tool_over_baseline"] = tool["optimise_s"]["median"] / ss["wall_s"]
         ss["ta_ratio_tool_over_baseline"] = tool["ta_sim"] / ss["ta_ratio"]
         res["single_shooting"] = ss
-    log("peak memory of one solve (fresh process) ...")
-    res["memory_one_solve"] = bench_memory()
+    if "exact" in only:
+        log("one exact simulation of the 3000 rpm optimum's table ...")
+        res["exact_simulation"] = speed_rows.bench_exact(base)
+    if "montecarlo" in only:
+        log("1000-sample Monte Carlo on 2 workers ...")
+        res["montecarlo"] = speed_rows.bench_montecarlo(base)
+    if "sweepwall" in only:
+        log("sweep wall time / solve time ...")
+        res["sweep_wall"] = speed_rows.bench_sweep_wall(base, 1500.0 if q else 500.0)
+    if nlp:
+        log("peak memory of one solve (fresh process) ...")
+        res["memory_one_solve"] = bench_memory()
     res["peak_memory_MB"] = peak_mb()
     res["total_s"] = time.perf_counter() - t_all
     res["targets"] = targets(res)
@@ -575,8 +594,9 @@ def targets(res: dict) -> dict:
                 and (not ss["valid"] or ss["ta_ratio_tool_over_baseline"] >= 1.0)
             ),
         )
-    one = res["memory_one_solve"]["peak_MB"]
-    t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
+    if "memory_one_solve" in res:
+        one = res["memory_one_solve"]["peak_MB"]
+        t["peak memory of one solve < 500 MB"] = dict(value=one, met=one < 500)
     m = res.get("mesh")
     if m and m["coarsest_within_tol"] is not None:
         t[f"default intervals = coarsest within 0.5 % of {m['finest']} intervals"] = dict(
@@ -597,6 +617,22 @@ def _short(error: str | None, n: int = 80) -> str | None:
 
 
 def report(res: dict) -> str:
+    rows = []
+    if "build" in res:
+        rows.extend(nlp_rows(res))
+    rows.extend(speed_rows.rows(res))
+    if "memory_one_solve" in res:
+        rows.extend(memory_rows(res))
+    for name, t in res["targets"].items():
+        rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    text = "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
+    print(text)
+    return text
+
+
+def nlp_rows(res: dict) -> list:
     rows = []
     b = res["build"]
     rows.append(
@@ -733,6 +769,11 @@ def report(res: dict) -> str:
                 f"{fmt(s['tool_ta_sim'], '.4f')}",
             )
         )
+    return rows
+
+
+def memory_rows(res: dict) -> list:
+    rows = []
     m1 = res["memory_one_solve"]
     rows.append(
         (
@@ -750,13 +791,7 @@ def report(res: dict) -> str:
             "all meshes' transcriptions stay cached",
         )
     )
-    for name, t in res["targets"].items():
-        rows.append((f"target: {name}", "met" if t["met"] else "NOT met", f"{t['value']:.3g}"))
-    w0 = max(len(r[0]) for r in rows)
-    w1 = max(len(r[1]) for r in rows)
-    text = "\n".join(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}" for r in rows)
-    print(text)
-    return text
+    return rows
 
 
 if __name__ == "__main__":

@@ -65,7 +65,12 @@ def array_table(header: Sequence[str], values: np.ndarray) -> str:
     values = np.asarray(values, dtype=float)
     if values.ndim != 2 or values.shape[1] != len(header):
         raise ValueError(f"values must be n x {len(header)}, got {values.shape}")
-    return csv_table(header, values.tolist())
+    if not np.isfinite(values).all():
+        return csv_table(header, values.tolist())
+    # finite floats only: each cell is its repr (as cell() writes it), which needs no quoting;
+    # joined directly, a trajectory of ~7000 rows is written several times faster
+    lines = (",".join(map(repr, row)) for row in values.tolist())
+    return csv_table(header, []) + "".join(line + "\n" for line in lines)
 
 
 def read_table(path: str | Path) -> tuple[list[str], np.ndarray]:

@@ -19,6 +19,7 @@ from camless.simulation import simulator as simulate
 from camless.simulation.baseline import step_baseline
 from camless.simulation.current import CurrentTable, read_command
 from camless.simulation.simulator import MAX_SEGMENTS, Simulator
+from camless.simulation.stepping import LsodaStepper
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +68,41 @@ def test_buffered_functions_match_casadi_calls(problem, step):
         np.testing.assert_allclose(
             J[:, c], fd, rtol=1e-4, atol=1e-6 * np.abs(J).max(), err_msg=f"column {c}"
         )
+
+
+def test_the_lsoda_stepper_takes_scipys_lsoda_steps():
+    """LsodaStepper takes the steps of scipy's LSODA solver class (same times and states, to the
+    last bit, never past the end), its last step's dense output is scipy's, and the dense output
+    of all steps equals scipy's per-step dense output to rounding: on a stiff, oscillating linear
+    system that makes LSODA switch methods and orders."""
+    from scipy.integrate import LSODA
+
+    A = np.array([[-2e3, 1e3, 0.0], [-50.0, -1.0, 40.0], [0.0, -40.0, -0.5]])
+
+    def fun(t, y):
+        return A @ y + np.array([math.sin(300.0 * t), 0.0, 0.0])
+
+    def jac(t, y):
+        return A
+
+    y0, t_end, kw = np.array([1.0, 0.5, -0.2]), 0.2, dict(rtol=1e-7, atol=1e-9, max_step=5e-3)
+    ref = LSODA(fun, 0.0, y0, t_end, jac=jac, **kw)
+    ours = LsodaStepper(fun, jac, 0.0, y0, t_end, kw["rtol"], kw["atol"], kw["max_step"])
+    ts, dense, mids = [0.0], [], []
+    while ref.status == "running":
+        ref.step()
+        assert ours.step()
+        assert (ours.t, ours.t_old) == (ref.t, ref.t_old)
+        np.testing.assert_array_equal(ours.y, ref.y)
+        d_ref, mid = ref.dense_output(), 0.5 * (ref.t + ref.t_old)
+        np.testing.assert_array_equal(ours.dense()(mid), d_ref(mid))
+        ts.append(ref.t)
+        dense.append(d_ref)
+        mids.append(mid)
+    assert ours.finished and ours.t == t_end and len(ts) > 50
+    got = ours.solution(np.array(ts))(np.array(mids))
+    want = np.column_stack([d(m) for d, m in zip(dense, mids)])
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
 
 
 def test_aux_on_output_grid_matches_pointwise_model(problem, step):

@@ -16,8 +16,10 @@ Within a mode the right-hand side is smooth (the friction direction is a mode in
 ``sign(v)``), so a stiff integrator can take large steps; the pressure modes are stiff (a seated
 valve gives eigenvalues near -2e6 1/s). Integrator: scipy ``LSODA`` (Adams/BDF with automatic
 stiffness switching) with the analytic Jacobian from CasADi; ``Radau`` and ``BDF`` are options
-(``Simulator(prob, method=...)``), compared in docs/simulator.md. The CasADi functions are
-evaluated through FunctionBuffers on numpy arrays, without DM conversion.
+(``Simulator(prob, method=...)``), compared in docs/simulator.md. The integrator runs one step
+at a time (camless.simulation.stepping); after each step the events of the mode are evaluated
+from one force evaluation. The CasADi functions are evaluated through FunctionBuffers on numpy
+arrays, without DM conversion.
 
 ``Simulator.checkpoint(table, t_c)`` keeps a run up to a knot t_c (state, mode, events,
 segments); ``run(other, resume=checkpoint)`` continues it with a table that agrees up to t_c

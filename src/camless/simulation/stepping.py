@@ -1,0 +1,145 @@
+"""Step-by-step integrators for the exact simulator's event loop, with cheap dense output.
+
+The simulator takes one step, tests its events, and goes on (camless.simulation.simulator). It
+needs per step: the new time and state, the step's dense output (for the root finding of an
+event) and, at the end, the dense output of all steps at once (for the output grid).
+
+``LsodaStepper`` drives ODEPACK's LSODA through the integrator object of ``scipy.integrate.ode``
+the way scipy's own ``LSODA`` solver class does (itask 5: one step, never past ``t_bound``), with
+the same validated settings, so it takes the same steps; it keeps each step's Nordsieck history
+(ODEPACK's ``rwork`` layout, as scipy's ``LsodaDenseOutput`` reads it) in arrays and evaluates
+all of them at once. Per step that costs a few microseconds of Python instead of scipy's event
+and dense-output objects (docs/simulator.md, "Timing"). ``SolverStepper`` wraps any
+``scipy.integrate.OdeSolver`` (Radau, BDF) with the same interface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import LSODA, OdeSolution, Radau
+
+_RW_H, _RW_HU, _RW_YH = 11, 10, 20  # rwork: next step size, last step size, Nordsieck array
+_IW_NQU, _IW_NQCUR = 13, 14  # iwork: order of the last step, order of the next
+
+
+class LsodaStepper:
+    """LSODA one step at a time; ``dense()`` of the last step, ``solution()`` of all steps."""
+
+    def __init__(self, fun, jac, t0, y0, t_bound, rtol, atol, max_step):
+        # the public solver class validates and sets up the ODEPACK integrator
+        self._solver = LSODA(fun, t0, y0, t_bound, rtol=rtol, atol=atol, max_step=max_step, jac=jac)
+        ode = self._solver._lsoda_solver
+        self._ode, self._int = ode, ode._integrator
+        self._int.call_args[2] = 5  # itask 5: one step, not past rwork[0] = t_bound
+        self._fun, self._jac = fun, jac  # called directly, without the solver's wrappers
+        self.n = len(y0)
+        self.t_bound = t_bound
+        self.t, self.t_old, self.y = t0, None, np.array(y0, dtype=float)
+        self._steps = []  # per step: (t, h, h_last, order, next order, Nordsieck array as stored)
+
+    @property
+    def finished(self) -> bool:
+        return self.t >= self.t_bound
+
+    def step(self) -> bool:
+        """One step; False if LSODA could not keep its error within the tolerance."""
+        ode, integ = self._ode, self._int
+        ode._y, ode.t = integ.run(self._fun, self._jac, ode._y, ode.t, self.t_bound, (), ())
+        if not integ.success:
+            return False
+        self.t_old, self.t = self.t, ode.t
+        self.y = ode._y.copy()
+        iw, rw = integ.iwork, integ.rwork
+        q = int(iw[_IW_NQU])
+        self._steps.append(
+            (
+                self.t,
+                float(rw[_RW_H]),
+                rw[_RW_HU],
+                q,
+                iw[_IW_NQCUR],
+                rw[_RW_YH : _RW_YH + (q + 1) * self.n].copy(),
+            )
+        )
+        return True
+
+    def dense(self):
+        """The last step's dense output: state(t) for t in [t_old, t] (scipy's LsodaDenseOutput
+        arithmetic, so that an event's root is the same to the last bit)."""
+        t, h, order, yh = _history(self._steps[-1], self.n)
+        yh, p = np.ascontiguousarray(yh), np.arange(order + 1)  # C order: numpy's dot as scipy's
+        return lambda tq: np.dot(yh, ((tq - t) / h) ** p)
+
+    def drop_last(self) -> None:
+        """Forget the last step's dense output (a step that ended where the previous did)."""
+        self._steps.pop()
+
+    def solution(self, ts):
+        """Dense output of all steps: a callable of an array of times -> states (n, m)."""
+        hist = [_history(st, self.n) for st in self._steps]
+        yh = np.zeros((len(hist), self.n, max(h[2] for h in hist) + 1))
+        for k, (_, _, order, y) in enumerate(hist):
+            yh[k, :, : order + 1] = y
+        return _Nordsieck(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]), yh)
+
+
+def _history(step, n: int):
+    """(t, h, order, Nordsieck array (n, order + 1)) of a stored step, its last column scaled to
+    the step size h when LSODA is about to lower the order (as scipy's LSODA dense output)."""
+    t, h, h_last, order, order_next, raw = step
+    yh = raw.reshape(n, order + 1, order="F")
+    if order_next < order:
+        yh = yh.copy()
+        yh[:, order] *= (h / h_last) ** order
+    return t, h, order, yh
+
+
+class _Nordsieck:
+    """Piecewise Nordsieck polynomials: step k ends at ends[k] and covers back to ends[k-1]
+    (the first step back to the segment's start)."""
+
+    def __init__(self, ends, h, yh):
+        self.ends, self.h, self.yh = ends, h, yh
+
+    def __call__(self, tq):
+        tq = np.asarray(tq, dtype=float)
+        k = np.minimum(np.searchsorted(self.ends, tq, side="left"), len(self.ends) - 1)
+        x = ((tq - self.ends[k]) / self.h[k])[:, None]
+        yh = self.yh[k]  # (m, n, order + 1), Horner's scheme over the order
+        y = yh[:, :, -1]
+        for p in range(yh.shape[2] - 2, -1, -1):
+            y = y * x + yh[:, :, p]
+        return y.T
+
+
+class SolverStepper:
+    """A ``scipy.integrate.OdeSolver`` class (Radau, BDF) behind LsodaStepper's interface."""
+
+    def __init__(self, cls, fun, jac, t0, y0, t_bound, rtol, atol, max_step):
+        self._solver = cls(fun, t0, y0, t_bound, rtol=rtol, atol=atol, max_step=max_step, jac=jac)
+        self._dense = []
+        self.t, self.t_old, self.y = t0, None, np.array(y0, dtype=float)
+        self._alt = cls is not Radau
+
+    @property
+    def finished(self) -> bool:
+        return self._solver.status == "finished"
+
+    def step(self) -> bool:
+        s = self._solver
+        s.step()
+        if s.status == "failed":
+            return False
+        self.t_old, self.t, self.y = s.t_old, s.t, s.y
+        self._dense.append(s.dense_output())
+        return True
+
+    def dense(self):
+        return self._dense[-1]
+
+    def drop_last(self) -> None:
+        self._dense.pop()
+
+    def solution(self, ts):
+        # at a step end the later step's dense output holds for BDF (as solve_ivp)
+        return OdeSolution(ts, self._dense, alt_segment=self._alt)

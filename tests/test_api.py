@@ -62,6 +62,8 @@ def test_the_example_optimises_plots_and_exports(example):
     assert summary["valid"] is True
     assert summary["ta_ratio"] == pytest.approx(opt.figures["ta_ratio"], rel=1e-12)
     assert summary["soft_landing_cost"] == pytest.approx(opt.figures["soft_landing_cost"])
+    assert summary["robustness"] == json.loads(json.dumps(opt.robustness))  # the block set
+    assert summary["robustness"]["samples"] == 6 and ns["sl"]["n"] == 6
     assert len(ns["t"]) == len(ns["i"]) > 100
 
 

@@ -22,6 +22,7 @@ from camless.cli import app
 from camless.io.results import AUX_COLUMNS, MARKER, STATE_COLUMNS, write_result_dir
 from camless.optimisation.validate import Validation
 from camless.physics.timing import max_piston_speed, time_area, window_time
+from camless.robustness.block import DEFAULT_OPTIMISE_SAMPLES
 from camless.simulation.current import read_current_csv
 from camless.simulation.simulator import Simulator
 
@@ -91,6 +92,8 @@ def run6000(tmp_path_factory, problem_file):
             "10 MPa",
             "--sample",
             "20 us",
+            "--robustness",
+            "0",
             "--out",
             str(out),
         ],
@@ -113,7 +116,7 @@ def test_optimise_exits_0_and_writes_the_five_files(which, request):
         "buffer impact velocity",
         "step command TA / TA_cam",
         "soft landing costs",
-        "validation",
+        "nominal validation",
     ):
         assert text in res.stdout
 
@@ -170,9 +173,14 @@ def test_summary_has_the_optimum_keys(run3000, problem):
         "events",
         "sample_s",
         "landing_phasing",
+        "robustness",
     ):
         assert key in s, key
     assert s["valid"] is True and all(c["ok"] for c in s["validation"])
+    # the default robustness block: the scheduled spread, about the solve's cost
+    block = s["robustness"]
+    assert (block["case"], block["samples"]) == ("scheduled", DEFAULT_OPTIMISE_SAMPLES)
+    assert block["soft_landing"]["n"] == DEFAULT_OPTIMISE_SAMPLES
     ph = s["landing_phasing"]  # null, or the re-timing that the validated table carries
     assert ph is None or (
         abs(ph["delta_s"]) <= 20e-6
@@ -339,6 +347,8 @@ def test_failed_validation_exits_5_and_writes_only_beside_the_target(
             "3000",
             "--supply-pressure",
             "6MPa",
+            "--robustness",
+            "0",
             "--out",
             str(out),
         ],

@@ -79,7 +79,7 @@ def test_lift_figure_writes_the_optimum_and_the_lift_comparison(lift_figure, pro
     assert summary["valid"] is True
     ta = summary["simulation"]["ta_ratio"]
     assert 1.1 < ta < 1.3
-    assert f"TA/TA_cam = {ta:.3f} (valid)" in res.stdout
+    assert f"TA/TA_cam = {ta:.3f} (nominal: valid)" in " ".join(res.stdout.split())
     # the line may wrap at the console's width
     assert f"results: {out}/ (lift_vs_crank.png)".split() == res.stdout.split()[-3:]
     table = read_command(out / "current.csv", problem)  # the exported table reads back

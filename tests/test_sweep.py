@@ -34,7 +34,8 @@ from camless.simulation.current import read_current_csv
 runner = CliRunner()
 RPM = "3500:3600:50"
 SPEEDS = [3500.0, 3550.0, 3600.0]
-ARGS = ["--rpm", RPM, "--supply-pressure", "6MPa"]
+ROBUST = 2  # robustness samples per speed: the blocks are checked, cheaply
+ARGS = ["--rpm", RPM, "--supply-pressure", "6MPa", "--robustness", str(ROBUST)]
 
 
 def _sweep(problem_file, out, *extra):
@@ -166,14 +167,28 @@ def test_sweep_solves_every_speed_warm_started_and_valid(reference):
             "record.json",
             "warm.npz",
         } <= {p.name for p in d.iterdir()}
-        assert json.loads((d / "summary.json").read_text())["valid"] is True
+        summary = json.loads((d / "summary.json").read_text())
+        assert summary["valid"] is True
+        block = summary["robustness"]  # the speed's robustness block, also in sweep.csv
+        assert block == json.loads((d / "record.json").read_text())["robustness"]
+        sl = block["soft_landing"]
+        assert (block["samples"], sl["n"], sl["rate"]) == (ROBUST, ROBUST, sl["k"] / ROBUST)
+        row = next(r for r in rows if float(r["rpm"]) == rpm)
+        assert float(row["robust_soft_rate"]) == sl["rate"]
+        assert float(row["robust_soft_low"]) == sl["low"]
+        assert float(row["robust_soft_high"]) == sl["high"]
+        assert int(row["robust_samples"]) == ROBUST
     printed = {
         cells[0]: cells
         for line in res.output.splitlines()
         for cells in [[c.strip() for c in line.split("│")[1:-1]]]
         if cells
     }
-    assert [printed[f"{r:g}"][-1] for r in SPEEDS] == ["yes"] * 3  # the 'valid' column's value
+    assert [printed[f"{r:g}"][-1] for r in SPEEDS] == ["yes"] * 3  # the 'nominal valid' column
+    for r in rows:  # the 'soft % spread' column: rate and interval
+        lo, hi = float(r["robust_soft_low"]), float(r["robust_soft_high"])
+        rate = f"{100 * float(r['robust_soft_rate']):.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+        assert printed[f"{float(r['rpm']):g}"][-2] == rate
     man = json.loads((out / "manifest.json").read_text())
     for entry in man["speeds"]:
         d = out / entry["folder"]
@@ -446,6 +461,8 @@ def test_resume_solves_again_and_reports_what_does_not_verify(
     rows, ref_rows = _rows(out / "sweep.csv"), _rows(ref / "sweep.csv")
     assert [r["reused"] for r in rows] == ["true", "false", "false"]
     assert [r["valid"] for r in rows] == ["true"] * 3
+    # the re-used speed keeps its robustness block
+    assert rows[0]["robust_soft_high"] == ref_rows[0]["robust_soft_high"] != ""
     # solved again from the verified 3500 rpm solution: the same warm starts as the reference
     assert [r["iterations"] for r in rows] == [r["iterations"] for r in ref_rows]
     man = json.loads((out / "manifest.json").read_text())
@@ -523,6 +540,8 @@ def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, prob
     rows, ref_rows = _rows(out / "sweep.csv"), _rows(ref / "sweep.csv")
     assert [r["reused"] for r in rows] == ["true", "false", "false"]
     assert [r["valid"] for r in rows] == ["true"] * 3
+    # the re-used speed keeps its robustness block
+    assert rows[0]["robust_soft_high"] == ref_rows[0]["robust_soft_high"] != ""
     # the resumed chain warm-starts 3550 rpm from the stored 3500 rpm solution exactly as the
     # uninterrupted chain did from the one in memory
     assert [r["iterations"] for r in rows] == [r["iterations"] for r in ref_rows]

@@ -18,6 +18,9 @@ The public API (docstrings in Google style; see docs/api.md)::
 * Many operating points: :func:`sweep` (one optimum per speed, warm-started along the speed
   axis, ECU map) returns a :class:`SweepResult`; :func:`required_pressure` (one speed) and
   :func:`pressure_curve` (several) search the lowest supply pressure for a TA/TA_cam target.
+* Robustness: :func:`robustness_block` runs a current table on samples of the problem's
+  scheduled [uncertainty] (the block ``optimise`` and ``sweep`` results carry; set it on an
+  :class:`Optimum` as ``opt.robustness`` before :func:`write_result`).
 * Results: :func:`write_result` writes a result folder, :func:`plot` a figure.
 * Errors: every user-facing error is a :class:`CamlessError` (:class:`InputError`,
   :class:`InfeasibleError`, :class:`SolverError`, :class:`ValidationFailed`) with one message
@@ -33,6 +36,7 @@ from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.optimisation.validate import Validation
 from camless.problem.parameters import Problem, load_problem
+from camless.robustness.block import robustness_block
 from camless.simulation.baseline import StepBaseline
 from camless.simulation.current import CurrentTable
 from camless.simulation.run import CommandRun
@@ -60,6 +64,7 @@ __all__ = [
     "plot",
     "pressure_curve",
     "required_pressure",
+    "robustness_block",
     "simulate",
     "sweep",
     "write_result",

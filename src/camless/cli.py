@@ -22,6 +22,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -40,6 +41,11 @@ from camless.physics.oil import at_temperature
 from camless.physics.timing import window_time
 from camless.problem.oil import parse_temperature
 from camless.problem.parameters import Problem, load_problem, parse_quantity
+from camless.robustness.block import (
+    DEFAULT_OPTIMISE_SAMPLES,
+    DEFAULT_SWEEP_SAMPLES,
+    robustness_block,
+)
 from camless.robustness.montecarlo import monte_carlo
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
@@ -166,6 +172,24 @@ OilTempOpt = Annotated[
         "[oil] table's drive values are scaled to it (default: the [oil] table's T_ref)",
         show_default=False,
     ),
+]
+
+
+RobustnessOpt = Annotated[
+    int,
+    typer.Option(
+        "--robustness",
+        min=0,
+        max=100_000,
+        help="Monte Carlo samples of the problem's scheduled [uncertainty] run on the result's "
+        "current table (summary.json's robustness block); 0 skips it. Default: "
+        f"{DEFAULT_OPTIMISE_SAMPLES} for optimise, {DEFAULT_SWEEP_SAMPLES} per sweep speed "
+        "(about the cost of the solve)",
+    ),
+]
+RobustnessSeedOpt = Annotated[
+    int,
+    typer.Option("--robustness-seed", min=0, help="seed of the robustness samples' draws"),
 ]
 
 
@@ -426,8 +450,10 @@ def parse_sample(text: str) -> float:
     return dt
 
 
-def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
-    """The printed table of an optimum: NLP and exact simulation side by side."""
+def optimum_rows(prob: Problem, opt, skipped: str = "--robustness 0") -> list[tuple[str, str, str]]:
+    """The printed table of an optimum: NLP and exact simulation side by side, the nominal
+    verdict and the robustness block (``skipped``: why there is none, if the problem declares
+    an [uncertainty])."""
     d, sc = prob.drive, prob.scenario
     res, val = opt.result, opt.validation
     n, s = res.figures, val.sim.figures
@@ -508,12 +534,41 @@ def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
             f"{len(opt.solves)} solves, {st['n_variables']} variables",
         ),
         (
-            "validation",
+            "nominal validation",
             "VALID" if val.valid else "FAILED",
-            "all checks passed" if val.valid else "; ".join(c["name"] for c in val.failed()),
+            "the nominal drive: all checks passed"
+            if val.valid
+            else "; ".join(c["name"] for c in val.failed()),
         ),
+        robustness_row(prob, opt.robustness, skipped),
     ]
     return rows
+
+
+def block_rate(block: dict | None, digits: int = 0) -> str:
+    """A block's soft-landing rate and 95 % interval: "12 % [8, 17]" ("-" without a block)."""
+    if not block:
+        return "-"
+    sl = block["soft_landing"]
+    pct = lambda v: f"{100 * v:.{digits}f}"  # noqa: E731
+    return f"{pct(sl['rate'])} % [{pct(sl['low'])}, {pct(sl['high'])}]"
+
+
+def robustness_row(
+    prob: Problem, block: dict | None, skipped: str = "--robustness 0"
+) -> tuple[str, str, str]:
+    """The printed row of a robustness block, beside the nominal verdict."""
+    if block is None:
+        why = "the problem file declares no [uncertainty]" if prob.uncertainty is None else skipped
+        return ("soft landing over the spread", "-", escape(f"not measured ({why})"))
+    p = block["percentiles"]
+    return (
+        f"soft landing over the {block['case']} spread",
+        block_rate(block),
+        f"95 % interval, of {block['samples']} drives (seed {block['seed']}); "
+        f"seat / buffer v p95 {_fmt(p['seat_velocity_mps']['p95'], 1, 2)} / "
+        f"{_fmt(p['buffer_velocity_mps']['p95'], 1, 2)} m/s",
+    )
 
 
 @command()
@@ -526,6 +581,14 @@ def optimise(
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
+    robustness: RobustnessOpt = DEFAULT_OPTIMISE_SAMPLES,
+    robustness_seed: RobustnessSeedOpt = 0,
+    workers: Annotated[
+        int,
+        typer.Option(
+            "--workers", min=1, max=64, help="parallel processes for the robustness samples"
+        ),
+    ] = 1,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -542,6 +605,8 @@ def optimise(
     Writes current.csv (t_s, crank_deg, current_A on the --sample grid), trajectory.csv (exact
     simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
     optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
+    VALID is the verdict of the nominal drive; summary.json's "robustness" block (--robustness
+    samples of the scheduled [uncertainty]) says how many drawn drives land softly.
     """
     prob = limits_point(
         oil_point(load_problem(problem), oil_temperature),
@@ -556,6 +621,16 @@ def optimise(
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(
             prob, intervals=intervals, sample=dt, progress=lambda text: status.update(text + " ...")
+        )
+    with _progress_bar() as bar:
+        task = bar.add_task(f"robustness: {robustness} samples", total=robustness)
+        opt.robustness = robustness_block(
+            prob,
+            opt.table,
+            robustness,
+            robustness_seed,
+            workers,
+            on_progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     val = opt.validation
     title = report.optimum_title(opt)
@@ -605,7 +680,8 @@ def sweep_table(res) -> Table:
     sc = res.prob.scenario
     tab = Table(
         title=f"{res.prob.name}: sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
-        f"(TA/TA_cam exact / NLP; velocities exact, m/s)",
+        f"(TA/TA_cam exact / NLP; velocities exact, m/s; soft % spread: soft landings over "
+        f"the scheduled \\[uncertainty], 95 % interval)",
         title_justify="left",
     )
     for name in (
@@ -621,9 +697,10 @@ def sweep_table(res) -> Table:
         "min p MPa",
         "iter",
         "solve s",
-        "valid",
+        "soft % spread",
+        "nominal valid",
     ):
-        tab.add_column(name, justify="left" if name == "valid" else "right")
+        tab.add_column(name, justify="left" if name == "nominal valid" else "right")
     for r in res.rpms:
         rec = res.records.get(r) or {}
         ok = rec.get("status", "not run")
@@ -643,6 +720,7 @@ def sweep_table(res) -> Table:
             _fmt(rec.get("min_pressure_Pa"), 1e-6),
             str(rec.get("iterations", "-")),
             _fmt(rec.get("solve_s"), 1, 1),
+            block_rate(rec.get("robustness")),
             ok,
         )
     return tab
@@ -687,6 +765,8 @@ def sweep(
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
+    robustness: RobustnessOpt = DEFAULT_SWEEP_SAMPLES,
+    robustness_seed: RobustnessSeedOpt = 0,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -703,8 +783,10 @@ def sweep(
     <rpm>rpm.failed/ for a speed without a valid optimum), and sweep.csv, sweep.png,
     ecu_map.csv, ecu_map.dcm (KENNFELD: X speed [rpm], Y crank angle after lift-off [deg],
     current [A]) and manifest.json (with every file's SHA-256). --resume re-uses a stored speed
-    only if it verifies; one that does not is solved again and reported. A failed speed does not
-    stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
+    only if it verifies; one that does not is solved again and reported. Every solved speed's
+    table is run on --robustness samples of the scheduled [uncertainty] (record.json and
+    summary.json: "robustness"; sweep.csv: robust_soft_rate / _low / _high); "nominal valid"
+    is the verdict of the nominal drive alone. A failed speed does not stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
     speeds (3, 4, 5; 1 for a bug); 2 for bad input, e.g. more than 200 speeds.
     """
     prob = limits_point(
@@ -734,8 +816,14 @@ def sweep(
             intervals=intervals,
             sample=dt,
             on_progress=on_progress,
+            robustness=robustness,
+            robustness_seed=robustness_seed,
         )
     _print_wide(sweep_table(res))
+    if robustness and prob.uncertainty is None:
+        out_console.print(
+            "robustness: not measured (the problem file declares no [uncertainty])", markup=False
+        )
     for line in res.resume_notes:
         out_console.print(line, markup=False)
     for r in res.rpms:
@@ -938,7 +1026,7 @@ def lift_figure(
     target = report.write_result(
         out_dir, opt, force=force, files=report.lift_figure_files(prob, opt, title)
     )
-    out_console.print(_table(title, optimum_rows(prob, opt)))
+    out_console.print(_table(title, optimum_rows(prob, opt, skipped="camless optimise runs it")))
     out_console.print(f"results: {target}/ ({report.LIFT_COMPARE_PNG})", markup=False)
     if not opt.valid:
         raise ValidationFailed(

@@ -49,6 +49,7 @@ from camless.errors import CamlessError, InputError
 from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
+from camless.robustness.block import DEFAULT_SWEEP_SAMPLES, block_columns, robustness_block
 from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
@@ -196,6 +197,8 @@ class ChainSpec:
     sample: float
     resume: bool
     run_id: str
+    robustness: int = 0  # robustness samples per solved speed (camless.robustness.block)
+    robustness_seed: int = 0
     parent_pid: int | None = None  # a spawned worker: the sweep's process, watched
     progress: Any = field(default=None, repr=False)  # in-process only: progress(rpm, text, rec)
 
@@ -288,6 +291,13 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
         )
     except Exception as err:  # noqa: BLE001 - every failure of one speed becomes its record
         return Outcome(rpm, _failure(base, err, step, step_msg, t0), prob)
+    robust_msg = None
+    try:
+        if say and spec.robustness and prob.uncertainty is not None:
+            say(f"robustness, {spec.robustness} samples")
+        opt.robustness = robustness_block(prob, opt.table, spec.robustness, spec.robustness_seed)
+    except CamlessError as err:  # the speed's optimum stands; its record says why no block
+        robust_msg = str(err)
     val = opt.validation
     status = VALID if val.valid else INVALID
     rec = dict(
@@ -306,6 +316,9 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
         step_message=step_msg,
         **_row(prob, opt),
         **_step_row(step),
+        **block_columns(opt.robustness),
+        robustness=opt.robustness,
+        robustness_message=robust_msg,
     )
     if say:
         say("writing results")
@@ -440,10 +453,14 @@ def run_sweep(
     sample: float = DEFAULT_SAMPLE,
     on_progress: Callable | None = None,
     map_step_deg: float = 1.0,
+    robustness: int = DEFAULT_SWEEP_SAMPLES,
+    robustness_seed: int = 0,
 ) -> SweepResult:
     """Run the sweep into ``store`` and write its aggregate files. ``workers``: the number of
     chains (default: chain_count's). ``on_progress(done, total, rpm, text)`` is called as
-    speeds advance.
+    speeds advance. ``robustness``: samples of the scheduled [uncertainty] run on every solved
+    speed's table in its chain (camless.robustness.block; 0: none), drawn with
+    ``robustness_seed``.
 
     Raises KeyboardInterrupt through (after noting the finished speeds in the manifest).
     """
@@ -452,6 +469,8 @@ def run_sweep(
         raise _too_many(f"a list of {len(rpms)}", "split the speeds into sweeps")
     for r in rpms:  # check every speed now (bad input: exit 2 before any solve)
         prob.with_operating_point(rpm=r)
+    if robustness < 0:
+        raise InputError(f"the sample count must be 0 or more, got {robustness}", "--robustness")
     n_chains = chain_count(workers, scheduler)
     run_id = uuid.uuid4().hex
     options = dict(
@@ -461,10 +480,11 @@ def run_sweep(
         intervals=intervals,
         sample_s=sample,
         rpm=list(rpms),
+        robustness=dict(samples=int(robustness), seed=int(robustness_seed)),
     )
     store.begin(prob, rpms, intervals, sample, options, resume)
     specs = [
-        ChainSpec(prob, part, store, intervals, sample, resume, run_id)
+        ChainSpec(prob, part, store, intervals, sample, resume, run_id, robustness, robustness_seed)
         for part in chunks(rpms, n_chains)
     ]
     track = _Tracker(store, rpms, run_id, on_progress)

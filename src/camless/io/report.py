@@ -90,13 +90,14 @@ def result_target(out_dir: str | Path, valid: bool) -> Path:
 # ---------------------------------------------------------------------------------------------
 # titles
 def result_title(prob: Problem, what: str, ta_ratio: float, valid: bool | None = None) -> str:
-    """``<problem>: <what> at <rpm> rpm, p_0 = <p0> MPa, TA/TA_cam = <ratio>[ (valid|INVALID)]``."""
+    """``<problem>: <what> at <rpm> rpm, p_0 = <p0> MPa, TA/TA_cam = <ratio>[ (nominal: valid|INVALID)]``
+    (the verdict of the nominal drive; a result's robustness block says how far it holds)."""
     sc = prob.scenario
     title = (
         f"{prob.name}: {what} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, "
         f"TA/TA_cam = {ta_ratio:.3f}"
     )
-    return title if valid is None else f"{title} ({'valid' if valid else 'INVALID'})"
+    return title if valid is None else f"{title} (nominal: {'valid' if valid else 'INVALID'})"
 
 
 def optimum_title(opt: Optimum) -> str:
@@ -136,6 +137,7 @@ def optimum_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
             smoothing=res.smoothing,
             landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
             sample_s=float(table.t[1] - table.t[0]),
+            **({} if opt.robustness is None else {"robustness": opt.robustness}),
         ),
         "lift.png": lambda p: plots.plot_optimum(p, prob, opt, title),
     }

@@ -80,6 +80,10 @@ COLUMNS = (
     "step_buffer_velocity_mps",
     "min_pressure_Pa",
     "max_lift_m",
+    "robust_soft_rate",
+    "robust_soft_low",
+    "robust_soft_high",
+    "robust_samples",
     "iterations",
     "solve_s",
     "retime_s",
@@ -111,10 +115,15 @@ def folder_hashes(folder: Path) -> dict[str, str]:
     return {p.name: sha256(p.read_bytes()) for p in sorted(Path(folder).iterdir()) if p.is_file()}
 
 
-def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
-    """Hash of everything but the speed that a speed's optimum depends on (resume check)."""
+def fingerprint(
+    prob: Problem, intervals: int | None, sample: float, robustness: dict | None = None
+) -> str:
+    """Hash of everything but the speed that a speed's optimum and its robustness block
+    depend on (resume check): parameters, options, the robustness samples and seed and the
+    declared spread."""
     par = dict(prob.resolved())
     par.pop("rpm", None)
+    spread = None if prob.uncertainty is None else repr(prob.uncertainty)
     data = dict(
         problem=prob.name,
         parameters=par,
@@ -122,6 +131,8 @@ def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
         intervals=intervals,
         sample=sample,
         version=export._version(),
+        robustness=robustness,
+        spread=spread,
     )
     text = json.dumps(export.json_safe(data), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -169,7 +180,7 @@ class FolderStore:
     ) -> None:
         make_result_dir(self.out, problem=prob.name, kind="sweep", force=self.force)
         self.prob, self.rpms, self.options = prob, list(rpms), dict(options)
-        self.fp = fingerprint(prob, intervals, sample)
+        self.fp = fingerprint(prob, intervals, sample, self.options.get("robustness"))
         self.stored = self._stored_entries() if resume else {}
 
     def load(self, rpm: float) -> Stored:
@@ -362,6 +373,8 @@ def _check_summary(rec: dict, raw: bytes) -> None:
     for key in SHARED_FIGURES:
         if not _same(rec.get(key), summ.get(key)):
             raise NotVerified(f"{RECORD} disagrees with {SUMMARY} ({key})")
+    if rec.get("robustness") != summ.get("robustness"):
+        raise NotVerified(f"{RECORD} disagrees with {SUMMARY} (robustness)")
 
 
 def _check_table(path: Path, prob: Problem) -> None:

@@ -64,6 +64,8 @@ class Optimum:
     step: StepBaseline | None
     table: CurrentTable  # the current on the controller's sample grid (what was validated)
     phasing: landing.Phasing | None = None  # the landing re-timing, if the table needed one
+    # the robustness block (camless.robustness.block), set by the caller that computes it
+    robustness: dict | None = None
 
     @property
     def seed(self) -> OcpResult:

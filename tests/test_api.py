@@ -147,5 +147,5 @@ def test_write_result_refuses_what_is_no_result(tmp_path):
 def test_folder_names_and_titles_have_one_format(problem):
     assert failed_dir(Path("results/a/3000rpm_6MPa")) == Path("results/a/3000rpm_6MPa.failed")
     assert result_title(problem, "optimum", 1.23456, False) == (
-        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (INVALID)"
+        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (nominal: INVALID)"
     )

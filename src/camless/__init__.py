@@ -21,12 +21,15 @@ The public API (docstrings in Google style; see docs/api.md)::
 * Robustness: :func:`robustness_block` runs a current table on samples of the problem's
   scheduled [uncertainty] (the block ``optimise`` and ``sweep`` results carry; set it on an
   :class:`Optimum` as ``opt.robustness`` before :func:`write_result`).
+* Oil temperature: :func:`run_oil_sweep` (one sweep per temperature), and the controller's
+  table between two temperature maps, :func:`interpolate_maps` / :func:`interpolate_tables`.
 * Results: :func:`write_result` writes a result folder, :func:`plot` a figure.
 * Errors: every user-facing error is a :class:`CamlessError` (:class:`InputError`,
   :class:`InfeasibleError`, :class:`SolverError`, :class:`ValidationFailed`) with one message
   and an exit code.
 """
 
+from camless.campaigns.oil_maps import interpolate_maps, interpolate_tables, run_oil_sweep
 from camless.campaigns.pressure import pressure_curve, required_pressure
 from camless.campaigns.sweep import SweepResult
 from camless.campaigns.sweep import run_sweep as sweep
@@ -59,12 +62,15 @@ __all__ = [
     "SweepResult",
     "Validation",
     "ValidationFailed",
+    "interpolate_maps",
+    "interpolate_tables",
     "load_problem",
     "optimise",
     "plot",
     "pressure_curve",
     "required_pressure",
     "robustness_block",
+    "run_oil_sweep",
     "simulate",
     "sweep",
     "write_result",

@@ -26,14 +26,16 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from camless.campaigns.oil_maps import celsius, oil_exit_code, run_oil_sweep, temperature_label
 from camless.campaigns.pressure import pressure_curve
 from camless.campaigns.sweep import parse_rpm_list, run_sweep
 from camless.errors import CamlessError, InputError, ValidationFailed
 from camless.io import report
+from camless.io.folders import make_result_dir
 from camless.io.report import default_out_dir
 from camless.io.results import write_result_dir
 from camless.io.robustness import result_files as robustness_files
-from camless.io.sweep_store import FolderStore
+from camless.io.sweep_store import OIL_MAPS_DCM, FolderStore, oil_speed_store, write_oil_maps
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.physics import calibration
@@ -786,11 +788,17 @@ def sweep(
     only if it verifies; one that does not is solved again and reported. Every solved speed's
     table is run on --robustness samples of the scheduled [uncertainty] (record.json and
     summary.json: "robustness"; sweep.csv: robust_soft_rate / _low / _high); "nominal valid"
-    is the verdict of the nominal drive alone. A failed speed does not stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
-    speeds (3, 4, 5; 1 for a bug); 2 for bad input, e.g. more than 200 speeds.
+    is the verdict of the nominal drive alone. A failed speed does not stop the others. Exit 0
+    if every speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for
+    a bug); 2 for bad input, e.g. more than 200 speeds.
+
+    --oil-temperature 40:100:20 (or 40,70,100; C): one sweep per temperature, each in
+    <out>/<T>C/ as above, and <out>/ecu_maps.dcm with one KENNFELD per temperature (default
+    <out>: results/<problem>/sweep_<p0>MPa_oil/); docs/result-folders.md.
     """
+    temperatures = oil_temperatures(oil_temperature)
     prob = limits_point(
-        oil_point(load_problem(problem), oil_temperature),
+        oil_point(load_problem(problem), None if temperatures else oil_temperature),
         None,
         supply_pressure,
         seat_velocity,
@@ -798,6 +806,18 @@ def sweep(
     )
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
+    options = dict(
+        workers=workers,
+        scheduler=scheduler,
+        resume=resume,
+        intervals=intervals,
+        sample=dt,
+        robustness=robustness,
+        robustness_seed=robustness_seed,
+    )
+    if temperatures:
+        _oil_sweep(prob, rpms, temperatures, out, force, options)
+        return
     out_dir = report.sweep_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force)
     with _progress_bar() as bar:
@@ -807,20 +827,35 @@ def sweep(
             bar.update(task, completed=done, description=text)
 
         res = run_sweep(
-            prob,
-            rpms,
-            FolderStore(out_dir, force=force),
-            workers=workers,
-            scheduler=scheduler,
-            resume=resume,
-            intervals=intervals,
-            sample=dt,
-            on_progress=on_progress,
-            robustness=robustness,
-            robustness_seed=robustness_seed,
+            prob, rpms, FolderStore(out_dir, force=force), on_progress=on_progress, **options
         )
+    _print_sweep(res, robustness)
+    out_console.print(
+        f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
+        f"manifest.json, <rpm>rpm/)",
+        markup=False,
+    )
+    code = res.exit_code
+    if code:
+        raise typer.Exit(code)
+
+
+def oil_temperatures(text: str | None) -> list[float] | None:
+    """Oil temperatures [K] of a range "40:100:20" or a list "40,70,100" (C; the stop
+    included), or None for one temperature (or none)."""
+    if text is None or not any(c in text for c in ":,"):
+        return None
+    where = "--oil-temperature"
+    degc = parse_rpm_list(
+        text, lambda p: celsius(parse_temperature(p, where, parse_quantity)), where
+    )
+    return [parse_temperature(f"{c!r}", where, parse_quantity) for c in degc]
+
+
+def _print_sweep(res, robustness: int) -> None:
+    """A sweep's table, the speeds that failed and why, and the robustness note."""
     _print_wide(sweep_table(res))
-    if robustness and prob.uncertainty is None:
+    if robustness and res.prob.uncertainty is None:
         out_console.print(
             "robustness: not measured (the problem file declares no [uncertainty])", markup=False
         )
@@ -833,12 +868,44 @@ def sweep(
             out_console.print(
                 f"{r:g} rpm: {rec['status']} (exit {rec['exit_code']}): {msg}", markup=False
             )
+
+
+def _oil_sweep(prob, rpms, temperatures, out, force, options) -> None:
+    """``sweep --oil-temperature A:B:S``: one sweep folder per temperature in ``out``, the maps
+    as one DCM set (camless.campaigns.oil_maps, camless.io.sweep_store.write_oil_maps)."""
+    out_dir = report.oil_sweep_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force)
+    make_result_dir(out_dir, problem=prob.name, kind="oil sweep", force=force)
+    with _progress_bar() as bar:
+        task = bar.add_task("oil sweep", total=len(rpms) * len(temperatures))
+        base = {"k": 0}
+
+        def at_temperature_(T, k, n):
+            base["k"] = k * len(rpms)
+
+        def on_progress(done, total, rpm_, text):
+            bar.update(task, completed=base["k"] + done, description=text)
+
+        results = run_oil_sweep(
+            prob,
+            rpms,
+            temperatures,
+            lambda T: oil_speed_store(out_dir, T, force=force),
+            on_temperature=at_temperature_,
+            on_progress=on_progress,
+            **options,
+        )
+    for T, res in results.items():
+        out_console.print(f"oil temperature {celsius(T):g} C:", markup=False)
+        _print_sweep(res, options["robustness"])
+    write_oil_maps(out_dir, prob, results)
+    labels = ", ".join(f"{temperature_label(T)}/" for T in results)
     out_console.print(
-        f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
-        f"manifest.json, <rpm>rpm/)",
+        f"results: {out_dir}/ ({OIL_MAPS_DCM}: one KENNFELD per temperature; {labels} "
+        f"one sweep folder each)",
         markup=False,
     )
-    code = res.exit_code
+    code = oil_exit_code(results)
     if code:
         raise typer.Exit(code)
 

@@ -49,7 +49,12 @@ from camless.errors import CamlessError, InputError
 from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
-from camless.robustness.block import DEFAULT_SWEEP_SAMPLES, block_columns, robustness_block
+from camless.robustness.block import (
+    DEFAULT_SWEEP_SAMPLES,
+    block_columns,
+    check_samples,
+    robustness_block,
+)
 from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
@@ -76,42 +81,44 @@ DEFAULT_SCHEDULER_WORKERS = 2  # chains on a dask cluster when --workers is not 
 
 # ---------------------------------------------------------------------------------------------
 # speeds and chunks
-def _too_many(what: str, hint: str) -> InputError:
+def _too_many(what: str, hint: str, where: str = "--rpm") -> InputError:
     return InputError(
-        f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)", "--rpm", hint
+        f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)", where, hint
     )
 
 
-def _count(a: float, b: float, s: float, text: str) -> int:
+def _count(a: float, b: float, s: float, text: str, where: str = "--rpm") -> int:
     """Speeds in the range a:b:s, refused (InputError) beyond MAX_SPEEDS before any is made."""
     span = (b - a) / s
     if not math.isfinite(span) or span + 1 > MAX_SPEEDS:
-        raise _too_many(repr(text), "a larger step, or split the range into sweeps")
+        raise _too_many(repr(text), "a larger step, or split the range into sweeps", where)
     return int(math.floor(span + 1e-9)) + 1
 
 
-def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
+def parse_rpm_list(
+    text: str, parse_one: Callable[[str], float], where: str = "--rpm"
+) -> list[float]:
     """Speeds [rpm] from "3000", "1000:7000:500" (start:stop:step, stop included) or
     "1000,2000,4000" (each item read by ``parse_one``); sorted, duplicates removed; at most
-    MAX_SPEEDS speeds."""
+    MAX_SPEEDS speeds. Also read other ranges the same way (``where``: their option)."""
     text = text.strip()
     if ":" in text:
         parts = text.split(":")
         if len(parts) != 3:
-            raise InputError(f"{text!r} is not START:STOP:STEP", "--rpm", "e.g. 1000:7000:500")
+            raise InputError(f"{text!r} is not START:STOP:STEP", where, "e.g. 1000:7000:500")
         a, b, s = (parse_one(p) for p in parts)
         if not s > 0 or b < a:
             raise InputError(
-                f"{text!r}: need STEP > 0 and STOP >= START", "--rpm", "e.g. 1000:7000:500"
+                f"{text!r}: need STEP > 0 and STOP >= START", where, "e.g. 1000:7000:500"
             )
-        rpms = [a + k * s for k in range(_count(a, b, s, text))]
+        rpms = [a + k * s for k in range(_count(a, b, s, text, where))]
     else:
         items = [p for p in text.split(",") if p.strip()]
         if len(items) > MAX_SPEEDS:
-            raise _too_many(f"a list of {len(items)}", "split the list into sweeps")
+            raise _too_many(f"a list of {len(items)}", "split the list into sweeps", where)
         rpms = [parse_one(p) for p in items]
     if not rpms:
-        raise InputError("no engine speed given", "--rpm", "e.g. 3000 or 1000:7000:500")
+        raise InputError(f"no value given for {where}", where, "e.g. 3000 or 1000:7000:500")
     return sorted({round(r, 9) for r in rpms})
 
 
@@ -469,8 +476,7 @@ def run_sweep(
         raise _too_many(f"a list of {len(rpms)}", "split the speeds into sweeps")
     for r in rpms:  # check every speed now (bad input: exit 2 before any solve)
         prob.with_operating_point(rpm=r)
-    if robustness < 0:
-        raise InputError(f"the sample count must be 0 or more, got {robustness}", "--robustness")
+    check_samples(robustness)
     n_chains = chain_count(workers, scheduler)
     run_id = uuid.uuid4().hex
     options = dict(

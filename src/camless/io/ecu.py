@@ -114,6 +114,28 @@ def dcm_kennfeld(
     ``values[j, k]`` is the value at ``y[j]``, ``x[k]`` (one WERT block per Y breakpoint); both
     axes must increase strictly. ``comment`` lines go into the file header (``*`` lines).
     """
+    x, y, values = _checked(x, y, values)
+    out = [f"* {c}" for c in comment]
+    out += ["", "KONSERVIERUNG_FORMAT 2.0", ""]
+    out += _kennfeld_lines(name, x, y, values, (unit_x, unit_y, unit_w), description)
+    return "\n".join(out)
+
+
+def _kennfeld_lines(name, x, y, values, units, description) -> list[str]:
+    """The lines of one KENNFELD block, its END and a blank line."""
+    unit_x, unit_y, unit_w = units
+    out = [f"KENNFELD {dcm_name(name)} {len(x)} {len(y)}"]
+    if description:
+        out.append(f'   LANGNAME  "{description}"')
+    out += [f'   EINHEIT_X "{unit_x}"', f'   EINHEIT_Y "{unit_y}"', f'   EINHEIT_W "{unit_w}"']
+    out += _rows("ST/X", x)
+    for yj, row in zip(y, values):
+        out += _rows("ST/Y", [yj])
+        out += _rows("WERT", row)
+    return out + ["END", ""]
+
+
+def _checked(x, y, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     values = np.asarray(values, dtype=float)
@@ -122,17 +144,29 @@ def dcm_kennfeld(
     for axis, a in (("X", x), ("Y", y)):
         if len(a) < 1 or np.any(np.diff(a) <= 0):
             raise ValueError(f"DCM axis {axis} must increase strictly")
-    name = dcm_name(name)
-    out = [f"* {c}" for c in comment]
-    out += ["", "KONSERVIERUNG_FORMAT 2.0", "", f"KENNFELD {name} {len(x)} {len(y)}"]
-    if description:
-        out.append(f'   LANGNAME  "{description}"')
-    out += [f'   EINHEIT_X "{unit_x}"', f'   EINHEIT_Y "{unit_y}"', f'   EINHEIT_W "{unit_w}"']
-    out += _rows("ST/X", x)
-    for yj, row in zip(y, values):
-        out += _rows("ST/Y", [yj])
-        out += _rows("WERT", row)
-    out += ["END", ""]
+    return x, y, values
+
+
+def map_name(problem_name: str, label: str | None = None) -> str:
+    """The KENNFELD name of a problem's current map (``label``: e.g. its oil temperature)."""
+    return dcm_name(f"camless_{problem_name}_i_coil" + (f"_{label}" if label else ""))
+
+
+def maps_dcm(
+    problem_name: str,
+    crank_deg: np.ndarray,
+    maps: Sequence[tuple[str, Sequence[float], np.ndarray, str]],
+    comment: Sequence[str] = (),
+) -> str:
+    """One DCM file holding a set of current maps, one KENNFELD each: ``maps`` of (label,
+    speeds [rpm], values (crank x speed) [A], description); name :func:`map_name` with the
+    label. X = speed [rpm], Y = crank angle [deg], W = current [A]."""
+    out = [f"* {c}" for c in comment] + ["", "KONSERVIERUNG_FORMAT 2.0", ""]
+    for label, rpms, values, description in maps:
+        x, y, v = _checked(rpms, crank_deg, values)
+        out += _kennfeld_lines(
+            map_name(problem_name, label), x, y, v, ("rpm", "deg", "A"), description
+        )
     return "\n".join(out)
 
 
@@ -146,7 +180,7 @@ def map_dcm(
 ) -> str:
     """The ECU map as a DCM KENNFELD: X = speed [rpm], Y = crank angle [deg], W = current [A]."""
     return dcm_kennfeld(
-        f"camless_{problem_name}_i_coil",
+        map_name(problem_name),
         rpms,
         crank_deg,
         values,

@@ -57,6 +57,11 @@ def sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
     return Path(root) / prob.name / f"sweep_{prob.scenario.p_0 / 1e6:g}MPa"
 
 
+def oil_sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
+    """``<root>/<problem name>/sweep_<p0>MPa_oil``: the folder of sweeps over oil temperature."""
+    return Path(root) / prob.name / f"sweep_{prob.scenario.p_0 / 1e6:g}MPa_oil"
+
+
 def min_pressure_out_dir(
     prob: Problem, target_ratio: float, root: str | Path = RESULTS_ROOT
 ) -> Path:

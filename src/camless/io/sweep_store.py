@@ -33,6 +33,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from camless.campaigns.oil_maps import celsius, temperature_label
 from camless.campaigns.outcome import NOT_RUN, VALID
 from camless.campaigns.sweep import Outcome, Stored, SweepResult
 from camless.errors import InputError
@@ -492,3 +493,46 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
     ax2.legend(fontsize=8, ncol=2)
     fig.savefig(Path(path), format="png")
     return Path(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# maps over oil temperature: one sweep folder per temperature, the maps as one DCM set
+OIL_MAPS_DCM = "ecu_maps.dcm"
+
+
+def oil_speed_store(out: str | Path, T: float, force: bool = False) -> FolderStore:
+    """The store of one temperature's sweep: ``<out>/<T>C/`` (camless.campaigns.oil_maps)."""
+    return FolderStore(Path(out) / temperature_label(T), force=force)
+
+
+def write_oil_maps(out: str | Path, prob: Problem, results: dict[float, SweepResult]) -> Path:
+    """``<out>/ecu_maps.dcm``: every temperature's map as one KENNFELD of one DCM file (name
+    ``camless_<problem>_i_coil_<T>C``), the set a calibration tool loads; temperatures without
+    a valid speed are left out (and named in the header)."""
+    sc = prob.scenario
+    done = {T: r for T, r in sorted(results.items()) if r.map_values is not None}
+    missing = [f"{celsius(T):g} C" for T in results if T not in done]
+    comment = [
+        f"camless ECU maps over oil temperature: {prob.name} ({prob.path}), "
+        f"p_0 = {sc.p_0 / 1e6:g} MPa abs",
+        "one KENNFELD per oil temperature (name ends in <T>C); X: engine speed [rpm]; "
+        "Y: crank angle after lift-off [deg]; W: coil current [A]",
+        "between two temperatures a controller interpolates each cell linearly in temperature",
+    ]
+    if missing:
+        comment.append("temperatures without a valid speed (no map): " + ", ".join(missing))
+    if not done:
+        return Path(out)
+    crank = next(iter(done.values())).crank_deg
+    maps = [
+        (
+            temperature_label(T),
+            r.map_rpms,
+            r.map_values,
+            f"coil current at oil {celsius(T):g} C, p_0 = {sc.p_0 / 1e6:g} MPa abs",
+        )
+        for T, r in done.items()
+    ]
+    return export.write_file_atomic(
+        Path(out) / OIL_MAPS_DCM, ecu.maps_dcm(prob.name, crank, maps, comment)
+    )

@@ -37,6 +37,12 @@ MEANING = (
 )
 
 
+def check_samples(n: int) -> None:
+    """A robustness sample count is 0 or more (InputError otherwise)."""
+    if n < 0:
+        raise InputError(f"the sample count must be 0 or more, got {n}", "--robustness")
+
+
 def robustness_block(
     prob: Problem,
     table: CurrentTable,
@@ -66,8 +72,7 @@ def robustness_block(
     Raises:
         InputError: a negative ``n``, or a case the problem file does not declare.
     """
-    if n < 0:
-        raise InputError(f"the sample count must be 0 or more, got {n}", "--robustness")
+    check_samples(n)
     if n == 0 or prob.uncertainty is None:
         return None
     spreads = prob.uncertainty.case(case, f"{prob.path}: [uncertainty]")

@@ -335,7 +335,7 @@ def _record_set(d: Path, **change) -> None:
     (d / "record.json").write_text(json.dumps(dict(rec, **change)))
 
 
-def _store(out: Path, problem, intervals=None) -> FolderStore:
+def _store(out: Path, problem, intervals=None, robust=ROBUST) -> FolderStore:
     """The store of the reference sweep, as the CLI opens it on --resume."""
     st = FolderStore(out)
     st.begin(
@@ -343,7 +343,7 @@ def _store(out: Path, problem, intervals=None) -> FolderStore:
         SPEEDS,
         intervals,
         parse_sample("10 us"),
-        {},
+        {"robustness": {"samples": robust, "seed": 0}},
         resume=True,
     )
     return st
@@ -360,6 +360,11 @@ TAMPER = {  # name: (change the 3550 rpm folder, files whose new hash the manife
         _negate_peak,
         ("current.csv",),
         r"current\.csv: .* faster than di_dt_max",
+    ),
+    "record's robustness block edited": (
+        lambda d: _record_set(d, robustness=None),
+        ("record.json",),
+        r"record\.json disagrees with summary\.json \(robustness\)",
     ),
     "record [1]": (
         lambda d: (d / "record.json").write_text("[1]"),
@@ -415,6 +420,7 @@ def test_other_options_or_no_hashes_do_not_verify(reference, tmp_path, problem):
     _, ref = reference
     got = _store(ref, problem, intervals=30).load(3550.0)
     assert "fingerprint" in got.rejected
+    assert "fingerprint" in _store(ref, problem, robust=ROBUST + 1).load(3550.0).rejected
     out = _copy(ref, tmp_path / "s")
     man = json.loads((out / "manifest.json").read_text())
     for s in man["speeds"]:

@@ -62,6 +62,8 @@ def test_the_example_optimises_plots_and_exports(example):
     assert summary["valid"] is True
     assert summary["ta_ratio"] == pytest.approx(opt.figures["ta_ratio"], rel=1e-12)
     assert summary["soft_landing_cost"] == pytest.approx(opt.figures["soft_landing_cost"])
+    assert summary["robustness"] == json.loads(json.dumps(opt.robustness))  # the block set
+    assert summary["robustness"]["samples"] == 6 and ns["sl"]["n"] == 6
     assert len(ns["t"]) == len(ns["i"]) > 100
 
 
@@ -145,5 +147,5 @@ def test_write_result_refuses_what_is_no_result(tmp_path):
 def test_folder_names_and_titles_have_one_format(problem):
     assert failed_dir(Path("results/a/3000rpm_6MPa")) == Path("results/a/3000rpm_6MPa.failed")
     assert result_title(problem, "optimum", 1.23456, False) == (
-        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (INVALID)"
+        "intake_4ws2em10: optimum at 3000 rpm, p_0 = 6 MPa, TA/TA_cam = 1.235 (nominal: INVALID)"
     )

@@ -22,17 +22,20 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from camless.campaigns.oil_maps import celsius, oil_exit_code, run_oil_sweep, temperature_label
 from camless.campaigns.pressure import pressure_curve
 from camless.campaigns.sweep import parse_rpm_list, run_sweep
 from camless.errors import CamlessError, InputError, ValidationFailed
 from camless.io import report
+from camless.io.folders import make_result_dir
 from camless.io.report import default_out_dir
 from camless.io.results import write_result_dir
 from camless.io.robustness import result_files as robustness_files
-from camless.io.sweep_store import FolderStore
+from camless.io.sweep_store import OIL_MAPS_DCM, FolderStore, oil_speed_store, write_oil_maps
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.physics import calibration
@@ -40,6 +43,11 @@ from camless.physics.oil import at_temperature
 from camless.physics.timing import window_time
 from camless.problem.oil import parse_temperature
 from camless.problem.parameters import Problem, load_problem, parse_quantity
+from camless.robustness.block import (
+    DEFAULT_OPTIMISE_SAMPLES,
+    DEFAULT_SWEEP_SAMPLES,
+    robustness_block,
+)
 from camless.robustness.montecarlo import monte_carlo
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
@@ -166,6 +174,24 @@ OilTempOpt = Annotated[
         "[oil] table's drive values are scaled to it (default: the [oil] table's T_ref)",
         show_default=False,
     ),
+]
+
+
+RobustnessOpt = Annotated[
+    int,
+    typer.Option(
+        "--robustness",
+        min=0,
+        max=100_000,
+        help="Monte Carlo samples of the problem's scheduled [uncertainty] run on the result's "
+        "current table (summary.json's robustness block); 0 skips it. Default: "
+        f"{DEFAULT_OPTIMISE_SAMPLES} for optimise, {DEFAULT_SWEEP_SAMPLES} per sweep speed "
+        "(about the cost of the solve)",
+    ),
+]
+RobustnessSeedOpt = Annotated[
+    int,
+    typer.Option("--robustness-seed", min=0, help="seed of the robustness samples' draws"),
 ]
 
 
@@ -424,8 +450,10 @@ def parse_sample(text: str) -> float:
     return dt
 
 
-def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
-    """The printed table of an optimum: NLP and exact simulation side by side."""
+def optimum_rows(prob: Problem, opt, skipped: str = "--robustness 0") -> list[tuple[str, str, str]]:
+    """The printed table of an optimum: NLP and exact simulation side by side, the nominal
+    verdict and the robustness block (``skipped``: why there is none, if the problem declares
+    an [uncertainty])."""
     d, sc = prob.drive, prob.scenario
     res, val = opt.result, opt.validation
     n, s = res.figures, val.sim.figures
@@ -506,12 +534,41 @@ def optimum_rows(prob: Problem, opt) -> list[tuple[str, str, str]]:
             f"{len(opt.solves)} solves, {st['n_variables']} variables",
         ),
         (
-            "validation",
+            "nominal validation",
             "VALID" if val.valid else "FAILED",
-            "all checks passed" if val.valid else "; ".join(c["name"] for c in val.failed()),
+            "the nominal drive: all checks passed"
+            if val.valid
+            else "; ".join(c["name"] for c in val.failed()),
         ),
+        robustness_row(prob, opt.robustness, skipped),
     ]
     return rows
+
+
+def block_rate(block: dict | None, digits: int = 0) -> str:
+    """A block's soft-landing rate and 95 % interval: "12 % [8, 17]" ("-" without a block)."""
+    if not block:
+        return "-"
+    sl = block["soft_landing"]
+    pct = lambda v: f"{100 * v:.{digits}f}"  # noqa: E731
+    return f"{pct(sl['rate'])} % [{pct(sl['low'])}, {pct(sl['high'])}]"
+
+
+def robustness_row(
+    prob: Problem, block: dict | None, skipped: str = "--robustness 0"
+) -> tuple[str, str, str]:
+    """The printed row of a robustness block, beside the nominal verdict."""
+    if block is None:
+        why = "the problem file declares no [uncertainty]" if prob.uncertainty is None else skipped
+        return ("soft landing over the spread", "-", escape(f"not measured ({why})"))
+    p = block["percentiles"]
+    return (
+        f"soft landing over the {block['case']} spread",
+        block_rate(block),
+        f"95 % interval, of {block['samples']} drives (seed {block['seed']}); "
+        f"seat / buffer v p95 {_fmt(p['seat_velocity_mps']['p95'], 1, 2)} / "
+        f"{_fmt(p['buffer_velocity_mps']['p95'], 1, 2)} m/s",
+    )
 
 
 @command()
@@ -524,6 +581,14 @@ def optimise(
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
+    robustness: RobustnessOpt = DEFAULT_OPTIMISE_SAMPLES,
+    robustness_seed: RobustnessSeedOpt = 0,
+    workers: Annotated[
+        int,
+        typer.Option(
+            "--workers", min=1, max=64, help="parallel processes for the robustness samples"
+        ),
+    ] = 1,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -540,6 +605,8 @@ def optimise(
     Writes current.csv (t_s, crank_deg, current_A on the --sample grid), trajectory.csv (exact
     simulation), nlp_trajectory.csv, summary.json and lift.png. Exit 0 only for a validated
     optimum; a failed validation (exit 5) writes into <out>.failed/ instead, never over <out>.
+    VALID is the verdict of the nominal drive; summary.json's "robustness" block (--robustness
+    samples of the scheduled [uncertainty]) says how many drawn drives land softly.
     """
     prob = limits_point(
         oil_point(load_problem(problem), oil_temperature),
@@ -554,6 +621,16 @@ def optimise(
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(
             prob, intervals=intervals, sample=dt, progress=lambda text: status.update(text + " ...")
+        )
+    with _progress_bar() as bar:
+        task = bar.add_task(f"robustness: {robustness} samples", total=robustness)
+        opt.robustness = robustness_block(
+            prob,
+            opt.table,
+            robustness,
+            robustness_seed,
+            workers,
+            on_progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     val = opt.validation
     title = report.optimum_title(opt)
@@ -603,7 +680,8 @@ def sweep_table(res) -> Table:
     sc = res.prob.scenario
     tab = Table(
         title=f"{res.prob.name}: sweep at p_0 = {sc.p_0 / 1e6:g} MPa "
-        f"(TA/TA_cam exact / NLP; velocities exact, m/s)",
+        f"(TA/TA_cam exact / NLP; velocities exact, m/s; soft % spread: soft landings over "
+        f"the scheduled \\[uncertainty], 95 % interval)",
         title_justify="left",
     )
     for name in (
@@ -619,9 +697,10 @@ def sweep_table(res) -> Table:
         "min p MPa",
         "iter",
         "solve s",
-        "valid",
+        "soft % spread",
+        "nominal valid",
     ):
-        tab.add_column(name, justify="left" if name == "valid" else "right")
+        tab.add_column(name, justify="left" if name == "nominal valid" else "right")
     for r in res.rpms:
         rec = res.records.get(r) or {}
         ok = rec.get("status", "not run")
@@ -641,6 +720,7 @@ def sweep_table(res) -> Table:
             _fmt(rec.get("min_pressure_Pa"), 1e-6),
             str(rec.get("iterations", "-")),
             _fmt(rec.get("solve_s"), 1, 1),
+            block_rate(rec.get("robustness")),
             ok,
         )
     return tab
@@ -685,6 +765,8 @@ def sweep(
     intervals: IntervalsOpt = None,
     sample: SampleOpt = DEFAULT_SAMPLE_TEXT,
     oil_temperature: OilTempOpt = None,
+    robustness: RobustnessOpt = DEFAULT_SWEEP_SAMPLES,
+    robustness_seed: RobustnessSeedOpt = 0,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -701,12 +783,20 @@ def sweep(
     <rpm>rpm.failed/ for a speed without a valid optimum), and sweep.csv, sweep.png,
     ecu_map.csv, ecu_map.dcm (KENNFELD: X speed [rpm], Y crank angle after lift-off [deg],
     current [A]) and manifest.json (with every file's SHA-256). --resume re-uses a stored speed
-    only if it verifies; one that does not is solved again and reported. A failed speed does not
-    stop the others. Exit 0 if every speed is valid, else the largest exit code among the failed
-    speeds (3, 4, 5; 1 for a bug); 2 for bad input, e.g. more than 200 speeds.
+    only if it verifies; one that does not is solved again and reported. Every solved speed's
+    table is run on --robustness samples of the scheduled [uncertainty] (record.json and
+    summary.json: "robustness"; sweep.csv: robust_soft_rate / _low / _high); "nominal valid"
+    is the verdict of the nominal drive alone. A failed speed does not stop the others. Exit 0
+    if every speed is valid, else the largest exit code among the failed speeds (3, 4, 5; 1 for
+    a bug); 2 for bad input, e.g. more than 200 speeds.
+
+    --oil-temperature 40:100:20 (or 40,70,100; C): one sweep per temperature, each in
+    <out>/<T>C/ as above, and <out>/ecu_maps.dcm with one KENNFELD per temperature (default
+    <out>: results/<problem>/sweep_<p0>MPa_oil/); docs/result-folders.md.
     """
+    temperatures = oil_temperatures(oil_temperature)
     prob = limits_point(
-        oil_point(load_problem(problem), oil_temperature),
+        oil_point(load_problem(problem), None if temperatures else oil_temperature),
         None,
         supply_pressure,
         seat_velocity,
@@ -714,6 +804,18 @@ def sweep(
     )
     rpms = parse_rpm_list(rpm, parse_rpm)
     dt = parse_sample(sample)
+    options = dict(
+        workers=workers,
+        scheduler=scheduler,
+        resume=resume,
+        intervals=intervals,
+        sample=dt,
+        robustness=robustness,
+        robustness_seed=robustness_seed,
+    )
+    if temperatures:
+        _oil_sweep(prob, rpms, temperatures, out, force, options)
+        return
     out_dir = report.sweep_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force)
     with _progress_bar() as bar:
@@ -723,17 +825,38 @@ def sweep(
             bar.update(task, completed=done, description=text)
 
         res = run_sweep(
-            prob,
-            rpms,
-            FolderStore(out_dir, force=force),
-            workers=workers,
-            scheduler=scheduler,
-            resume=resume,
-            intervals=intervals,
-            sample=dt,
-            on_progress=on_progress,
+            prob, rpms, FolderStore(out_dir, force=force), on_progress=on_progress, **options
         )
+    _print_sweep(res, robustness)
+    out_console.print(
+        f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
+        f"manifest.json, <rpm>rpm/)",
+        markup=False,
+    )
+    code = res.exit_code
+    if code:
+        raise typer.Exit(code)
+
+
+def oil_temperatures(text: str | None) -> list[float] | None:
+    """Oil temperatures [K] of a range "40:100:20" or a list "40,70,100" (C; the stop
+    included), or None for one temperature (or none)."""
+    if text is None or not any(c in text for c in ":,"):
+        return None
+    where = "--oil-temperature"
+    degc = parse_rpm_list(
+        text, lambda p: celsius(parse_temperature(p, where, parse_quantity)), where
+    )
+    return [parse_temperature(f"{c!r}", where, parse_quantity) for c in degc]
+
+
+def _print_sweep(res, robustness: int) -> None:
+    """A sweep's table, the speeds that failed and why, and the robustness note."""
     _print_wide(sweep_table(res))
+    if robustness and res.prob.uncertainty is None:
+        out_console.print(
+            "robustness: not measured (the problem file declares no [uncertainty])", markup=False
+        )
     for line in res.resume_notes:
         out_console.print(line, markup=False)
     for r in res.rpms:
@@ -743,12 +866,44 @@ def sweep(
             out_console.print(
                 f"{r:g} rpm: {rec['status']} (exit {rec['exit_code']}): {msg}", markup=False
             )
+
+
+def _oil_sweep(prob, rpms, temperatures, out, force, options) -> None:
+    """``sweep --oil-temperature A:B:S``: one sweep folder per temperature in ``out``, the maps
+    as one DCM set (camless.campaigns.oil_maps, camless.io.sweep_store.write_oil_maps)."""
+    out_dir = report.oil_sweep_out_dir(prob) if out is None else out
+    report.check_out(out_dir, force=force)
+    make_result_dir(out_dir, problem=prob.name, kind="oil sweep", force=force)
+    with _progress_bar() as bar:
+        task = bar.add_task("oil sweep", total=len(rpms) * len(temperatures))
+        base = {"k": 0}
+
+        def at_temperature_(T, k, n):
+            base["k"] = k * len(rpms)
+
+        def on_progress(done, total, rpm_, text):
+            bar.update(task, completed=base["k"] + done, description=text)
+
+        results = run_oil_sweep(
+            prob,
+            rpms,
+            temperatures,
+            lambda T: oil_speed_store(out_dir, T, force=force),
+            on_temperature=at_temperature_,
+            on_progress=on_progress,
+            **options,
+        )
+    for T, res in results.items():
+        out_console.print(f"oil temperature {celsius(T):g} C:", markup=False)
+        _print_sweep(res, options["robustness"])
+    write_oil_maps(out_dir, prob, results)
+    labels = ", ".join(f"{temperature_label(T)}/" for T in results)
     out_console.print(
-        f"results: {out_dir}/ (sweep.csv, sweep.png, ecu_map.csv, ecu_map.dcm, "
-        f"manifest.json, <rpm>rpm/)",
+        f"results: {out_dir}/ ({OIL_MAPS_DCM}: one KENNFELD per temperature; {labels} "
+        f"one sweep folder each)",
         markup=False,
     )
-    code = res.exit_code
+    code = oil_exit_code(results)
     if code:
         raise typer.Exit(code)
 
@@ -936,7 +1091,7 @@ def lift_figure(
     target = report.write_result(
         out_dir, opt, force=force, files=report.lift_figure_files(prob, opt, title)
     )
-    out_console.print(_table(title, optimum_rows(prob, opt)))
+    out_console.print(_table(title, optimum_rows(prob, opt, skipped="camless optimise runs it")))
     out_console.print(f"results: {target}/ ({report.LIFT_COMPARE_PNG})", markup=False)
     if not opt.valid:
         raise ValidationFailed(

@@ -49,6 +49,12 @@ from camless.errors import CamlessError, InputError
 from camless.optimisation.ocp import OcpResult
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum, optimise
 from camless.problem.parameters import Problem
+from camless.robustness.block import (
+    DEFAULT_SWEEP_SAMPLES,
+    block_columns,
+    check_samples,
+    robustness_block,
+)
 from camless.robustness.parallel import dask_client, process_pool, stop_if_orphaned, stop_pool
 from camless.simulation.baseline import step_baseline
 from camless.simulation.simulator import Simulator
@@ -75,42 +81,44 @@ DEFAULT_SCHEDULER_WORKERS = 2  # chains on a dask cluster when --workers is not 
 
 # ---------------------------------------------------------------------------------------------
 # speeds and chunks
-def _too_many(what: str, hint: str) -> InputError:
+def _too_many(what: str, hint: str, where: str = "--rpm") -> InputError:
     return InputError(
-        f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)", "--rpm", hint
+        f"{what} gives more than {MAX_SPEEDS} speeds (the most one sweep runs)", where, hint
     )
 
 
-def _count(a: float, b: float, s: float, text: str) -> int:
+def _count(a: float, b: float, s: float, text: str, where: str = "--rpm") -> int:
     """Speeds in the range a:b:s, refused (InputError) beyond MAX_SPEEDS before any is made."""
     span = (b - a) / s
     if not math.isfinite(span) or span + 1 > MAX_SPEEDS:
-        raise _too_many(repr(text), "a larger step, or split the range into sweeps")
+        raise _too_many(repr(text), "a larger step, or split the range into sweeps", where)
     return int(math.floor(span + 1e-9)) + 1
 
 
-def parse_rpm_list(text: str, parse_one: Callable[[str], float]) -> list[float]:
+def parse_rpm_list(
+    text: str, parse_one: Callable[[str], float], where: str = "--rpm"
+) -> list[float]:
     """Speeds [rpm] from "3000", "1000:7000:500" (start:stop:step, stop included) or
     "1000,2000,4000" (each item read by ``parse_one``); sorted, duplicates removed; at most
-    MAX_SPEEDS speeds."""
+    MAX_SPEEDS speeds. Also read other ranges the same way (``where``: their option)."""
     text = text.strip()
     if ":" in text:
         parts = text.split(":")
         if len(parts) != 3:
-            raise InputError(f"{text!r} is not START:STOP:STEP", "--rpm", "e.g. 1000:7000:500")
+            raise InputError(f"{text!r} is not START:STOP:STEP", where, "e.g. 1000:7000:500")
         a, b, s = (parse_one(p) for p in parts)
         if not s > 0 or b < a:
             raise InputError(
-                f"{text!r}: need STEP > 0 and STOP >= START", "--rpm", "e.g. 1000:7000:500"
+                f"{text!r}: need STEP > 0 and STOP >= START", where, "e.g. 1000:7000:500"
             )
-        rpms = [a + k * s for k in range(_count(a, b, s, text))]
+        rpms = [a + k * s for k in range(_count(a, b, s, text, where))]
     else:
         items = [p for p in text.split(",") if p.strip()]
         if len(items) > MAX_SPEEDS:
-            raise _too_many(f"a list of {len(items)}", "split the list into sweeps")
+            raise _too_many(f"a list of {len(items)}", "split the list into sweeps", where)
         rpms = [parse_one(p) for p in items]
     if not rpms:
-        raise InputError("no engine speed given", "--rpm", "e.g. 3000 or 1000:7000:500")
+        raise InputError(f"no value given for {where}", where, "e.g. 3000 or 1000:7000:500")
     return sorted({round(r, 9) for r in rpms})
 
 
@@ -196,6 +204,8 @@ class ChainSpec:
     sample: float
     resume: bool
     run_id: str
+    robustness: int = 0  # robustness samples per solved speed (camless.robustness.block)
+    robustness_seed: int = 0
     parent_pid: int | None = None  # a spawned worker: the sweep's process, watched
     progress: Any = field(default=None, repr=False)  # in-process only: progress(rpm, text, rec)
 
@@ -288,6 +298,13 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
         )
     except Exception as err:  # noqa: BLE001 - every failure of one speed becomes its record
         return Outcome(rpm, _failure(base, err, step, step_msg, t0), prob)
+    robust_msg = None
+    try:
+        if say and spec.robustness and prob.uncertainty is not None:
+            say(f"robustness, {spec.robustness} samples")
+        opt.robustness = robustness_block(prob, opt.table, spec.robustness, spec.robustness_seed)
+    except CamlessError as err:  # the speed's optimum stands; its record says why no block
+        robust_msg = str(err)
     val = opt.validation
     status = VALID if val.valid else INVALID
     rec = dict(
@@ -306,6 +323,9 @@ def solve_speed(spec: ChainSpec, rpm: float, warm: OcpResult | None) -> Outcome:
         step_message=step_msg,
         **_row(prob, opt),
         **_step_row(step),
+        **block_columns(opt.robustness),
+        robustness=opt.robustness,
+        robustness_message=robust_msg,
     )
     if say:
         say("writing results")
@@ -440,6 +460,8 @@ def run_sweep(
     sample: float = DEFAULT_SAMPLE,
     on_progress: Callable | None = None,
     map_step_deg: float = 1.0,
+    robustness: int = DEFAULT_SWEEP_SAMPLES,
+    robustness_seed: int = 0,
 ) -> SweepResult:
     """One optimum per speed, warm-started along the speed axis, stored speed by speed.
 
@@ -455,6 +477,9 @@ def run_sweep(
         sample: sample time [s] of the validated current tables.
         on_progress: called as ``on_progress(done, total, rpm, text)`` as speeds advance.
         map_step_deg: crank-angle step [deg] of the ECU map.
+        robustness: samples of the scheduled [uncertainty] run on every solved speed's table
+            in its chain (camless.robustness.block; 0: none).
+        robustness_seed: seed of those samples.
 
     Returns:
         The :class:`SweepResult` (records per speed, exit code, resume notes).
@@ -468,6 +493,7 @@ def run_sweep(
         raise _too_many(f"a list of {len(rpms)}", "split the speeds into sweeps")
     for r in rpms:  # check every speed now (bad input: exit 2 before any solve)
         prob.with_operating_point(rpm=r)
+    check_samples(robustness)
     n_chains = chain_count(workers, scheduler)
     run_id = uuid.uuid4().hex
     options = dict(
@@ -477,10 +503,11 @@ def run_sweep(
         intervals=intervals,
         sample_s=sample,
         rpm=list(rpms),
+        robustness=dict(samples=int(robustness), seed=int(robustness_seed)),
     )
     store.begin(prob, rpms, intervals, sample, options, resume)
     specs = [
-        ChainSpec(prob, part, store, intervals, sample, resume, run_id)
+        ChainSpec(prob, part, store, intervals, sample, resume, run_id, robustness, robustness_seed)
         for part in chunks(rpms, n_chains)
     ]
     track = _Tracker(store, rpms, run_id, on_progress)

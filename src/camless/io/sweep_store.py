@@ -33,6 +33,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from camless.campaigns.oil_maps import celsius, temperature_label
 from camless.campaigns.outcome import NOT_RUN, VALID
 from camless.campaigns.sweep import Outcome, Stored, SweepResult
 from camless.errors import InputError
@@ -80,6 +81,10 @@ COLUMNS = (
     "step_buffer_velocity_mps",
     "min_pressure_Pa",
     "max_lift_m",
+    "robust_soft_rate",
+    "robust_soft_low",
+    "robust_soft_high",
+    "robust_samples",
     "iterations",
     "solve_s",
     "retime_s",
@@ -111,10 +116,15 @@ def folder_hashes(folder: Path) -> dict[str, str]:
     return {p.name: sha256(p.read_bytes()) for p in sorted(Path(folder).iterdir()) if p.is_file()}
 
 
-def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
-    """Hash of everything but the speed that a speed's optimum depends on (resume check)."""
+def fingerprint(
+    prob: Problem, intervals: int | None, sample: float, robustness: dict | None = None
+) -> str:
+    """Hash of everything but the speed that a speed's optimum and its robustness block
+    depend on (resume check): parameters, options, the robustness samples and seed and the
+    declared spread."""
     par = dict(prob.resolved())
     par.pop("rpm", None)
+    spread = None if prob.uncertainty is None else repr(prob.uncertainty)
     data = dict(
         problem=prob.name,
         parameters=par,
@@ -122,6 +132,8 @@ def fingerprint(prob: Problem, intervals: int | None, sample: float) -> str:
         intervals=intervals,
         sample=sample,
         version=export._version(),
+        robustness=robustness,
+        spread=spread,
     )
     text = json.dumps(export.json_safe(data), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -169,7 +181,7 @@ class FolderStore:
     ) -> None:
         make_result_dir(self.out, problem=prob.name, kind="sweep", force=self.force)
         self.prob, self.rpms, self.options = prob, list(rpms), dict(options)
-        self.fp = fingerprint(prob, intervals, sample)
+        self.fp = fingerprint(prob, intervals, sample, self.options.get("robustness"))
         self.stored = self._stored_entries() if resume else {}
 
     def load(self, rpm: float) -> Stored:
@@ -362,6 +374,8 @@ def _check_summary(rec: dict, raw: bytes) -> None:
     for key in SHARED_FIGURES:
         if not _same(rec.get(key), summ.get(key)):
             raise NotVerified(f"{RECORD} disagrees with {SUMMARY} ({key})")
+    if rec.get("robustness") != summ.get("robustness"):
+        raise NotVerified(f"{RECORD} disagrees with {SUMMARY} (robustness)")
 
 
 def _check_table(path: Path, prob: Problem) -> None:
@@ -479,3 +493,46 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
     ax2.legend(fontsize=8, ncol=2)
     fig.savefig(Path(path), format="png")
     return Path(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# maps over oil temperature: one sweep folder per temperature, the maps as one DCM set
+OIL_MAPS_DCM = "ecu_maps.dcm"
+
+
+def oil_speed_store(out: str | Path, T: float, force: bool = False) -> FolderStore:
+    """The store of one temperature's sweep: ``<out>/<T>C/`` (camless.campaigns.oil_maps)."""
+    return FolderStore(Path(out) / temperature_label(T), force=force)
+
+
+def write_oil_maps(out: str | Path, prob: Problem, results: dict[float, SweepResult]) -> Path:
+    """``<out>/ecu_maps.dcm``: every temperature's map as one KENNFELD of one DCM file (name
+    ``camless_<problem>_i_coil_<T>C``), the set a calibration tool loads; temperatures without
+    a valid speed are left out (and named in the header)."""
+    sc = prob.scenario
+    done = {T: r for T, r in sorted(results.items()) if r.map_values is not None}
+    missing = [f"{celsius(T):g} C" for T in results if T not in done]
+    comment = [
+        f"camless ECU maps over oil temperature: {prob.name} ({prob.path}), "
+        f"p_0 = {sc.p_0 / 1e6:g} MPa abs",
+        "one KENNFELD per oil temperature (name ends in <T>C); X: engine speed [rpm]; "
+        "Y: crank angle after lift-off [deg]; W: coil current [A]",
+        "between two temperatures a controller interpolates each cell linearly in temperature",
+    ]
+    if missing:
+        comment.append("temperatures without a valid speed (no map): " + ", ".join(missing))
+    if not done:
+        return Path(out)
+    crank = next(iter(done.values())).crank_deg
+    maps = [
+        (
+            temperature_label(T),
+            r.map_rpms,
+            r.map_values,
+            f"coil current at oil {celsius(T):g} C, p_0 = {sc.p_0 / 1e6:g} MPa abs",
+        )
+        for T, r in done.items()
+    ]
+    return export.write_file_atomic(
+        Path(out) / OIL_MAPS_DCM, ecu.maps_dcm(prob.name, crank, maps, comment)
+    )

@@ -25,12 +25,16 @@ from camless.physics.timing import (
     cam_lift,
     ceiling_lift,
     crank_angle,
+    deg_per_s,
     max_piston_speed,
     window_time,
 )
 from camless.problem.parameters import Problem
 
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+RUN_MARGINS = dict(left=0.08, right=0.98, top=0.925, bottom=0.045, hspace=0.3)
 
 
 def plot_run(
@@ -51,7 +55,9 @@ def plot_run(
     T = window_time(sc.window_deg, rpm)
     deg = lambda t: crank_angle(np.asarray(t, dtype=float), rpm)  # noqa: E731
 
-    fig = Figure(figsize=(10, 13.5), dpi=dpi, layout="constrained")
+    # fixed margins: a constrained layout of five panels costs as much as drawing them
+    fig = Figure(figsize=(10, 13.5), dpi=dpi)
+    fig.subplots_adjust(**RUN_MARGINS)
     FigureCanvasAgg(fig)
     axs = fig.subplots(5, 1, sharex=True, height_ratios=(1.5, 1, 1, 1.2, 1))
     ax_y, ax_i, ax_x, ax_p, ax_v = axs
@@ -144,8 +150,9 @@ def plot_run(
     ax_v.set_title("Valve velocity (markers: impacts)", fontsize=10)
     ax_v.set_xlabel(f"crank angle after lift-off [deg] at {rpm:g} rpm")
     ax_v.set_xlim(deg(t_lo), deg(t_hi))
+    deg_per_ms = 1e-3 * deg_per_s(rpm)
     sec = ax_y.secondary_xaxis(
-        "top", functions=(lambda a: a / (6e-3 * rpm), lambda ms: ms * 6e-3 * rpm)
+        "top", functions=(lambda a: a / deg_per_ms, lambda ms: ms * deg_per_ms)
     )
     sec.set_xlabel("time after lift-off [ms]")
 

@@ -1,7 +1,8 @@
 """`camless optimise` end to end: result files, summary, exit codes, no writes on failure.
 
-Two real optimisations run through the CLI, once per module: 3000 rpm / 6 MPa on the default
-10 us grid and 6000 rpm / 10 MPa with --sample "20 us" (about 8-10 s each on a 2-core machine).
+Two optimisations run through the CLI, once per module: 3000 rpm / 6 MPa on the default 10 us
+grid (its solve is the session's shared optimum, conftest.optimum_3000) and 6000 rpm / 10 MPa
+with --sample "20 us" (about 8-10 s on a 2-core machine).
 The failed-validation case reuses the first run's optimum with one check turned false, so it
 costs only the writing of the files.
 """
@@ -58,21 +59,23 @@ def _invoke_keeping_the_optimum(args: list[str]):
 
 
 @pytest.fixture(scope="module")
-def run3000(tmp_path_factory, problem_file):
-    """camless optimise at 3000 rpm / 6 MPa, default --sample: (result, out dir, Optimum)."""
+def run3000(tmp_path_factory, problem_file, sharing_optimum_3000):
+    """camless optimise at 3000 rpm / 6 MPa, default --sample: (result, out dir, Optimum).
+    The solve is the session's optimum_3000 (the CLI asks for exactly that point)."""
     out = tmp_path_factory.mktemp("opt3000") / "3000rpm_6MPa"
-    res, opt = _invoke_keeping_the_optimum(
-        [
-            "optimise",
-            str(problem_file),
-            "--rpm",
-            "3000",
-            "--supply-pressure",
-            "6MPa",
-            "--out",
-            str(out),
-        ]
-    )
+    with sharing_optimum_3000():
+        res, opt = _invoke_keeping_the_optimum(
+            [
+                "optimise",
+                str(problem_file),
+                "--rpm",
+                "3000",
+                "--supply-pressure",
+                "6MPa",
+                "--out",
+                str(out),
+            ]
+        )
     return res, out, opt
 
 
@@ -99,6 +102,7 @@ def run6000(tmp_path_factory, problem_file):
 
 
 # --- (g) result files -----------------------------------------------------------------------------
+@pytest.mark.usefixtures("run3000", "run6000")  # named for the grouping of tests/conftest.py
 @pytest.mark.parametrize("which", ["run3000", "run6000"])
 def test_optimise_exits_0_and_writes_the_five_files(which, request):
     res, out = request.getfixturevalue(which)[:2]

@@ -1,9 +1,10 @@
 """The success paths of `lift-figure` and `min-pressure` through the command line: exit 0, the
 files they promise with the contents they promise, and the printed table.
 
-Each command runs once per module at 3000 rpm (about 15-25 s of CPU each): lift-figure at the
-problem's 6 MPa; min-pressure for TA/TA_cam >= 1.15 from 6 MPa with a 1.5 MPa bracket, which
-takes two solves (6 MPa meets it with 1.20, 4.8 MPa does not).
+Each command runs once per module at 3000 rpm: lift-figure at the problem's 6 MPa (its solve
+is the session's shared optimum, conftest.optimum_3000); min-pressure for TA/TA_cam >= 1.15
+from 6 MPa with a 1.5 MPa bracket, which takes two solves (6 MPa, the shared optimum, meets it
+with 1.20; 4.8 MPa does not).
 """
 
 from __future__ import annotations
@@ -31,32 +32,36 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 @pytest.fixture(scope="module")
-def lift_figure(tmp_path_factory, problem_file):
+def lift_figure(tmp_path_factory, problem_file, sharing_optimum_3000):
+    """lift-figure at the problem's own point: its solve is the session's optimum_3000."""
     out = tmp_path_factory.mktemp("lift") / "3000rpm_6MPa"
-    res = runner.invoke(app, ["lift-figure", str(problem_file), "--out", str(out)])
+    with sharing_optimum_3000():
+        res = runner.invoke(app, ["lift-figure", str(problem_file), "--out", str(out)])
     return res, out
 
 
 @pytest.fixture(scope="module")
-def min_pressure(tmp_path_factory, problem_file):
+def min_pressure(tmp_path_factory, problem_file, sharing_optimum_3000):
+    """min-pressure from 6 MPa: its first solve, the cold one at 6 MPa, is optimum_3000."""
     out = tmp_path_factory.mktemp("mp") / "curve"
-    res = runner.invoke(
-        app,
-        [
-            "min-pressure",
-            str(problem_file),
-            "--rpm",
-            "3000",
-            "--target-ratio",
-            f"{R:g}",
-            "--tol",
-            f"{TOL / 1e6:g} MPa",
-            "--no-step",
-            "--out",
-            str(out),
-        ],
-        env={"COLUMNS": "200"},
-    )
+    with sharing_optimum_3000():
+        res = runner.invoke(
+            app,
+            [
+                "min-pressure",
+                str(problem_file),
+                "--rpm",
+                "3000",
+                "--target-ratio",
+                f"{R:g}",
+                "--tol",
+                f"{TOL / 1e6:g} MPa",
+                "--no-step",
+                "--out",
+                str(out),
+            ],
+            env={"COLUMNS": "200"},
+        )
     return res, out
 
 

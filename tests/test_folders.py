@@ -25,6 +25,13 @@ from camless.io.tables import array_table, cell, csv_table, read_table
 from camless.simulation.current import CurrentTable, read_current_csv
 
 SRC = Path(__file__).resolve().parents[1] / "src"
+# the first lines of a child writer: camless as a bare package, so that the child loads
+# camless.io.folders alone, not the public API of camless/__init__.py (CasADi, matplotlib)
+_FOLDERS_ONLY = f"""
+import sys, types
+sys.modules["camless"] = types.ModuleType("camless")
+sys.modules["camless"].__path__ = [{str(SRC / "camless")!r}]
+"""
 OLD = {"a.txt": "old", "b.txt": "old"}
 NEW = {"a.txt": "new", "b.txt": "new"}
 runner = CliRunner()
@@ -246,7 +253,7 @@ def test_a_kill_at_any_step_is_recovered_by_the_next_write(tmp_path, swap_mode, 
         export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
     proc = subprocess.run(
-        [sys.executable, "-c", _KILLER, str(out), point, swap_mode],
+        [sys.executable, "-c", _FOLDERS_ONLY + _KILLER, str(out), point, swap_mode],
         env=env,
         capture_output=True,
         text=True,
@@ -280,7 +287,10 @@ def test_a_half_written_temporary_folder_of_a_killed_writer_is_deleted(tmp_path)
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
     proc = subprocess.run(
-        [sys.executable, "-c", _HALF_WRITER, str(out)], env=env, timeout=120, check=False
+        [sys.executable, "-c", _FOLDERS_ONLY + _HALF_WRITER, str(out)],
+        env=env,
+        timeout=120,
+        check=False,
     )
     assert proc.returncode == 9 and _content(out) == "old"
     assert [n for n in _siblings(out) if ".tmp-" in n]  # the half folder of the dead writer
@@ -294,7 +304,7 @@ def test_a_stale_old_folder_whose_target_is_missing_is_renamed_back(tmp_path, mo
     export.write_result_dir(out, OLD)
     env = dict(os.environ, PYTHONPATH=str(SRC))
     subprocess.run(
-        [sys.executable, "-c", _KILLER, str(out), "old moved aside", "two renames"],
+        [sys.executable, "-c", _FOLDERS_ONLY + _KILLER, str(out), "old moved aside", "two renames"],
         env=env,
         timeout=120,
         check=False,
@@ -519,7 +529,7 @@ def test_two_processes_writing_one_folder_leave_one_complete_result(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(SRC))
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", _REPEAT_WRITER, str(out), who, "100"],
+            [sys.executable, "-c", _FOLDERS_ONLY + _REPEAT_WRITER, str(out), who, "100"],
             env=env,
             stderr=subprocess.PIPE,
             text=True,

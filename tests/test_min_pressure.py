@@ -31,22 +31,27 @@ def test_search_brackets_then_bisects_a_monotone_threshold():
     assert always["at_floor"] and always["p_required"] == 0.5e6
 
 
-def test_min_pressure_at_3000_rpm_meets_the_target_and_5_percent_less_does_not(problem):
-    R = 1.0
-    res = pressure.required_pressure(problem, R, tol=0.25e6, p_start=4.8e6, with_step=False)
-    row = res["row"]
-    p = row["p_required_Pa"]
-    assert row["reachable"] and 2e6 < p < 6e6
-    assert row["p_required_Pa"] - row["p_below_Pa"] <= 0.25e6
-    # the optimum at the answer: validated, and at or above the target
-    opt = res["evaluator"].optima[p]
-    assert opt.valid and opt.validation.sim.figures["ta_ratio"] >= R
-    # 5 % lower: solved again by the search's own rule (warm from the nearest valid optimum,
-    # cold retry if that is not valid), and it does not reach the target
-    ev = res["evaluator"]
-    n = len(ev.log)
-    assert ev(0.95 * p) is False
-    assert len(ev.log) > n and ev.log[-1]["p_Pa"] == pytest.approx(0.95 * p)
+def test_min_pressure_at_3000_rpm_meets_the_target_and_5_percent_less_does_not(
+    problem, sharing_optimum_3000
+):
+    """TA/TA_cam >= 1.25, searched up from the problem's 6 MPa (whose optimum is the session's
+    optimum_3000): the ratio grows with the pressure (about 1.20 at 6 MPa, 1.25 at 7 MPa)."""
+    R = 1.25
+    with sharing_optimum_3000():
+        res = pressure.required_pressure(problem, R, tol=0.25e6, with_step=False)
+        row = res["row"]
+        p = row["p_required_Pa"]
+        assert row["reachable"] and 6e6 < p < 8e6
+        assert row["p_required_Pa"] - row["p_below_Pa"] <= 0.25e6
+        # the optimum at the answer: validated, and at or above the target
+        opt = res["evaluator"].optima[p]
+        assert opt.valid and opt.validation.sim.figures["ta_ratio"] >= R
+        # 5 % lower: solved again by the search's own rule (warm from the nearest valid
+        # optimum, cold retry if that is not valid), and it does not reach the target
+        ev = res["evaluator"]
+        n = len(ev.log)
+        assert ev(0.95 * p) is False
+        assert len(ev.log) > n and ev.log[-1]["p_Pa"] == pytest.approx(0.95 * p)
 
 
 def test_min_pressure_refuses_an_impossible_target_before_any_work(tmp_path, problem_file):

@@ -25,12 +25,13 @@ STEP_HITS_BUFFER = {"3000rpm_6MPa": True, "6000rpm_10MPa": False}
 
 
 @pytest.fixture(scope="module")
-def optima(problem):
-    """Optimum (with its step command) at each of the two operating points, solved once."""
+def optima(problem, optimum_3000):
+    """Optimum (with its step command) at each of the two operating points, solved once (3000 rpm:
+    the session's optimum_3000)."""
     out = {}
     for name, (rpm, p0) in POINTS.items():
         prob = problem.with_operating_point(rpm=rpm, p_0=p0)
-        out[name] = (prob, optimise(prob))
+        out[name] = (prob, optimum_3000 if prob == optimum_3000.prob else optimise(prob))
     return out
 
 
@@ -314,7 +315,26 @@ def test_buffer_phase_mesh_spans_the_window_with_short_end_intervals(problem):
     assert t[k_arrive] == pytest.approx(0.1 * T)
 
 
-def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
+@pytest.fixture(scope="module")
+def low_speed(problem):
+    """The optimum at 1500 rpm / 10 MPa, solved once, and the ends of the tables that
+    landing.trim re-timed on the way."""
+    from camless.optimisation import landing
+
+    calls = []
+    real = landing.trim
+
+    def trim(prob, sim, table, extra_ok=lambda run: True):
+        calls.append(table.t_end)
+        return real(prob, sim, table, extra_ok)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(landing, "trim", trim)
+        opt = optimise(problem.with_operating_point(rpm=1500, p_0=10e6))
+    return opt, calls
+
+
+def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem, low_speed):
     """1500 rpm / 10 MPa: without contact in the NLP the valve hovers below the buffer on
     balanced pressures (valid there, TA/TA_cam 1.6605 on the default mesh); with the buffer
     phase it is pressed against the buffer, the spool open towards A, and leaves it when the
@@ -322,8 +342,8 @@ def test_low_speed_optimum_rests_on_the_buffer_and_validates(problem):
     needs 400 intervals for 1.6707). 2000 rpm warm-started from it solves the buffer phase
     straight from it (measured: one solve of 70 iterations, 1.5590; uniform mesh 1.5551)."""
     prob = problem.with_operating_point(rpm=1500, p_0=10e6)
-    opt = optimise(prob)
-    assert opt.valid, opt.validation.failed()
+    opt = low_speed[0]
+    assert opt.prob == prob and opt.valid, opt.validation.failed()
     assert opt.validation.sim.figures["ta_ratio"] > 1.665
     assert opt.seed is opt.result
     res = opt.result
@@ -562,22 +582,11 @@ def test_the_retiming_changes_the_time_area_within_its_bound(optima):
         assert 0 < abs(moved - plain) <= bound  # measured: 3.8e-4 against 5.8e-3 (cautious)
 
 
-def test_a_uniform_optimum_beaten_by_its_buffer_phase_is_not_re_timed(problem, monkeypatch):
+def test_a_uniform_optimum_beaten_by_its_buffer_phase_is_not_re_timed(low_speed):
     """At 1500 rpm / 10 MPa the buffer-phase optimum beats the uniform one by more than any
     re-timing could change it: only the buffer phase's table is re-timed (one trim, not two),
     and the buffer-phase optimum is taken, valid."""
-    import camless.optimisation.pipeline as pipeline
-    from camless.optimisation import landing
-
-    calls = []
-    real = landing.trim
-
-    def trim(prob, sim, table, extra_ok=lambda run: True):
-        calls.append(table.t_end)
-        return real(prob, sim, table, extra_ok)
-
-    monkeypatch.setattr(landing, "trim", trim)
-    opt = pipeline.optimise(problem.with_operating_point(rpm=1500, p_0=10e6))
+    opt, calls = low_speed
     assert opt.valid and opt.result.mesh.n_dwell > 0
     assert len(calls) == 1 and opt.phasing is not None
 

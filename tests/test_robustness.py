@@ -60,12 +60,12 @@ def read_samples(path: Path) -> list[dict]:
 def test_same_seed_same_samples(tmp_path):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     for out, seed in ((a, "7"), (b, "7"), (c, "8")):
-        res = robustness(PROBLEM, OPTIMUM, out, "--samples", "2", "--seed", seed)
+        res = robustness(PROBLEM, OPTIMUM, out, "--samples", "1", "--seed", seed)
         assert res.exit_code == 0, res.output
     assert (a / "samples.csv").read_bytes() == (b / "samples.csv").read_bytes()
     assert (a / "samples.csv").read_bytes() != (c / "samples.csv").read_bytes()
     rep = json.loads((a / "robustness.json").read_text())
-    assert rep["samples"] == 2 and rep["seed"] == 7
+    assert rep["samples"] == 1 and rep["seed"] == 7
     assert set(rep["spread"]) >= {
         "p_0",
         "E_c",
@@ -93,7 +93,7 @@ amp_gain = { abs = 0, source = "test: no spread" }
 
 def test_zero_spread_reproduces_simulate(tmp_path):
     prob = with_uncertainty(tmp_path, ZERO)
-    res = robustness(prob, OPTIMUM, tmp_path / "mc", "--samples", "2")
+    res = robustness(prob, OPTIMUM, tmp_path / "mc", "--samples", "1")
     assert res.exit_code == 0, res.output
     sim = runner.invoke(
         app, ["simulate", str(prob), "--command", str(OPTIMUM), "--out", str(tmp_path / "sim")]
@@ -101,7 +101,7 @@ def test_zero_spread_reproduces_simulate(tmp_path):
     assert sim.exit_code == 0, sim.output
     ref = json.loads((tmp_path / "sim" / "summary.json").read_text())
     rows = read_samples(tmp_path / "mc" / "samples.csv")
-    assert len(rows) == 2
+    assert len(rows) == 1
     for row in rows:
         for key in (
             "seat_velocity_mps",

@@ -1,11 +1,14 @@
 """camless sweep: warm-started chain, ECU map, DCM read-back, dask path, kill and resume.
 
 One reference sweep (3500:3600:50 rpm at 6 MPa, --workers 1) is solved once per session; the
-other tests compare against it. Speeds 50 rpm apart keep the warm starts short.
+other tests compare against it. Speeds 50 rpm apart keep the warm starts short. A resumed sweep
+in this process that asks for a solve the reference made (same point, same warm start bit for
+bit) takes the reference's optimum; a different warm start is solved.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -46,10 +49,61 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def _warm_key(warm) -> tuple | None:
+    """What a warm start starts from: its mesh and its primal vector, bit for bit."""
+    return None if warm is None else (warm.mesh, np.asarray(warm.warm["x"], float).tobytes())
+
+
+@contextlib.contextmanager
+def _optimise_wrapped(around):
+    """Within: the sweep's optimise(prob, warm, **kw) calls ``around(real, prob, warm, kw)``."""
+    real = sweep.optimise
+
+    def optimise(prob, warm=None, **kw):
+        return around(real, prob, warm, kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sweep, "optimise", optimise)
+        yield
+
+
+def _recording(solves: list):
+    """Every optimise() of the sweep, kept as (problem, warm start, mesh and sample, Optimum)."""
+
+    def around(real, prob, warm, kw):
+        opt = real(prob, warm, **kw)
+        solves.append((prob, _warm_key(warm), (kw["intervals"], kw["sample"]), opt))
+        return opt
+
+    return _optimise_wrapped(around)
+
+
+def _replaying(solves: list):
+    """optimise() of a request that the reference sweep solved - the same problem, the same warm
+    start bit for bit, the same mesh and sample - returns the reference's Optimum (the solver is
+    deterministic); any other request is solved."""
+
+    def around(real, prob, warm, kw):
+        key = (_warm_key(warm), (kw["intervals"], kw["sample"]))
+        for p, *k, opt in solves:
+            if p == prob and tuple(k) == key:
+                return opt
+        return real(prob, warm, **kw)
+
+    return _optimise_wrapped(around)
+
+
 @pytest.fixture(scope="session")
-def reference(tmp_path_factory, problem_file):
+def reference_solves() -> list:
+    """The solves of the reference sweep (filled by ``reference``), see _recording."""
+    return []
+
+
+@pytest.fixture(scope="session")
+def reference(tmp_path_factory, problem_file, reference_solves):
     out = tmp_path_factory.mktemp("sweep") / "ref"
-    res = _sweep(problem_file, out)
+    with _recording(reference_solves):
+        res = _sweep(problem_file, out)
     return res, out
 
 
@@ -431,13 +485,14 @@ RESUMES = {  # 3550 rpm and 3600 rpm tampered with, and what the resumed sweep r
 
 @pytest.mark.parametrize("case", list(RESUMES))
 def test_resume_solves_again_and_reports_what_does_not_verify(
-    reference, tmp_path, problem_file, problem, case
+    reference, reference_solves, tmp_path, problem_file, problem, case
 ):
     _, ref = reference
     out = _copy(ref, tmp_path / "s")
     tamper, reasons = RESUMES[case]
     tamper(out)
-    res = _sweep(problem_file, out, "--resume")
+    with _replaying(reference_solves):  # a solve from the reference's own start is not repeated
+        res = _sweep(problem_file, out, "--resume")
     assert res.exit_code == 0, res.output
     text = " ".join(res.output.split())
     for rpm, why in zip(("3550", "3600"), reasons):
@@ -489,7 +544,9 @@ def _wait_for(path: Path, proc: subprocess.Popen, what: str) -> None:
         time.sleep(0.05)
 
 
-def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, problem_file):
+def test_killed_sweep_resumes_to_the_uninterrupted_map(
+    reference, reference_solves, tmp_path, problem_file
+):
     _, ref = reference
     out = tmp_path / "killed"
     signal_file = tmp_path / "first-speed-noted"
@@ -517,7 +574,8 @@ def test_killed_sweep_resumes_to_the_uninterrupted_map(reference, tmp_path, prob
     assert not (out / "sweep.csv").exists()
     man = json.loads((out / "manifest.json").read_text())
     assert not man["complete"] and man["speeds"][0]["status"] == "valid"
-    res = _sweep(problem_file, out, "--resume")
+    with _replaying(reference_solves):  # a solve from the reference's own start is not repeated
+        res = _sweep(problem_file, out, "--resume")
     assert res.exit_code == 0, res.output
     assert "does not verify" not in res.output
     rows, ref_rows = _rows(out / "sweep.csv"), _rows(ref / "sweep.csv")

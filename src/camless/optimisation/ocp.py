@@ -89,6 +89,7 @@ __all__ = [
     "parameters",
     "rate_scale",
     "refined_intervals",
+    "result_of",
     "smoothing_widths",
     "solve",
     "stroke_zone",
@@ -475,6 +476,17 @@ def solve(
     if st["return_status"] not in SUCCESS:
         _raise_failure(prob, st["return_status"], runs.attempts)
     return _result(runs, sol, st["return_status"], level, phases, warm is not None, wall0)
+
+
+def result_of(
+    prob: Problem, mesh: Mesh, sol: dict, status: str, level: int, phases, attempts, wall0: float
+) -> OcpResult:
+    """The OcpResult of a solution found outside :func:`solve` (the multi-scenario NLP of
+    camless.optimisation.scenarios): ``sol`` holds x, lam_x, lam_g of ``prob``'s variables on
+    ``mesh``, taken at stroke shares ``phases``; ``attempts`` the Ipopt runs it took."""
+    runs = _Runs(transcription_of(prob, mesh), prob, False, None, None)
+    runs.attempts = list(attempts)
+    return _result(runs, sol, status, level, phases, True, wall0)
 
 
 def _result(

@@ -347,6 +347,7 @@ class Transcription:
         self._ta_fun = ca.Function("ta", [w, p], [ta])
         self.nlp = {"x": w, "p": p, "f": obj, "g": gg}
         self._solvers: dict = {}  # Ipopt instance per option set
+        self._nlp_fun = None  # the NLP as one SX function (nlp_function)
         self._nlp_sx = None  # the NLP expanded to SX (built with the first instance)
         self._nlp_calls = None  # the same as calls of SX functions (the other instances)
         self._derivatives: dict = {}  # derivative functions shared by the instances
@@ -366,11 +367,8 @@ class Transcription:
         if key not in self._solvers:
             t0 = time.perf_counter()
             if self._nlp_sx is None:
-                F = ca.Function(
-                    "nlp", [self.nlp["x"], self.nlp["p"]], [self.nlp["f"], self.nlp["g"]]
-                ).expand()
                 xs, ps = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
-                f, g = F(xs, ps)
+                f, g = self.nlp_function()(xs, ps)
                 self._nlp_sx = {"x": xs, "p": ps, "f": f, "g": g}
             nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
             nopts.update(self._derivatives)
@@ -385,6 +383,15 @@ class Transcription:
             self.build_s += time.perf_counter() - t0
             _INSTANCE_BUILD_S[0] += time.perf_counter() - t0
         return self._solvers[key]
+
+    def nlp_function(self) -> ca.Function:
+        """(objective, constraints) of (variables, parameters), expanded to SX; built once. The
+        multi-scenario NLP (camless.optimisation.scenarios) calls it once per scenario."""
+        if self._nlp_fun is None:
+            self._nlp_fun = ca.Function(
+                "nlp", [self.nlp["x"], self.nlp["p"]], [self.nlp["f"], self.nlp["g"]]
+            ).expand()
+        return self._nlp_fun
 
     def _oracle(self) -> dict:
         """The NLP for an Ipopt instance: the SX expressions for the first instance (its

@@ -1,0 +1,255 @@
+"""Multi-scenario collocation: one current table for several drives.
+
+Each scenario is a drive (a Problem with its own parameters and supply pressure, and the
+amplifier's gain and offset error) on the mesh of a nominal optimum. Every scenario is a copy of
+the one single-drive NLP (:meth:`Transcription.nlp_function`) with its own parameter vector,
+bounds and states; the copies share the command: the current rate of scenario k is
+``(1 + gain_k)`` times the nominal scenario's (scenario 0), and its current starts from the
+amplified holding current ``(1 + gain_k) i_hold + offset_k``, so that its current is
+``(1 + gain_k) i + offset_k`` at every point (one control, K state trajectories). On dwell meshes
+the stroke shares are part of the table's time grid and shared as well.
+
+The time grid is the nominal one: lift-off at t = 0 and seating at t = T hold in every scenario,
+as in the single-drive NLP. Every scenario's constraints (collocation, seat hold, lift-off,
+landing envelopes, pressures, spool) are those of the single-drive NLP; the current limits
+apply to the command (scenario 0). The objective is the nominal scenario's (``"nominal"``) or
+the mean over the scenarios (``"mean"``).
+
+Variables (``ScenarioTranscription.x``): ``w0``, the nominal scenario's variable vector (its
+Layout: Z, U, phases), and ``Z``, the scaled states and current of every other scenario (one
+column each). Parameters (``.p``): ``p``, one single-drive parameter vector per scenario, and
+``gain``, the factor from the command's scaled rate to each scenario's.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from camless.errors import InfeasibleError, SolverError
+from camless.optimisation.layout import Layout
+from camless.optimisation.mesh import Mesh
+from camless.optimisation.ocp import (
+    INFEASIBLE,
+    SUCCESS,
+    OcpResult,
+    bounds,
+    parameters,
+    rate_scale,
+    result_of,
+    smoothing_widths,
+    transcription_of,
+    variable_scale,
+)
+from camless.optimisation.transcription import FREE_BOUND, IPOPT_OPTS, IZ_I, Transcription
+from camless.problem.parameters import Problem
+
+OBJECTIVES = ("nominal", "mean")
+# Ipopt iterations of a multi-scenario solve: the scenarios start far from their own optimum
+ITER_FACTOR = 3
+
+
+@dataclass(frozen=True)
+class Drive:
+    """One design scenario: the drive (parameters and supply pressure at the operating point)
+    and the amplifier's error: the coil carries ``(1 + gain) i + offset`` for the command i."""
+
+    prob: Problem
+    gain: float = 0.0
+    offset: float = 0.0  # [A]
+
+    def amplified(self) -> Problem:
+        """The drive whose holding current is the amplified one (its NLP bounds and hold state)."""
+        sc = self.prob.scenario
+        i_hold = (1.0 + self.gain) * sc.i_hold + self.offset
+        return replace(self.prob, scenario=replace(sc, i_hold=i_hold))
+
+
+@dataclass
+class ScenarioResult:
+    """A multi-scenario solution: every scenario's OcpResult (scenario 0 holds the command and
+    its table), the solver statistics and the objective."""
+
+    results: list[OcpResult]
+    stats: dict
+    objective: str
+
+    @property
+    def nominal(self) -> OcpResult:
+        return self.results[0]
+
+
+class ScenarioTranscription:
+    """K copies of one Transcription sharing the command; see the module doc."""
+
+    def __init__(self, tr: Transcription, n: int, objective: str):
+        self.tr, self.n, self.objective = tr, n, objective
+        self.n_z = tr.x.shape("Z")[0] * tr.x.shape("Z")[1]
+        self.x = Layout([("w0", tr.n_w), ("Z", (self.n_z, n - 1))])
+        self.p = Layout([("p", (tr.n_p, n)), ("gain", n)])
+        W, P = self.x.sym("W"), self.p.sym("P")
+        ws = self._scenario_vectors(W, P)
+        F = tr.nlp_function()
+        pv = self.p.views(P)
+        fs, gs = zip(*(F(w, pv["p"][:, k]) for k, w in enumerate(ws)))
+        f = fs[0] if objective == "nominal" else sum(fs) / n
+        multi = ca.Function("scenarios", [W, P], [f, ca.vertcat(*gs)]).expand()
+        xs, ps = ca.SX.sym("x", self.x.size), ca.SX.sym("p", self.p.size)
+        fx, gx = multi(xs, ps)
+        self.lbg, self.ubg = np.tile(tr.lbg, n), np.tile(tr.ubg, n)
+        self._w = ca.Function("scenario_w", [W, P], [ca.horzcat(*ws)]).expand()
+        self._nlp = {"x": xs, "p": ps, "f": fx, "g": gx}
+        self._solvers: dict = {}
+
+    def _scenario_vectors(self, W, P) -> list:
+        """Every scenario's single-drive variable vector from the multi-scenario variables."""
+        tr, xv, pv = self.tr, self.x.views(W), self.p.views(P)
+        w0 = xv["w0"]
+        out = [w0]
+        for k in range(1, self.n):
+            blocks = dict(Z=xv["Z"][:, k - 1], U=pv["gain"][k] * w0[tr.x.slice("U")])
+            if "phases" in tr.x:
+                blocks["phases"] = w0[tr.x.slice("phases")]
+            out.append(ca.vertcat(*[blocks[name] for name in tr.x.names]))
+        return out
+
+    def solver(self, max_iter: int):
+        if max_iter not in self._solvers:
+            opts = dict(IPOPT_OPTS, max_iter=max_iter)
+            self._solvers[max_iter] = ca.nlpsol(
+                "camless_scenarios",
+                "ipopt",
+                self._nlp,
+                {"print_time": False, "calc_lam_p": False, "ipopt": opts},
+            )
+        return self._solvers[max_iter]
+
+    def scenario_vectors(self, W: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
+        """Every scenario's single-drive variable vector (numeric)."""
+        full = np.array(self._w(W, P))
+        return [full[:, k] for k in range(self.n)]
+
+
+@lru_cache(maxsize=4)
+def scenario_transcription(tr: Transcription, n: int, objective: str) -> ScenarioTranscription:
+    """The cached multi-scenario NLP of ``n`` scenarios on ``tr`` (built once per process)."""
+    return ScenarioTranscription(tr, n, objective)
+
+
+def _z_bounds(tr: Transcription, prob: Problem, first: bool):
+    """(lo, hi) of one scenario's Z block; the current rows of scenarios but the first are
+    free but for their start (the amplified command, bounded as the command)."""
+    lo, hi = (tr.x.get(b, "Z") for b in bounds(tr, prob))
+    if not first:
+        lo[IZ_I, 1:], hi[IZ_I, 1:] = -FREE_BOUND, FREE_BOUND
+    return lo, hi
+
+
+def _rate_factor(drive: Drive, nominal: Problem) -> float:
+    """Scenario's scaled rate over the command's scaled rate: (1 + gain) in SI, rescaled."""
+    return (1.0 + drive.gain) * rate_scale(nominal) / rate_scale(drive.prob)
+
+
+def _start(st: ScenarioTranscription, probs: list[Problem], drives, w_nom: np.ndarray):
+    """Every scenario from the nominal optimum: its states, and its current amplified."""
+    tr = st.tr
+    Z0 = tr.x.get(w_nom, "Z")
+    S0 = variable_scale(probs[0])
+    cols = []
+    for d, p in zip(drives[1:], probs[1:]):
+        Z = Z0.copy()
+        i_si = (1.0 + d.gain) * Z0[IZ_I] * S0[IZ_I] + d.offset
+        Z[IZ_I] = i_si / variable_scale(p)[IZ_I]
+        cols.append(Z.ravel(order="F"))
+    return st.x.pack(w0=w_nom, Z=np.column_stack(cols) if cols else np.zeros((st.n_z, 0)))
+
+
+def solve_scenarios(
+    drives: list[Drive],
+    nominal: OcpResult,
+    objective: str = "nominal",
+    max_iter: int | None = None,
+) -> ScenarioResult:
+    """One command for every drive of ``drives`` (the first the nominal one, no amplifier
+    error), on the mesh and at the smoothing level of the nominal optimum ``nominal``, every
+    scenario warm-started from it. Raises InfeasibleError or SolverError."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective {objective!r}: one of {OBJECTIVES}")
+    probs = [d.amplified() for d in drives]
+    mesh: Mesh = nominal.mesh
+    tr = transcription_of(probs[0], mesh)
+    st = scenario_transcription(tr, len(drives), objective)
+    level = nominal.smoothing["level"]
+    w_nom = np.asarray(nominal.warm["x"], dtype=float)
+    phases = tr.phases(w_nom)
+    eps = smoothing_widths(probs[0], level)
+    P = st.p.pack(
+        p=np.column_stack([parameters(tr, p, eps, phases) for p in probs]),
+        gain=[_rate_factor(d, probs[0]) for d in drives],
+    )
+    zb = [_z_bounds(tr, p, k == 0) for k, p in enumerate(probs)]
+    lb0, ub0 = bounds(tr, probs[0])
+    stack = lambda j: np.column_stack([b[j].ravel(order="F") for b in zb[1:]])  # noqa: E731
+    empty = np.zeros((st.n_z, 0))
+    lbx = st.x.pack(w0=lb0, Z=stack(0) if len(zb) > 1 else empty)
+    ubx = st.x.pack(w0=ub0, Z=stack(1) if len(zb) > 1 else empty)
+    x0 = np.clip(_start(st, probs, drives, w_nom), lbx, ubx)
+    it = int(max_iter or ITER_FACTOR * probs[0].ocp["max_iter"])
+    wall0 = time.perf_counter()
+    solver = st.solver(it)
+    sol = solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=st.lbg, ubg=st.ubg)
+    ist = solver.stats()
+    attempt = dict(
+        status=ist["return_status"],
+        iterations=ist["iter_count"],
+        wall_s=time.perf_counter() - wall0,
+    )
+    if ist["return_status"] not in SUCCESS:
+        _raise(probs[0], ist["return_status"], attempt, len(drives))
+    return _split(st, probs, sol, P, level, phases, attempt, wall0, objective)
+
+
+def _split(st, probs, sol, P, level, phases, attempt, wall0, objective) -> ScenarioResult:
+    """Every scenario's OcpResult of the multi-scenario solution ``sol``."""
+    tr = st.tr
+    W = np.array(sol["x"]).ravel()
+    lam_x, lam_g = np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel()
+    ws = st.scenario_vectors(W, P)
+    results = []
+    for k, (p, w) in enumerate(zip(probs, ws)):
+        lx = lam_x[st.x.slice("w0")] if k == 0 else np.zeros(tr.n_w)
+        lg = lam_g[k * tr.n_g : (k + 1) * tr.n_g]
+        s = dict(x=w, lam_x=lx, lam_g=lg)
+        results.append(result_of(p, tr.mesh, s, attempt["status"], level, phases, [attempt], wall0))
+    stats = dict(
+        attempt,
+        scenarios=st.n,
+        n_variables=st.x.size,
+        n_constraints=int(st.lbg.size),
+        objective=objective,
+    )
+    return ScenarioResult(results, stats, objective)
+
+
+def _raise(prob: Problem, status: str, attempt: dict, n: int) -> None:
+    where = prob.path
+    if status == INFEASIBLE:
+        err: Exception = InfeasibleError(
+            f"Ipopt found no one current table that lands every one of the {n} design "
+            "scenarios within the limits (a locally infeasible point)",
+            where,
+            "use fewer --scenarios, or narrow the [uncertainty] spread of the leading inputs",
+        )
+    else:
+        err = SolverError(
+            f"the multi-scenario NLP of {n} scenarios did not converge ({status}, "
+            f"{attempt['iterations']} iterations)",
+            where,
+            "use fewer --scenarios, or raise [ocp] max_iter",
+        )
+    err.attempts = (attempt,)
+    raise err

@@ -35,11 +35,19 @@ from camless.io.robustness import result_files as robustness_files
 from camless.io.sweep_store import FolderStore
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
+from camless.optimisation.scenarios import OBJECTIVES
 from camless.physics import calibration
 from camless.physics.oil import at_temperature
 from camless.physics.timing import window_time
 from camless.problem.oil import parse_temperature
 from camless.problem.parameters import Problem, load_problem, parse_quantity
+from camless.robustness.design import (
+    DEFAULT_SAMPLES,
+    DEFAULT_SCENARIOS,
+    DEFAULT_TARGET_RATE,
+    robust_optimise,
+)
+from camless.robustness.design import summary as robust_summary
 from camless.robustness.montecarlo import monte_carlo
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
@@ -536,6 +544,13 @@ def optimise(
         ),
     ] = None,
     force: ForceOpt = False,
+    robust: RobustOpt = False,
+    scenarios: ScenariosOpt = DEFAULT_SCENARIOS,
+    target_rate: TargetRateOpt = DEFAULT_TARGET_RATE,
+    objective: ObjectiveOpt = "nominal",
+    robust_samples: RobustSamplesOpt = DEFAULT_SAMPLES,
+    robust_seed: RobustSeedOpt = 1,
+    spread_fraction: SpreadFractionOpt = 1.0,
 ) -> None:
     """Optimise the coil current (max time-area, soft landing) and validate it by exact simulation.
 
@@ -553,6 +568,16 @@ def optimise(
     dt = parse_sample(sample)
     out_dir = default_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force, failed_too=True)
+    if robust:
+        design = dict(
+            scenarios=scenarios,
+            target_rate=target_rate,
+            objective=objective,
+            samples=robust_samples,
+            seed=robust_seed,
+            spread_fraction=spread_fraction,
+        )
+        return optimise_robust(prob, out_dir, dt, force, design)
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(
             prob, intervals=intervals, sample=dt, progress=lambda text: status.update(text + " ...")
@@ -573,6 +598,159 @@ def optimise(
             "raise [ocp] intervals or homotopy_steps, or relax the limits; the "
             f"failed result is in {target}/",
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# robust design: one table for a set of drives of the declared uncertainty
+# (camless.robustness.design)
+ROBUST_PANEL = "Robust design (--robust)"
+RobustOpt = Annotated[
+    bool,
+    typer.Option(
+        "--robust",
+        help="design one table for the nominal drive and the worst drives of the declared "
+        "[uncertainty] (multi-scenario collocation), validated on fresh Monte Carlo samples",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+ScenariosOpt = Annotated[
+    int,
+    typer.Option(
+        "--scenarios",
+        min=1,
+        max=32,
+        help="design scenarios K, the nominal drive included",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+TargetRateOpt = Annotated[
+    float,
+    typer.Option(
+        "--target-rate",
+        min=0.0,
+        max=1.0,
+        help="soft-landing rate on fresh samples below which the robust optimum fails (exit 5)",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+ObjectiveOpt = Annotated[
+    str,
+    typer.Option(
+        "--objective",
+        help="'nominal' (the nominal drive's time-area) or 'mean' (over the scenarios)",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+RobustSamplesOpt = Annotated[
+    int,
+    typer.Option(
+        "--robust-samples",
+        min=1,
+        max=1_000_000,
+        help="fresh Monte Carlo samples",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+RobustSeedOpt = Annotated[
+    int,
+    typer.Option(
+        "--robust-seed",
+        min=0,
+        help="seed of the fresh Monte Carlo samples",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+SpreadFractionOpt = Annotated[
+    float,
+    typer.Option(
+        "--spread-fraction",
+        min=0.0,
+        max=10.0,
+        help="the declared (scheduled) spread times this factor (0: the nominal drive only)",
+        rich_help_panel=ROBUST_PANEL,
+    ),
+]
+
+
+def optimise_robust(prob: Problem, out_dir: Path, dt: float, force: bool, design: dict) -> None:
+    """``optimise --robust``: the robust optimum, its folder, its table; exit 5 below the
+    target rate or where a design scenario or the nominal drive fails."""
+    if prob.uncertainty is None:
+        raise InputError(
+            "--robust needs an [uncertainty] table in the problem file",
+            prob.path,
+            "add one, see problems/intake_4ws2em10.toml and docs/robustness.md",
+        )
+    if design["objective"] not in OBJECTIVES:
+        raise InputError(
+            f"unknown objective {design['objective']!r}", "--objective", "'nominal' or 'mean'"
+        )
+    spreads = prob.uncertainty.case("scheduled")
+    with err_console.status("robust design ...") as status:
+        rob = robust_optimise(
+            prob, spreads, sample=dt, progress=lambda text: status.update(text + " ..."), **design
+        )
+    with err_console.status("writing results ..."):
+        target = report.write_robust(out_dir, rob, force=force)
+    ta = rob.optimum.validation.sim.figures["ta_ratio"]
+    title = report.result_title(prob, "robust optimum", ta, rob.passes)
+    out_console.print(_table(title, optimum_rows(prob, rob.optimum)))
+    _print_wide(_table("robust design", robust_rows(prob, rob)))
+    out_console.print(f"results: {target}/", markup=False)
+    if not rob.passes:
+        raise ValidationFailed(
+            f"the robust optimum lands softly in {rob.rate:.1%} of the fresh samples (target "
+            f"{rob.target_rate:.0%}); design scenarios land: {rob.scenarios_land}; nominal "
+            f"validation: {'VALID' if rob.optimum.valid else 'FAILED'}",
+            prob.path,
+            f"narrow --spread-fraction or raise --scenarios; the failed result is in {target}/",
+        )
+
+
+def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
+    """The printed rows of a robust design: scenarios and their exact landings, the fresh
+    Monte Carlo rate, the time-area against the nominal optimum."""
+    sc = prob.scenario
+    rep = robust_summary(rob)
+    mc = rep["monte_carlo"]["soft_landing"]
+    rows = [
+        (
+            "design scenarios",
+            str(rep["scenario_count"]),
+            f"objective {rep['objective']}, spread x {rep['spread_fraction']:g}",
+        )
+    ]
+    for s in rep["scenarios"]:
+        inputs = ", ".join(f"{k} {v:.4g}" for k, v in s["inputs"].items()) or "nominal"
+        rows.append(
+            (
+                f"  {s['label']}",
+                f"{_fmt(s['seat_velocity_mps'])} / {_fmt(s['buffer_velocity_mps'])}",
+                f"m/s seat / buffer (limits {sc.v_seat_max:g} / {sc.v_buffer_max:g}), "
+                f"{'soft' if s['soft'] else 'HARD'}; {inputs}",
+            )
+        )
+    rows += [
+        (
+            "fresh Monte Carlo soft landing",
+            f"{mc['rate']:.1%}",
+            f"{mc['k']} of {mc['n']}, 95 % CI {mc['low']:.1%} .. {mc['high']:.1%}, "
+            f"seed {rep['monte_carlo']['seed']} (target {rep['target_rate']:.0%})",
+        ),
+        (
+            "TA / TA_cam robust / nominal",
+            f"{_fmt(rep['ta_ratio'])} / {_fmt(rep['nominal_optimum']['ta_ratio'])}",
+            f"loss {100 * rep['ta_loss']:.1f} % of the nominal optimum's time-area",
+        ),
+        (
+            "robust solve",
+            _fmt(rep["solve"]["wall_s"], 1, 2),
+            f"s, {rep['solve']['iterations']} Ipopt iterations, {rep['solve']['n_variables']} "
+            "variables",
+        ),
+        ("robust verdict", "PASS" if rep["passes"] else "FAILED", ""),
+    ]
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,6 +33,8 @@ from camless.io.results import (
 from camless.io.tables import csv_table
 from camless.optimisation.pipeline import Optimum
 from camless.problem.parameters import Problem
+from camless.robustness.design import RobustOptimum
+from camless.robustness.design import summary as robust_summary
 from camless.simulation.run import CommandRun
 
 RESULTS_ROOT = "results"  # the default root of result folders, relative to the working directory
@@ -111,9 +113,12 @@ def run_title(run: CommandRun) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # folder contents
-def optimum_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
+def optimum_files(
+    prob: Problem, opt: Optimum, title: str, extra: dict | None = None
+) -> dict[str, Any]:
     """The result files of a solved operating point: current.csv (the validated table),
-    trajectory.csv (exact simulation), nlp_trajectory.csv, summary.json and lift.png."""
+    trajectory.csv (exact simulation), nlp_trajectory.csv, summary.json (with the ``extra``
+    entries) and lift.png."""
     sc = prob.scenario
     res, val, step, table = opt.result, opt.validation, opt.step, opt.table
     sim = val.sim
@@ -136,6 +141,7 @@ def optimum_files(prob: Problem, opt: Optimum, title: str) -> dict[str, Any]:
             smoothing=res.smoothing,
             landing_phasing=None if opt.phasing is None else opt.phasing.summary(),
             sample_s=float(table.t[1] - table.t[0]),
+            **(extra or {}),
         ),
         "lift.png": lambda p: plots.plot_optimum(p, prob, opt, title),
     }
@@ -202,6 +208,24 @@ def write_result(
         f"cannot write a {type(result).__name__}",
         "write_result",
         "give an Optimum (optimise) or a CommandRun (simulate)",
+    )
+
+
+def write_robust(out_dir: str | Path, rob: RobustOptimum, *, force: bool = False) -> Path:
+    """Write a robust optimum's folder (:func:`optimum_files` of its table, summary.json with
+    the ``robust`` block of camless.robustness.design.summary); one that does not pass goes
+    into ``<out_dir>.failed/``. Returns the folder written."""
+    opt = rob.optimum
+    title = result_title(
+        opt.prob, "robust optimum", opt.validation.sim.figures["ta_ratio"], rob.passes
+    )
+    files = optimum_files(opt.prob, opt, title, extra=dict(robust=robust_summary(rob)))
+    return write_result_dir(
+        result_target(out_dir, rob.passes),
+        files,
+        problem=opt.prob.name,
+        kind="optimum",
+        force=force,
     )
 
 

@@ -49,8 +49,10 @@ from camless.optimisation.transcription import FREE_BOUND, IPOPT_OPTS, IZ_I, Tra
 from camless.problem.parameters import Problem
 
 OBJECTIVES = ("nominal", "mean")
-# Ipopt iterations of a multi-scenario solve: the scenarios start far from their own optimum
-ITER_FACTOR = 3
+# Ipopt iterations of a multi-scenario solve, times [ocp] max_iter: one converged solve of two
+# scenarios at 3000 rpm / 6 MPa took 113; at 25 % of the bundled spread of c_s or amp_offset
+# 400 did not converge, so a longer cap only postpones the verdict
+ITER_FACTOR = 1
 
 
 @dataclass(frozen=True)

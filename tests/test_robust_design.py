@@ -1,0 +1,134 @@
+"""Robust design (camless.robustness.design, camless.optimisation.scenarios, optimise --robust).
+
+One nominal optimum at 3000 rpm / 6 MPa is solved once per module; the robust designs start
+from it. The zero spread makes every design scenario the nominal drive: the multi-scenario NLP
+must then return the nominal optimum, and the result must pass. A drive with 0.75 % more supply
+pressure checks the NLP's structure: one command, its own states per scenario.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import camless.optimisation.pipeline
+from camless.cli import app
+from camless.optimisation import pipeline, scenarios
+from camless.optimisation.ocp import transcription_of
+from camless.optimisation.scenarios import Drive, scenario_transcription, solve_scenarios
+from camless.optimisation.transcription import IZ_I
+from camless.physics.model import IX
+from camless.robustness.design import robust_optimise, scaled_spreads
+
+runner = CliRunner()
+RPM, P0 = 3000, 6e6
+
+
+@pytest.fixture(scope="module")
+def prob(problem):
+    return problem.with_operating_point(rpm=RPM, p_0=P0)
+
+
+@pytest.fixture(scope="module")
+def nominal(prob):
+    return pipeline.optimise(prob)
+
+
+@pytest.fixture(scope="module")
+def zero_spread(prob, nominal):
+    spreads = prob.uncertainty.case("scheduled")
+    return robust_optimise(
+        prob, spreads, scenarios=3, samples=4, nominal=nominal, spread_fraction=0
+    )
+
+
+def test_zero_spread_robust_optimum_is_the_nominal_one(zero_spread, nominal):
+    rob = zero_spread
+    assert rob.optimum.valid == nominal.valid
+    ta, ta_nom = rob.optimum.figures["ta_ratio"], nominal.figures["ta_ratio"]
+    assert abs(ta / ta_nom - 1) <= 1e-3
+    assert rob.passes and rob.rate == 1.0
+
+
+def test_every_design_scenario_lands_within_the_limits(zero_spread, prob):
+    rob = zero_spread
+    assert len(rob.runs) == 3
+    sc = prob.scenario
+    for r in rob.runs:
+        assert r.soft and all(r.checks.values())
+        assert r.figures["seat_velocity_mps"] <= sc.v_seat_max
+        assert r.figures["buffer_velocity_mps"] <= sc.v_buffer_max
+
+
+def test_scaled_spread_of_zero_draws_the_nominal_drive(prob):
+    spreads = scaled_spreads(prob.uncertainty.case("scheduled"), 0.0, prob)
+    for sp in spreads.values():
+        assert sp.sigma == 0 and (sp.dist == "range" and sp.lo == sp.hi or sp.lo == sp.hi == 0)
+
+
+def test_scenarios_share_one_command_with_their_own_states(prob, nominal):
+    """A drive at 0.75 % more supply pressure: its current is the command, its states its own,
+    and both scenarios meet the NLP's seating bounds."""
+    high = Drive(prob.with_operating_point(p_0=P0 * 1.0075))
+    sr = solve_scenarios([Drive(prob), high], nominal.result)
+    a, b = sr.results
+    np.testing.assert_allclose(a.current, b.current, rtol=0, atol=1e-12)
+    assert np.max(np.abs(a.states[:, IX["p_B"]] - b.states[:, IX["p_B"]])) > 1e3
+    v_land = prob.ocp["landing_margin"] * prob.scenario.v_seat_max
+    for r in sr.results:
+        assert r.figures["seat_velocity_mps"] <= v_land * (1 + 1e-6)
+
+
+def test_amplifier_scenario_gets_the_amplified_command(prob, nominal):
+    """A scenario with an amplifier gain and offset error: its current rate is (1 + gain) times
+    the command's and its start the amplified holding current."""
+    gain, offset = 0.02, 1.5e-4
+    drives = [Drive(prob), Drive(prob, gain=gain, offset=offset)]
+    probs = [d.amplified() for d in drives]
+    tr = transcription_of(prob, nominal.result.mesh)
+    st = scenario_transcription(tr, 2, "nominal")
+    P = st.p.pack(p=np.zeros((tr.n_p, 2)), gain=[1.0, 1.0 + gain])
+    w0, w1 = st.scenario_vectors(scenarios._start(st, probs, drives, nominal.result.warm["x"]), P)
+    np.testing.assert_allclose(tr.x.get(w1, "U"), (1 + gain) * tr.x.get(w0, "U"), atol=1e-12)
+    i_max = prob.drive["i_max"]
+    i0, i1 = tr.x.get(w0, "Z")[IZ_I] * i_max, tr.x.get(w1, "Z")[IZ_I] * i_max
+    np.testing.assert_allclose(i1, (1 + gain) * i0 + offset, atol=1e-12)
+    assert probs[1].scenario.i_hold == pytest.approx((1 + gain) * prob.scenario.i_hold + offset)
+
+
+def test_cli_records_the_choice_and_reproduces_the_table(tmp_path, nominal):
+    args = [
+        "optimise",
+        "problems/intake_4ws2em10.toml",
+        "--rpm",
+        str(RPM),
+        "--supply-pressure",
+        "6MPa",
+        "--robust",
+        "--scenarios",
+        "2",
+        "--robust-samples",
+        "3",
+        "--robust-seed",
+        "7",
+        "--spread-fraction",
+        "0",
+    ]
+    tables = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(camless.optimisation.pipeline, "optimise", lambda *a, **k: nominal)
+        for run in ("a", "b"):
+            res = runner.invoke(app, args + ["--out", str(tmp_path / run)])
+            assert res.exit_code == 0, res.output
+            assert "robust design" in res.output and "fresh Monte Carlo" in res.output
+            tables.append((tmp_path / run / "current.csv").read_text())
+    assert tables[0] == tables[1]
+    rep = json.loads((tmp_path / "a" / "summary.json").read_text())["robust"]
+    assert rep["scenario_count"] == 2 and len(rep["scenarios"]) == 2
+    assert rep["scenarios"][0]["label"] == "nominal"
+    assert rep["monte_carlo"]["seed"] == 7 and rep["monte_carlo"]["samples"] == 3
+    assert rep["choice"]["method"] and len(rep["choice"]["ranking"]) >= 2
+    assert rep["passes"] is True

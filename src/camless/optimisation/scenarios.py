@@ -36,6 +36,7 @@ from camless.optimisation.mesh import Mesh
 from camless.optimisation.ocp import (
     INFEASIBLE,
     SUCCESS,
+    WARM_OPTS,
     OcpResult,
     bounds,
     parameters,
@@ -120,8 +121,10 @@ class ScenarioTranscription:
         return out
 
     def solver(self, max_iter: int):
+        """Ipopt on the multi-scenario NLP, started warm (WARM_OPTS: the start is the nominal
+        optimum with its multipliers)."""
         if max_iter not in self._solvers:
-            opts = dict(IPOPT_OPTS, max_iter=max_iter)
+            opts = dict(IPOPT_OPTS, **WARM_OPTS, max_iter=max_iter)
             self._solvers[max_iter] = ca.nlpsol(
                 "camless_scenarios",
                 "ipopt",
@@ -170,6 +173,17 @@ def _start(st: ScenarioTranscription, probs: list[Problem], drives, w_nom: np.nd
     return st.x.pack(w0=w_nom, Z=np.column_stack(cols) if cols else np.zeros((st.n_z, 0)))
 
 
+def _start_multipliers(st: ScenarioTranscription, nominal: OcpResult):
+    """The nominal optimum's multipliers on the nominal scenario, zero on the others: at zero
+    spread every scenario repeats the nominal one, and this is a KKT point of the
+    multi-scenario NLP (Ipopt then stays at the nominal optimum instead of leaving it)."""
+    lam_x = np.asarray(nominal.warm["lam_x"], dtype=float)
+    lam_g = np.asarray(nominal.warm["lam_g"], dtype=float)
+    lam_x0 = st.x.pack(w0=lam_x, Z=np.zeros((st.n_z, st.n - 1)))
+    lam_g0 = np.concatenate([lam_g, np.zeros(lam_g.size * (st.n - 1))])
+    return lam_x0, lam_g0
+
+
 def solve_scenarios(
     drives: list[Drive],
     nominal: OcpResult,
@@ -200,10 +214,11 @@ def solve_scenarios(
     lbx = st.x.pack(w0=lb0, Z=stack(0) if len(zb) > 1 else empty)
     ubx = st.x.pack(w0=ub0, Z=stack(1) if len(zb) > 1 else empty)
     x0 = np.clip(_start(st, probs, drives, w_nom), lbx, ubx)
+    lam_x0, lam_g0 = _start_multipliers(st, nominal)
     it = int(max_iter or ITER_FACTOR * probs[0].ocp["max_iter"])
     wall0 = time.perf_counter()
     solver = st.solver(it)
-    sol = solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=st.lbg, ubg=st.ubg)
+    sol = solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=st.lbg, ubg=st.ubg, lam_x0=lam_x0, lam_g0=lam_g0)
     ist = solver.stats()
     attempt = dict(
         status=ist["return_status"],

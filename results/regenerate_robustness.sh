@@ -3,6 +3,7 @@
 # optima over oil temperature). Long: every case runs 1000 exact simulations.
 #   bash results/regenerate_robustness.sh            # uses the camless next to the python in PATH
 #   CAMLESS=/path/to/camless WORKERS=2 bash results/regenerate_robustness.sh
+#   OIL_TEMPERATURES="" bash results/regenerate_robustness.sh   # the Monte Carlo runs only
 # The printed tables go to results/regenerate_robustness.log as well.
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -26,7 +27,7 @@ run() {
 
 # optima at 70 and 100 C oil, 3000 rpm / 6 MPa (the 40 C optimum is fig7_3000rpm_6MPa: the [oil]
 # table's T_ref is 40 C)
-for T in 70 100; do
+for T in ${OIL_TEMPERATURES-70 100}; do
   run optimise $I --rpm 3000 --supply-pressure 6MPa --oil-temperature "${T} degC" --force \
     --out $RI/oil_${T}C_3000rpm_6MPa
 done

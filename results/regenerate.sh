@@ -6,23 +6,12 @@
 # reported in its table and CSV; the script goes on and records every command's exit code.
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-CAMLESS=${CAMLESS:-$(command -v camless || echo .venv/bin/camless)}
 I=problems/intake_4ws2em10.toml
 E=problems/exhaust_4ws2em10.toml
 RI=results/intake_4ws2em10
 RE=results/exhaust_4ws2em10
-export COLUMNS=160
 LOG=results/regenerate.log
-: > "$LOG"
-
-run() {
-  echo "\$ camless ${*}" | tee -a "$LOG"
-  local t0=$SECONDS
-  "$CAMLESS" "$@" 2>&1 | tee -a "$LOG"
-  local code=${PIPESTATUS[0]}
-  echo "exit code ${code}, $((SECONDS - t0)) s" | tee -a "$LOG"
-  echo | tee -a "$LOG"
-}
+. results/common.sh
 
 # Order: most important first. One process at a time; about 3-6 minutes on a shared 2-core machine.
 # the paper's Fig. 7 (3000 rpm, 6 MPa) and Fig. 8 (6000 rpm, 10 MPa): cam, step, optimum
@@ -50,10 +39,7 @@ for d in results/*/sweep_*/*rpm results/*/sweep_*/*rpm.failed; do
 done
 for d in $RI/fig7_3000rpm_6MPa $RI/fig8_6000rpm_10MPa $RE/3000rpm_6MPa; do
   for dd in "$d" "$d.failed"; do
-    if [ -f "$dd/trajectory.csv" ]; then
-      awk 'NR == 1 || (NR - 2) % 10 == 0' "$dd/trajectory.csv" > "$dd/trajectory_every10.csv"
-      rm -f "$dd/trajectory.csv"
-    fi
+    trim_trajectory "$dd"
   done
 done
 du -sh results | tee -a "$LOG"

@@ -7,23 +7,12 @@
 # The printed tables go to results/regenerate_robustness.log as well.
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-CAMLESS=${CAMLESS:-$(command -v camless || echo .venv/bin/camless)}
 WORKERS=${WORKERS:-2}
 I=problems/intake_4ws2em10.toml
 RI=results/intake_4ws2em10
 R=$RI/robustness
-export COLUMNS=160
 LOG=results/regenerate_robustness.log
-: > "$LOG"
-
-run() {
-  echo "\$ camless ${*}" | tee -a "$LOG"
-  local t0=$SECONDS
-  "$CAMLESS" "$@" 2>&1 | tee -a "$LOG"
-  local code=${PIPESTATUS[0]}
-  echo "exit code ${code}, $((SECONDS - t0)) s" | tee -a "$LOG"
-  echo | tee -a "$LOG"
-}
+. results/common.sh
 
 # optima at 70 and 100 C oil, 3000 rpm / 6 MPa (the 40 C optimum is fig7_3000rpm_6MPa: the [oil]
 # table's T_ref is 40 C)
@@ -46,9 +35,6 @@ done
 
 # keep results/ small: the oil optima keep every file but the exact trajectory, subsampled
 for d in $RI/oil_*C_3000rpm_6MPa $RI/oil_*C_3000rpm_6MPa.failed; do
-  if [ -f "$d/trajectory.csv" ]; then
-    awk 'NR == 1 || (NR - 2) % 10 == 0' "$d/trajectory.csv" > "$d/trajectory_every10.csv"
-    rm -f "$d/trajectory.csv" "$d/nlp_trajectory.csv"
-  fi
+  trim_trajectory "$d" --nlp
 done
 du -sh results | tee -a "$LOG"

@@ -47,7 +47,7 @@ def watch_parent(parent_pid: int) -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):  # not Linux: the thread below alone
         pass
-    stop_if_orphaned(parent_pid)  # it may have died before this process started
+    stop_if_orphaned(parent_pid)  # the parent may be gone already when this process starts
 
     def watch():
         while True:

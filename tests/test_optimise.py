@@ -544,6 +544,40 @@ def test_phase_moves_only_what_follows_the_stretch_and_keeps_the_end():
     assert np.max(np.abs(np.diff(later.i) / np.diff(t))) <= 8.0 * (1 + 1e-9)
 
 
+@pytest.mark.parametrize("best_us", [-14.0, -3.0, 0.4, 1.8, 7.0, 19.0])
+def test_the_retiming_scan_stops_where_the_merit_only_grows(best_us):
+    """On a merit that grows with the distance from its best re-timing (the impact speed's
+    V over the phase error), the scan that stops on each side after a failing, worsening
+    re-timing finds the full scan's best, its neighbours and its passing run, in fewer trials."""
+    from camless.optimisation import landing
+
+    def merit(delta):
+        return 0.5 + abs(delta - best_us * 1e-6) / 2e-6  # passes within +-1 us of the best
+
+    full = {0.0: merit(0.0)}
+    for s in landing.PHASE_STEPS:
+        full[s], full[-s] = merit(s), merit(-s)
+    seen = {}
+
+    def evaluate(delta):
+        seen[delta] = merit(delta)
+        return seen[delta]
+
+    landing._scan(evaluate)
+    assert len(seen) < len(full)
+    grid, full_grid = sorted(seen), sorted(full)
+    best = min(full, key=full.get)
+    assert min(seen, key=seen.get) == best
+    k, j = grid.index(best), full_grid.index(best)
+    assert grid[max(k - 1, 0) : k + 2] == full_grid[max(j - 1, 0) : j + 2]
+    passing = [d for d in grid if seen[d] <= 1.0]
+    full_passing = [d for d in full_grid if full[d] <= 1.0]
+    if best in full_passing:
+        assert landing._margin(grid, passing, best) == landing._margin(
+            full_grid, full_passing, best
+        )
+
+
 def test_retiming_recovers_a_landing_spoiled_by_a_phase_error(optima):
     """The 3000 rpm optimum's closing stroke delayed by 10 us lands too hard (about 0.01 m/s
     per us on the braking parabola); the re-timing must find a passing table again, close to

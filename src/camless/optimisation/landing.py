@@ -168,10 +168,7 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
             seen[key] = (_merit(prob, T, checks, extra_ok(run)), run, checks)
         return seen[key][0]
 
-    evaluate(0.0)
-    for s in PHASE_STEPS:
-        evaluate(s)
-        evaluate(-s)
+    _scan(evaluate)
     grid = sorted(seen)
     k = int(np.argmin([seen[d][0] for d in grid]))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
@@ -205,6 +202,21 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
         _margin(sorted(seen), passing, best),
         len(seen) + 1 + ranked.index(best),
     )
+
+
+def _scan(evaluate) -> None:
+    """Evaluate 0, then PHASE_STEPS outwards on each side until a re-timing fails the landing
+    and is worse than the one inside it: beyond it the merit only grows (the impact velocity
+    rises about linearly with the phase error), so the full scan's best, its neighbours and the
+    contiguous passing run around it are the same (docs/optimisation.md)."""
+    centre = evaluate(0.0)
+    for sign in (1.0, -1.0):
+        inner = centre
+        for s in PHASE_STEPS:
+            merit = evaluate(sign * s)
+            if merit > 1.0 and merit > inner:
+                break
+            inner = merit
 
 
 def _margin(grid: list[float], passing: list[float], best: float) -> tuple[float, float]:

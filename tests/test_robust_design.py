@@ -119,6 +119,43 @@ def test_amplifier_scenario_gets_the_amplified_command(prob, nominal):
     assert probs[1].scenario.i_hold == pytest.approx((1 + gain) * prob.scenario.i_hold + offset)
 
 
+@pytest.mark.parametrize("objective", ["nominal", "mean"])
+def test_composed_derivatives_are_those_of_the_multi_scenario_nlp(prob, nominal, objective):
+    """The multi-scenario NLP's gradient, constraint Jacobian and Hessian of the Lagrangian,
+    composed of calls of the single-drive NLP's, equal CasADi's derivatives of the whole
+    multi-scenario NLP (three scenarios, two with a rate factor), at a random point."""
+    import casadi as ca
+
+    tr = transcription_of(prob, nominal.result.mesh)
+    st = scenario_transcription(tr, 3, objective)
+    rng = np.random.default_rng(3)
+    P = st.p.pack(p=rng.uniform(0.5, 1.5, (tr.n_p, 3)), gain=[1.0, 1.02, 0.97])
+    W, lam_f, lam_g = rng.uniform(0.1, 0.9, st.x.size), 0.7, rng.standard_normal(st.lbg.size)
+    nlp = st._nlp
+    lf, lg = ca.MX.sym("lf"), ca.MX.sym("lg", st.lbg.size)
+    L = lf * nlp["f"] + ca.dot(lg, nlp["g"])
+    whole = ca.Function(
+        "whole",
+        [nlp["x"], nlp["p"], lf, lg],
+        [
+            ca.gradient(nlp["f"], nlp["x"]),
+            ca.jacobian(nlp["g"], nlp["x"]),
+            ca.triu(ca.hessian(L, nlp["x"])[0]),
+        ],
+    )
+    d = st._derivatives
+    composed = (
+        d["grad_f"](W, P)[1],
+        d["jac_g"](W, P)[1],
+        d["hess_lag"](W, P, lam_f, lam_g),
+    )
+    for ref, got in zip(whole(W, P, lam_f, lam_g), composed):
+        ref, got = np.array(ca.DM(ref).full()), np.array(ca.DM(got).full())
+        assert ref.shape == got.shape
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    assert d["grad_f"].sparsity_out(1).is_dense()  # Ipopt reads the gradient as a dense vector
+
+
 def test_cli_records_the_choice_and_writes_the_librarys_table(tmp_path, nominal, zero_spread):
     """``optimise --robust`` with the design of ``zero_spread``: the same table as the library's
     robust_optimise (the design is deterministic), the choice and the fresh samples recorded."""

@@ -97,17 +97,59 @@ class ScenarioTranscription:
         self.p = Layout([("p", (tr.n_p, n)), ("gain", n)])
         W, P = self.x.sym("W"), self.p.sym("P")
         ws = self._scenario_vectors(W, P)
+        ps = [self.p.views(P)["p"][:, k] for k in range(n)]
+        self._weights = [1.0] + [0.0] * (n - 1) if objective == "nominal" else [1.0 / n] * n
         F = tr.nlp_function()
-        pv = self.p.views(P)
-        fs, gs = zip(*(F(w, pv["p"][:, k]) for k, w in enumerate(ws)))
-        f = fs[0] if objective == "nominal" else sum(fs) / n
-        multi = ca.Function("scenarios", [W, P], [f, ca.vertcat(*gs)]).expand()
-        xs, ps = ca.SX.sym("x", self.x.size), ca.SX.sym("p", self.p.size)
-        fx, gx = multi(xs, ps)
+        fs, gs = zip(*(F(w, pk) for w, pk in zip(ws, ps)))
+        f = sum(c * fk for c, fk in zip(self._weights, fs) if c)
         self.lbg, self.ubg = np.tile(tr.lbg, n), np.tile(tr.ubg, n)
         self._w = ca.Function("scenario_w", [W, P], [ca.horzcat(*ws)]).expand()
-        self._nlp = {"x": xs, "p": ps, "f": fx, "g": gx}
+        self._nlp = {"x": W, "p": P, "f": f, "g": ca.vertcat(*gs)}
+        self._derivatives = self._composed(W, P, ws, ps)
         self._solvers: dict = {}
+
+    def _composed(self, W, P, ws, ps) -> dict:
+        """The multi-scenario NLP's derivative functions (Ipopt's grad_f, jac_g, hess_lag) as
+        calls of the single-drive NLP's (Transcription.scenario_derivatives): scenario k's variables
+        are a linear map w_k = A_k W of the multi-scenario ones (its own states, the command
+        times its rate factor), so its gradient, Jacobian and Hessian of the Lagrangian enter as
+        A_k' grad, J A_k and A_k' H A_k. Nothing of size K is expanded or differentiated
+        symbolically: the build costs about as much for 16 scenarios as for 2."""
+        d = self.tr.scenario_derivatives()
+        n_g = self.tr.n_g
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n * n_g)
+        f, grad, gs, jacs, hess = 0, 0, [], [], 0
+        for k, (w, pk, c) in enumerate(zip(ws, ps, self._weights)):
+            A = ca.jacobian(w, W)
+            if c:
+                fk, gk = d["grad_f"](w, pk)
+                f, grad = f + c * fk, grad + c * ca.mtimes(A.T, gk)
+            g, J = d["jac_g"](w, pk)
+            gs.append(g)
+            jacs.append(ca.mtimes(J, A))
+            lam_k = lam_g[k * n_g : (k + 1) * n_g]
+            Hu = d["hess_lag"](w, pk, c * lam_f, lam_k) if c else d["hess_g"](w, pk, lam_k)
+            H = Hu + Hu.T - ca.diag(ca.diag(Hu))  # the whole symmetric matrix of its triangle
+            hess = hess + ca.mtimes(A.T, ca.mtimes(H, A))
+        io = (["x", "p"], ["f", "grad_f_x"])
+        return {
+            # Ipopt takes the gradient and the constraints as dense vectors
+            "grad_f": ca.Function("nlp_grad_f", [W, P], [f, ca.densify(grad)], *io),
+            "jac_g": ca.Function(
+                "nlp_jac_g",
+                [W, P],
+                [ca.densify(ca.vertcat(*gs)), ca.vertcat(*jacs)],
+                ["x", "p"],
+                ["g", "jac_g_x"],
+            ),
+            "hess_lag": ca.Function(
+                "nlp_hess_l",
+                [W, P, lam_f, lam_g],
+                [ca.triu(hess)],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            ),
+        }
 
     def _scenario_vectors(self, W, P) -> list:
         """Every scenario's single-drive variable vector from the multi-scenario variables."""
@@ -126,11 +168,9 @@ class ScenarioTranscription:
         optimum with its multipliers)."""
         if max_iter not in self._solvers:
             opts = dict(IPOPT_OPTS, **WARM_OPTS, max_iter=max_iter)
+            nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
             self._solvers[max_iter] = ca.nlpsol(
-                "camless_scenarios",
-                "ipopt",
-                self._nlp,
-                {"print_time": False, "calc_lam_p": False, "ipopt": opts},
+                "camless_scenarios", "ipopt", self._nlp, dict(nopts, **self._derivatives)
             )
         return self._solvers[max_iter]
 

@@ -400,6 +400,7 @@ class Transcription:
         self._nlp_sx = None  # the NLP expanded to SX (built with the first instance)
         self._nlp_calls = None  # the same as calls of SX functions (the other instances)
         self._derivatives: dict = {}  # derivative functions shared by the instances
+        self._scenario_derivatives: dict = {}  # for the multi-scenario NLP (built on demand)
         self.build_s = 0.0  # time spent building Ipopt instances [s]
 
     # -------------------------------------------------------------------------------------------
@@ -432,6 +433,31 @@ class Transcription:
             self.build_s += time.perf_counter() - t0
             _INSTANCE_BUILD_S[0] += time.perf_counter() - t0
         return self._solvers[key]
+
+    def scenario_derivatives(self) -> dict:
+        """The NLP's derivative functions for the multi-scenario NLP
+        (camless.optimisation.scenarios), SX functions generated once from the expanded NLP:
+        ``grad_f`` (x, p) -> (f, grad f), ``jac_g`` (x, p) -> (g, dg/dx), ``hess_lag``
+        (x, p, lam_f, lam_g) -> triu of the Hessian of lam_f f + lam_g' g and ``hess_g``
+        (x, p, lam_g) -> triu of the Hessian of lam_g' g alone. The scenarios call each several
+        times in one evaluation, which the functions an Ipopt instance generates do not allow
+        (their results then change from call to call); ``hess_g`` is for a scenario without a
+        share of the objective: lam_f = 0 in hess_lag would turn a non-finite second derivative
+        of the objective, at a state only that scenario reaches, into NaN."""
+        if not self._scenario_derivatives:
+            x, p = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
+            f, g = self.nlp_function()(x, p)
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.n_g)
+            hess = lambda L: ca.triu(ca.hessian(L, x)[0])  # noqa: E731
+            self._scenario_derivatives = {
+                "grad_f": ca.Function("grad_f", [x, p], [f, ca.gradient(f, x)]),
+                "jac_g": ca.Function("jac_g", [x, p], [g, ca.jacobian(g, x)]),
+                "hess_lag": ca.Function(
+                    "hess_lag", [x, p, lam_f, lam_g], [hess(lam_f * f + ca.dot(lam_g, g))]
+                ),
+                "hess_g": ca.Function("hess_g", [x, p, lam_g], [hess(ca.dot(lam_g, g))]),
+            }
+        return self._scenario_derivatives
 
     def nlp_function(self) -> ca.Function:
         """(objective, constraints) of (variables, parameters), expanded to SX; built once. The

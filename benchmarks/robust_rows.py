@@ -2,15 +2,17 @@
 
 robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
             nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
-            declared scheduled spread (where the designs converge), and K = 2, 4 at the declared
-            spread (FULL_CAP Ipopt iterations at most). Per design: the multi-scenario solve's
+            declared scheduled spread (SMALL_CAPS Ipopt iterations at most: K = 2 converges
+            there, the larger designs are capped so that their time per iteration is measured
+            in minutes), and K = 2, 4 at the declared spread (FULL_CAP iterations at most). Per design: the multi-scenario solve's
             wall time, iterations and status, the whole design's wall time (scenario choice,
             solve, validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the
             fresh soft-landing rate and the time-area loss. The cold robust solve is the
             nominal optimum's solve time plus the multi-scenario solve's (target <= 20 s).
-            Then ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, K = 2 at
-            SMALL_FRACTION, SAMPLES fresh drives per speed, one chain, into a temporary folder:
-            wall time (target <= 5 min) and the speeds whose robust optimum passes.
+robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, K = 2 at
+            SMALL_FRACTION (SWEEP_CAP Ipopt iterations per design), SAMPLES fresh drives per
+            speed, one chain, into a temporary folder: wall time (target <= 5 min) and the
+            speeds whose robust optimum passes.
 """
 
 from __future__ import annotations
@@ -26,11 +28,13 @@ from camless.optimisation.pipeline import optimise
 from camless.robustness.design import robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
-SMALL_KS, FULL_KS = (2, 4, 8, 16), (2, 4)
+SMALL_CAPS = {2: None, 4: 150, 8: 100, 16: 30}  # K: Ipopt iterations at most (None: [ocp])
+FULL_KS = (2, 4)
 FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
 SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
+SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, 1000 rpm ran > 24 min)
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 
 
@@ -71,21 +75,20 @@ def _design(prob, spreads, nominal, k: int, fraction: float, cap: int | None) ->
     return row
 
 
-def bench_robust(base) -> dict:
+def bench_robust(base, log=lambda text: None) -> dict:
     prob = base.with_operating_point(rpm=3000, p_0=6e6)
     spreads = prob.uncertainty.case("scheduled")
     nominal = optimise(prob)
     nominal_s = float(sum(s["wall_s"] for s in nominal.solves))
-    designs = [_design(prob, spreads, nominal, k, SMALL_FRACTION, None) for k in SMALL_KS]
-    designs += [_design(prob, spreads, nominal, k, FULL_FRACTION, FULL_CAP) for k in FULL_KS]
-    for d in designs:
+    plan = [(k, SMALL_FRACTION, c) for k, c in SMALL_CAPS.items()]
+    plan += [(k, FULL_FRACTION, FULL_CAP) for k in FULL_KS]
+    designs = []
+    for k, fraction, cap in plan:
+        d = _design(prob, spreads, nominal, k, fraction, cap)
         d["cold_solve_s"] = None if d["solve_s"] is None else nominal_s + d["solve_s"]
-    return dict(
-        nominal_solve_s=nominal_s,
-        designs=designs,
-        target_cold_s=TARGET_COLD_S,
-        sweep=bench_robust_sweep(base),
-    )
+        log(f"  K = {k} x{fraction:g}: {d['status']}, {d['iterations']} it, {d['solve_s']} s")
+        designs.append(d)
+    return dict(nominal_solve_s=nominal_s, designs=designs, target_cold_s=TARGET_COLD_S)
 
 
 def bench_robust_sweep(base) -> dict:
@@ -95,6 +98,7 @@ def bench_robust_sweep(base) -> dict:
         scenarios=2,
         samples=SAMPLES,
         spread_fraction=SMALL_FRACTION,
+        max_iter=SWEEP_CAP,
     )
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -112,25 +116,25 @@ def bench_robust_sweep(base) -> dict:
 
 
 def rows(res: dict) -> list[tuple[str, str, str]]:
-    r = res.get("robust")
-    if not r:
-        return []
     out = []
+    r = res.get("robust") or {"designs": []}
     for d in r["designs"]:
         ok = d["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         cold = d["cold_solve_s"]
         verdict = "met" if ok and cold is not None and cold <= r["target_cold_s"] else "not met"
         rate = "-" if d.get("rate") is None else f"{d['rate']:.1%}"
+        its, solve = d.get("iterations"), d.get("solve_s")
+        per_it = f"{solve / its:.2f} s/it" if its and solve else "-"
         out.append(
             (
                 f"robust K={d['scenarios']} x{d['spread_fraction']:g}",
                 "-" if cold is None else f"{cold:.1f} s cold solve",
-                f"{d['status']}, {d['iterations']} it, scenario solve "
+                f"{d['status']}, {d['iterations']} it ({per_it}), scenario solve "
                 f"{d['solve_s'] or 0:.1f} s, design {d['design_s']:.0f} s; fresh rate {rate}; "
                 f"target <= {r['target_cold_s']:.0f} s converged: {verdict}",
             )
         )
-    sw = r.get("sweep")
+    sw = res.get("robust_sweep")
     if sw:
         ok = sw["wall_s"] <= sw["target_s"]
         out.append(

@@ -2,7 +2,7 @@
 convergence, and the single-shooting baseline side by side.
 
     .venv/bin/python benchmarks/run.py [--quick] [--out results/benchmark/results.json]
-                                      [--only cold,sim,sweep,mesh,shooting,exact,montecarlo,sweepwall,robust]
+                                      [--only cold,sim,sweep,mesh,shooting,exact,montecarlo,sweepwall,robust,robustsweep]
 
 Prints a table and writes the figures as JSON (default results/benchmark/results.json, the
 table beside it as results.txt). The issue's
@@ -42,6 +42,8 @@ robust          the robust design's rows (benchmarks/robust_rows.py): K = 2 .. 1
                 scenarios at 1 % of the declared spread and K = 2, 4 at the declared spread,
                 each from one cold nominal optimum at 3000 rpm / 6 MPa: the cold robust solve
                 (nominal solve + multi-scenario solve) against its 20 s target.
+robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 at 1 % of the spread
+                (benchmarks/robust_rows.py), against its 5-minute target.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ from camless.simulation.simulator import Simulator  # noqa: E402
 
 PROBLEM = HERE.parent / "problems" / "intake_4ws2em10.toml"
 NLP_SECTIONS = ("cold", "sim", "sweep", "mesh", "shooting")
-SECTIONS = (*NLP_SECTIONS, "exact", "montecarlo", "sweepwall", "robust")
+SECTIONS = (*NLP_SECTIONS, "exact", "montecarlo", "sweepwall", "robust", "robustsweep")
 MESH_TA_TOL = 0.005  # the default mesh: coarsest whose validated TA is within 0.5 % of 400's
 
 
@@ -556,7 +558,10 @@ def main() -> None:
         res["sweep_wall"] = speed_rows.bench_sweep_wall(base, 1500.0 if q else 500.0)
     if "robust" in only:
         log("robust designs (K scenarios, two spreads) ...")
-        res["robust"] = robust_rows.bench_robust(base)
+        res["robust"] = robust_rows.bench_robust(base, log)
+    if "robustsweep" in only:
+        log("robust sweep (13 speeds, K = 2) ...")
+        res["robust_sweep"] = robust_rows.bench_robust_sweep(base)
     if nlp:
         log("peak memory of one solve (fresh process) ...")
         res["memory_one_solve"] = bench_memory()

@@ -110,11 +110,11 @@ class ScenarioTranscription:
 
     def _composed(self, W, P, ws, ps) -> dict:
         """The multi-scenario NLP's derivative functions (Ipopt's grad_f, jac_g, hess_lag) as
-        calls of the single-drive NLP's (Transcription.scenario_derivatives): scenario k's variables
-        are a linear map w_k = A_k W of the multi-scenario ones (its own states, the command
-        times its rate factor), so its gradient, Jacobian and Hessian of the Lagrangian enter as
-        A_k' grad, J A_k and A_k' H A_k. Nothing of size K is expanded or differentiated
-        symbolically: the build costs about as much for 16 scenarios as for 2."""
+        calls of the single-drive NLP's (Transcription.scenario_derivatives): scenario k's
+        variables are a linear map w_k = A_k W of the multi-scenario ones (its own states, the
+        command times its rate factor), so its gradient, Jacobian and Hessian of the Lagrangian
+        enter as A_k' grad, J A_k and A_k' H A_k. Nothing of size K is expanded or
+        differentiated symbolically (0.42 s to build 16 scenarios, docs/robustness.md)."""
         d = self.tr.scenario_derivatives()
         n_g = self.tr.n_g
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n * n_g)

@@ -439,11 +439,10 @@ class Transcription:
         (camless.optimisation.scenarios), SX functions generated once from the expanded NLP:
         ``grad_f`` (x, p) -> (f, grad f), ``jac_g`` (x, p) -> (g, dg/dx), ``hess_lag``
         (x, p, lam_f, lam_g) -> triu of the Hessian of lam_f f + lam_g' g and ``hess_g``
-        (x, p, lam_g) -> triu of the Hessian of lam_g' g alone. The scenarios call each several
-        times in one evaluation, which the functions an Ipopt instance generates do not allow
-        (their results then change from call to call); ``hess_g`` is for a scenario without a
-        share of the objective: lam_f = 0 in hess_lag would turn a non-finite second derivative
-        of the objective, at a state only that scenario reaches, into NaN."""
+        (x, p, lam_g) -> triu of the Hessian of lam_g' g alone, for a scenario without a share
+        of the objective: its objective's second derivatives are then not evaluated at all
+        (hess_lag at lam_f = 0 would still evaluate them, and 0 times a non-finite value is
+        NaN)."""
         if not self._scenario_derivatives:
             x, p = ca.SX.sym("x", self.n_w), ca.SX.sym("p", self.n_p)
             f, g = self.nlp_function()(x, p)

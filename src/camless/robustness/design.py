@@ -35,7 +35,9 @@ from camless.robustness import montecarlo, sampling
 from camless.robustness.montecarlo import MonteCarlo, Sample, run_batch
 from camless.simulation.simulator import Simulator
 
-DEFAULT_SCENARIOS = 4
+# the nominal drive and the worst one-at-a-time drive: more scenarios do not converge even at
+# 1 % of the bundled spread (K = 4, 8, 16 at 3000 rpm / 6 MPa, results/benchmark/robust_rows.txt)
+DEFAULT_SCENARIOS = 2
 DEFAULT_TARGET_RATE = 0.95
 DEFAULT_SAMPLES = 200
 TIMING_INPUTS = ("timing_offset", "timing_jitter")

@@ -34,7 +34,7 @@ FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
 SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
-SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, 1000 rpm ran > 24 min)
+SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, the 1000 rpm one runs > 24 min)
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 
 

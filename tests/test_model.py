@@ -62,6 +62,35 @@ def test_exact_and_smooth_agree_away_from_nonsmooth_points(problem):
     assert not np.allclose(rhs_c, rhs_x, rtol=1e-6, atol=0)
 
 
+@pytest.mark.parametrize("over", [1.0, 1.001, 1.3, -1.3])
+def test_smooth_opening_saturates_as_the_exact_one(problem, over):
+    """(g) Beyond x_max the exact metering opening saturates; the smooth one is x itself up to
+    x_max and approaches the saturation within eps_x beyond, so that a spool past x_max (the
+    design scenarios but the command's, which the NLP does not hold on x_max) meters as the
+    exact model does: flows and flow force within the width of the exact ones, slope and
+    curvature continuous at x_max."""
+    d = problem.drive
+    s = _centred(problem, p=3e6, y=d["y_max"] / 2)
+    s[IX["p_A"]], s[IX["p_B"]] = 3.5e6, 1.5e6
+    s[IX["x"]] = over * d["x_max"]
+    eps_x = 1e-8 * d["x_max"]
+    w = [1e-6, 1e-8, 1.0, eps_x]
+    _, aux_x = _eval("exact", problem, s, 0.0, 0.0, [1.0, 1.0])
+    _, aux_s = _eval("smooth", problem, s, 0.0, 0.0, w)
+    for name in ("Q_A", "Q_B", "F_hd"):
+        assert aux_s[name] == pytest.approx(aux_x[name], rel=1e-5), name
+    # the opening's value and first two derivatives at x_max from both sides
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    op = model.SmoothOps(ca.DM([0.0, 0.0, 0.0, 2e-6])).opening(x, 1e-4)
+    f = ca.Function("op", [x], [op, ca.jacobian(op, x), ca.hessian(op, x)[0]])
+    below, above = (np.array([float(v) for v in f(1e-4 * (1 + k * 1e-12))]) for k in (-1, 1))
+    # value [m], slope [1], curvature [1/m] (the tail's scale is 1 / eps_x = 5e5 1/m)
+    assert np.all(np.abs(above - below) <= [1e-15, 1e-9, 1e-3]), (above, below)
+    assert float(f(1e-3)[0]) == pytest.approx(1e-4 + 2e-6, rel=1e-9)
+
+
 def test_hold_state_is_a_steady_state(problem):
     """(f) The holding state: every derivative vanishes (scaled to its natural size) except the
     valve's acceleration, which the seat reaction balances (the model has no seat; the simulator

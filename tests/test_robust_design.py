@@ -65,6 +65,25 @@ def test_every_design_scenario_lands_within_the_limits(zero_spread, prob):
         assert r.figures["buffer_velocity_mps"] <= sc.v_buffer_max
 
 
+def test_four_scenarios_at_one_percent_converge_and_land(prob, nominal):
+    """Four design scenarios at 1 % of the declared spread: the spools of the scenarios but the
+    command's run free past x_max (scenarios.SPOOL_BOUND), where the command's spool rides its
+    bound; the design converges and every scenario lands within the limits in the exact run."""
+    rob = robust_optimise(
+        prob,
+        prob.uncertainty.case("scheduled"),
+        nominal=nominal,
+        scenarios=4,
+        samples=3,
+        spread_fraction=0.01,
+    )
+    assert rob.solve.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert len(rob.runs) == 4 and rob.scenarios_land and rob.optimum.valid
+    x_max = prob.drive["x_max"]
+    spools = [np.max(np.abs(r.states[:, IX["x"]])) for r in rob.solve.results]
+    assert spools[0] <= x_max * (1 + 1e-6) < max(spools[1:])
+
+
 def test_scaled_spread_of_zero_draws_the_nominal_drive(prob):
     spreads = scaled_spreads(prob.uncertainty.case("scheduled"), 0.0, prob)
     for sp in spreads.values():

@@ -65,10 +65,10 @@ def test_robust_price_records_every_fraction(problem_file, tmp_path, sharing_opt
     out = tmp_path / "price"
     args = ["robust-price", str(problem_file), "--rpm", "3000", "--supply-pressure", "6MPa"]
     args += ["--fractions", "0,1", "--scenarios", "2", "--samples", "6", "--seed", "3"]
-    args += ["--input-samples", "2", "--max-iterations", "8", "--out", str(out)]
+    args += ["--input-samples", "2", "--max-iterations", "20", "--out", str(out)]
     with sharing_optimum_3000():
         res = runner.invoke(app, args)
-    assert res.exit_code == 4, res.output  # the full spread's design cannot converge in 8
+    assert res.exit_code == 4, res.output  # the full spread's design cannot converge in 20
     assert {p.name for p in out.iterdir()} >= {"price.csv", "price.json", "price.png"}
     with open(out / "price.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

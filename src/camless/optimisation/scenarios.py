@@ -47,6 +47,7 @@ from camless.optimisation.ocp import (
     variable_scale,
 )
 from camless.optimisation.transcription import FREE_BOUND, IPOPT_OPTS, IZ_I, Transcription
+from camless.physics.model import IX
 from camless.problem.parameters import Problem
 
 OBJECTIVES = ("nominal", "mean")
@@ -54,6 +55,12 @@ OBJECTIVES = ("nominal", "mean")
 # scenarios at 3000 rpm / 6 MPa took 113; at 25 % of the bundled spread of c_s or amp_offset
 # 400 did not converge, so a longer cap only postpones the verdict
 ITER_FACTOR = 1
+# bound of the spool [x_max] in the scenarios but the first: the exact model has no spool stop
+# (the opening saturates, docs/model.md (g)); the command's NLP keeps |x| <= x_max, and the
+# same bound in every scenario would ask one current to hold K spools exactly on x_max wherever
+# the command's spool rides it (K = 4 at 1 % of the spread then does not converge in 150
+# iterations; without it: 88, docs/robustness.md)
+SPOOL_BOUND = 3.0
 
 
 @dataclass(frozen=True)
@@ -187,11 +194,13 @@ def scenario_transcription(tr: Transcription, n: int, objective: str) -> Scenari
 
 
 def _z_bounds(tr: Transcription, prob: Problem, first: bool):
-    """(lo, hi) of one scenario's Z block; the current rows of scenarios but the first are
-    free but for their start (the amplified command, bounded as the command)."""
+    """(lo, hi) of one scenario's Z block; in the scenarios but the first the current rows are
+    free but for their start (the amplified command, bounded as the command) and the spool
+    within +-SPOOL_BOUND."""
     lo, hi = (tr.x.get(b, "Z") for b in bounds(tr, prob))
     if not first:
         lo[IZ_I, 1:], hi[IZ_I, 1:] = -FREE_BOUND, FREE_BOUND
+        lo[IX["x"]], hi[IX["x"]] = -SPOOL_BOUND, SPOOL_BOUND
     return lo, hi
 
 

@@ -100,9 +100,13 @@ class SmoothOps:
     def abs(self, x):
         return ca.sqrt(x**2 + self.w[3] ** 2)
 
-    @staticmethod
-    def opening(x, x_max):
-        return x  # the NLP bounds |x| <= x_max itself
+    def opening(self, x, x_max):
+        """x itself within +-x_max (where the command's NLP bounds the spool); beyond, the
+        saturation approached within eps_x: x_max + eps_x tanh((|x| - x_max) / eps_x), equal
+        to x in value, slope and curvature at +-x_max."""
+        e = self.w[3]
+        over = ca.sign(x) * (x_max + e * ca.tanh((ca.fabs(x) - x_max) / e))
+        return ca.if_else(ca.fabs(x) > x_max, over, x)
 
 
 def drive_equations(s, i, p_cyl, par, ops, flow_force: str = "metering") -> dict:

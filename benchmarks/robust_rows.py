@@ -2,14 +2,15 @@
 
 robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
             nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
-            declared scheduled spread (SMALL_CAPS Ipopt iterations at most: K = 2 converges
-            there, the larger designs are capped so that their time per iteration is measured
-            in minutes), and K = 2, 4 at the declared spread (FULL_CAP iterations at most). Per design: the multi-scenario solve's
-            wall time, iterations and status, the whole design's wall time (scenario choice,
-            solve, validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the
-            fresh soft-landing rate and the time-area loss. The cold robust solve is the
-            nominal optimum's solve time plus the multi-scenario solve's (target <= 20 s).
-robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, K = 2 at
+            declared scheduled spread (SMALL_CAPS Ipopt iterations at most: K = 2, 4, 8 run to
+            the problem's cap, K = 16 takes about 20 s an iteration and is capped so that its
+            time per iteration is measured in minutes), and K = 2, 4, 8 at the declared spread
+            (FULL_CAP iterations at most). Per design: the multi-scenario solve's wall time,
+            iterations and status, the whole design's wall time (scenario choice, solve,
+            validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the fresh
+            soft-landing rate and the time-area loss. The cold robust solve is the nominal
+            optimum's solve time plus the multi-scenario solve's (target <= 20 s).
+robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, the default K at
             SMALL_FRACTION (SWEEP_CAP Ipopt iterations per design), SAMPLES fresh drives per
             speed, one chain, into a temporary folder: wall time (target <= 5 min) and the
             speeds whose robust optimum passes.
@@ -25,11 +26,11 @@ from camless.campaigns.sweep import run_sweep
 from camless.errors import CamlessError
 from camless.io.sweep_store import FolderStore
 from camless.optimisation.pipeline import optimise
-from camless.robustness.design import robust_optimise
+from camless.robustness.design import DEFAULT_SCENARIOS, robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
-SMALL_CAPS = {2: None, 4: 150, 8: 100, 16: 30}  # K: Ipopt iterations at most (None: [ocp])
-FULL_KS = (2, 4)
+SMALL_CAPS = {2: None, 4: None, 8: None, 16: 10}  # K: Ipopt iterations at most (None: [ocp])
+FULL_KS = (2, 4, 8)
 FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
 SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
@@ -95,7 +96,7 @@ def bench_robust_sweep(base) -> dict:
     prob = base.with_operating_point(p_0=10e6)
     design = dict(
         spreads=prob.uncertainty.case("scheduled"),
-        scenarios=2,
+        scenarios=DEFAULT_SCENARIOS,
         samples=SAMPLES,
         spread_fraction=SMALL_FRACTION,
         max_iter=SWEEP_CAP,

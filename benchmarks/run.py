@@ -39,10 +39,10 @@ exact, montecarlo, sweepwall
                 the sweep's wall time over its solve time. Alone (``--only`` of these) they skip
                 the NLP build and the memory row.
 robust          the robust design's rows (benchmarks/robust_rows.py): K = 2 .. 16 design
-                scenarios at 1 % of the declared spread and K = 2, 4 at the declared spread,
+                scenarios at 1 % of the declared spread and K = 2, 4, 8 at the declared spread,
                 each from one cold nominal optimum at 3000 rpm / 6 MPa: the cold robust solve
                 (nominal solve + multi-scenario solve) against its 20 s target.
-robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 at 1 % of the spread
+robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, the default K at 1 % of the spread
                 (benchmarks/robust_rows.py), against its 5-minute target.
 """
 
@@ -560,7 +560,7 @@ def main() -> None:
         log("robust designs (K scenarios, two spreads) ...")
         res["robust"] = robust_rows.bench_robust(base, log)
     if "robustsweep" in only:
-        log("robust sweep (13 speeds, K = 2) ...")
+        log("robust sweep (13 speeds, the default K) ...")
         res["robust_sweep"] = robust_rows.bench_robust_sweep(base)
     if nlp:
         log("peak memory of one solve (fresh process) ...")

@@ -35,9 +35,11 @@ from camless.robustness import montecarlo, sampling
 from camless.robustness.montecarlo import MonteCarlo, Sample, run_batch
 from camless.simulation.simulator import Simulator
 
-# the nominal drive and the worst one-at-a-time drive: more scenarios do not converge even at
-# 1 % of the bundled spread (K = 4, 8, 16 at 3000 rpm / 6 MPa, results/benchmark/robust_rows.txt)
-DEFAULT_SCENARIOS = 2
+# the nominal drive and the 7 worst one-at-a-time drives: at 1 % of the bundled spread at
+# 3000 rpm / 6 MPa the only K whose table reaches the 95 % rate (96 % on 200 fresh drives,
+# 0.4 % of the time-area, 18 s cold; K = 2 and 4: 69 %; K = 16: 19 s an iteration;
+# results/benchmark/robust_rows.txt)
+DEFAULT_SCENARIOS = 8
 DEFAULT_TARGET_RATE = 0.95
 DEFAULT_SAMPLES = 200
 TIMING_INPUTS = ("timing_offset", "timing_jitter")

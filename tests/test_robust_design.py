@@ -212,3 +212,30 @@ def test_cli_records_the_choice_and_writes_the_librarys_table(tmp_path, nominal,
     assert rep["monte_carlo"]["seed"] == 7 and rep["monte_carlo"]["samples"] == 3
     assert rep["choice"]["method"] and len(rep["choice"]["ranking"]) >= 2
     assert rep["passes"] is True
+
+
+def test_cli_closed_loop_designs_the_controller_around_the_robust_table(tmp_path, nominal):
+    """``optimise --robust --closed-loop``: the folder holds the robust table, the robust block
+    and the controller designed around that table (its tables, the closed_loop block), which
+    io.controller reads back for ``simulate`` / ``robustness --command``."""
+    from camless.io.controller import read_controller
+
+    out = tmp_path / "rcl"
+    args = ["optimise", "problems/intake_4ws2em10.toml", "--rpm", str(RPM)]
+    args += ["--supply-pressure", "6MPa", "--robust", "--scenarios", "2", "--spread-fraction"]
+    args += ["0", "--robust-samples", "2", "--closed-loop", "--robustness", "0"]
+    args += ["--out", str(out)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(camless.optimisation.pipeline, "optimise", lambda *a, **k: nominal)
+        res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert "closed loop, nominal" in res.output and "robust design" in res.output
+    names = {p.name for p in out.iterdir()}
+    assert {"reference.csv", "gains.csv", "model.csv", "controller.dcm"} <= names
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robust"]["passes"] is True
+    cl = summary["closed_loop"]["nominal"]
+    assert cl["valid"] and cl["seat_velocity_mps"] <= nominal.prob.scenario.v_seat_max
+    des = read_controller(out, nominal.prob)
+    table = read_current_csv(out / "current.csv", nominal.prob.drive["i_max"])
+    np.testing.assert_allclose(des.table.i, table.i, rtol=0, atol=1e-9)

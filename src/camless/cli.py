@@ -716,7 +716,8 @@ def optimise(
         bool,
         typer.Option(
             "--closed-loop",
-            help="also design the position feedback around the optimum ([sensor], "
+            help="also design the position feedback around the optimum (with --robust: around "
+            "the robust table; [sensor], "
             "[controller]; docs/control.md): writes reference.csv, gains.csv, model.csv, "
             "controller.dcm and summary.json's closed_loop block (its nominal run and a "
             "--robustness Monte Carlo of the controller in the loop)",
@@ -746,7 +747,8 @@ def optimise(
         design = robust_options(
             prob, scenarios, target_rate, objective, robust_samples, robust_seed, spread_fraction
         )
-        return optimise_robust(prob, out_dir, dt, force, design)
+        closed = (robustness, robustness_seed, workers) if closed_loop_ else None
+        return optimise_robust(prob, out_dir, dt, force, design, closed)
     with err_console.status("optimising ...") as status:
         opt = pipeline.optimise(
             prob, intervals=intervals, sample=dt, progress=lambda text: status.update(text + " ...")
@@ -785,12 +787,17 @@ def optimise(
 
 def _closed_loop_files(opt, title: str, samples: int, seed: int, workers: int):
     """The files of a closed-loop optimum folder and the printed rows of its controller."""
+    res, rows = _closed_loop_run(opt, samples, seed, workers)
+    return report.closed_loop_files(opt, res, title), rows
+
+
+def _closed_loop_run(opt, samples: int, seed: int, workers: int):
+    """The controller of ``opt`` with its nominal run and Monte Carlo, and its printed rows."""
     with _progress_bar() as bar:
         task = bar.add_task(f"closed loop: design, {samples} samples", total=samples)
         res = closed_loop(
             opt, samples, seed, workers, lambda done, total: bar.update(task, completed=done)
         )
-    files = report.closed_loop_files(opt, res, title)
     f = res.figures
     rows = [
         (
@@ -807,7 +814,7 @@ def _closed_loop_files(opt, title: str, samples: int, seed: int, workers: int):
     ]
     if res.robustness is not None:
         rows.append(("closed loop over the spread", block_rate(res.robustness), "soft landings"))
-    return files, rows
+    return res, rows
 
 
 # ---------------------------------------------------------------------------------------------
@@ -914,19 +921,26 @@ def robust_options(
     )
 
 
-def optimise_robust(prob: Problem, out_dir: Path, dt: float, force: bool, design: dict) -> None:
+def optimise_robust(
+    prob: Problem, out_dir: Path, dt: float, force: bool, design: dict, closed=None
+) -> None:
     """``optimise --robust``: the robust optimum, its folder, its table; exit 5 below the
     target rate or where a design scenario or the nominal drive fails. ``design``:
-    :func:`robust_options`."""
+    :func:`robust_options`; ``closed``: (samples, seed, workers) of ``--closed-loop``, the
+    controller designed around the robust table."""
     with err_console.status("robust design ...") as status:
         rob = robust_optimise(
             prob, sample=dt, progress=lambda text: status.update(text + " ..."), **design
         )
-    with err_console.status("writing results ..."):
-        target = report.write_robust(out_dir, rob, force=force)
     ta = rob.optimum.validation.sim.figures["ta_ratio"]
     title = report.result_title(prob, "robust optimum", ta, rob.passes)
-    out_console.print(_table(title, optimum_rows(prob, rob.optimum)))
+    rows, res = optimum_rows(prob, rob.optimum), None
+    if closed is not None:
+        res, cl_rows = _closed_loop_run(rob.optimum, *closed)
+        rows += cl_rows
+    with err_console.status("writing results ..."):
+        target = report.write_robust(out_dir, rob, force=force, closed=res)
+    out_console.print(_table(title, rows))
     _print_wide(_table("robust design", robust_rows(prob, rob)))
     out_console.print(f"results: {target}/", markup=False)
     if not rob.passes:

@@ -249,15 +249,27 @@ def write_result(
     )
 
 
-def write_robust(out_dir: str | Path, rob: RobustOptimum, *, force: bool = False) -> Path:
+def write_robust(
+    out_dir: str | Path,
+    rob: RobustOptimum,
+    *,
+    force: bool = False,
+    closed: ClosedLoopResult | None = None,
+) -> Path:
     """Write a robust optimum's folder (:func:`optimum_files` of its table, summary.json with
-    the ``robust`` block of camless.robustness.design.summary); one that does not pass goes
-    into ``<out_dir>.failed/``. Returns the folder written."""
+    the ``robust`` block of camless.robustness.design.summary; with ``closed``, the controller
+    designed around the robust table as in :func:`closed_loop_files`); one that does not pass
+    goes into ``<out_dir>.failed/``. Returns the folder written."""
     opt = rob.optimum
     title = result_title(
         opt.prob, "robust optimum", opt.validation.sim.figures["ta_ratio"], rob.passes
     )
-    files = optimum_files(opt.prob, opt, title, extra=dict(robust=robust_summary(rob)))
+    extra = dict(robust=robust_summary(rob))
+    if closed is not None:
+        extra[CLOSED_LOOP] = closed_loop_block(closed.design, closed.figures, closed.robustness)
+    files = optimum_files(opt.prob, opt, title, extra=extra)
+    if closed is not None:
+        files.update(controller_files(closed.design, opt.prob.name))
     return write_result_dir(
         result_target(out_dir, rob.passes),
         files,

@@ -934,7 +934,8 @@ def optimise_robust(
         )
     ta = rob.optimum.validation.sim.figures["ta_ratio"]
     title = report.result_title(prob, "robust optimum", ta, rob.passes)
-    rows, res = optimum_rows(prob, rob.optimum), None
+    rows = optimum_rows(prob, rob.optimum, "the robust design's fresh Monte Carlo: below")
+    res = None
     if closed is not None:
         res, cl_rows = _closed_loop_run(rob.optimum, *closed)
         rows += cl_rows

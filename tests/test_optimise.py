@@ -668,3 +668,29 @@ def test_a_low_lift_is_infeasible_only_from_a_converged_solve(optima, monkeypatc
     with pytest.raises(getattr(errors, error)) as exc:
         optimise(prob)
     assert "3.10 mm" in str(exc.value)
+
+
+def test_a_retiming_the_exact_run_cannot_follow_fails_that_trial_only(optima):
+    """A trial re-timing whose exact run stops (the simulator raises SolverError, as on a
+    drive whose friction chatters) counts as failing; the re-timing goes on with the others
+    and still returns a passing table, never one whose run failed."""
+    from camless.errors import SolverError
+    from camless.optimisation import landing
+
+    prob, opt = optima["3000rpm_6MPa"]
+    table = opt.result.table.resampled(10e-6)
+    sim = Simulator(prob)
+    real, calls, stopped = sim.run, [], []
+
+    def run(tab, **kw):
+        calls.append(1)
+        if len(calls) == 3:  # the first trial on the re-timing's side cannot be simulated
+            stopped.append(tab)
+            raise SolverError("chatter", prob.path, "-")
+        return real(tab, **kw)
+
+    sim.run = run
+    ph = landing.trim(prob, sim, table)
+    assert stopped and ph is not None
+    assert ph.run.figures["seat_velocity_mps"] <= prob.scenario.v_seat_max
+    assert all(not np.array_equal(ph.table.i, t.i) for t in stopped)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from camless.errors import SolverError
 from camless.physics.timing import window_time
 from camless.simulation.checks import check_run
 from camless.simulation.current import CurrentTable
@@ -163,7 +164,11 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     def evaluate(delta: float) -> float:
         key = round(delta * DELTA_PER_S) / DELTA_PER_S
         if key not in seen:
-            run = sim.run(phase(table, stretch, key, back), resume=prefix)
+            try:
+                run = sim.run(phase(table, stretch, key, back), resume=prefix)
+            except SolverError:  # a re-timing the exact run cannot follow (e.g. chatter) fails
+                seen[key] = (MERIT_OTHER_FAILED, None, [])
+                return MERIT_OTHER_FAILED
             checks = check_run(prob, run)
             seen[key] = (_merit(prob, T, checks, extra_ok(run)), run, checks)
         return seen[key][0]
@@ -179,7 +184,9 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
             method="bounded",
             options={"xatol": REFINE_XATOL, "maxiter": REFINE_MAXITER},
         )
-    passing = [d for d, (m, _, c) in seen.items() if m <= 1.0 and all(x["ok"] for x in c)]
+    passing = [
+        d for d, (m, r, c) in seen.items() if r is not None and m <= 1.0 and all(x["ok"] for x in c)
+    ]
     # the kept table's run is a whole run from the table's start, as anyone re-simulating the
     # exported table gets it (a continued run differs from it at the integrator's tolerance:
     # 6e-5 relative in the buffer impact speed at 3000 rpm / 6 MPa); by margin, the first
@@ -187,7 +194,10 @@ def trim(prob, sim: Simulator, table: CurrentTable, extra_ok=lambda run: True) -
     ranked = sorted(passing, key=lambda d: seen[d][0])
     for best in ranked[:FULL_RUN_CANDIDATES]:
         final = phase(table, stretch, best, back)
-        run = sim.run(final)
+        try:
+            run = sim.run(final)
+        except SolverError:
+            continue
         checks = check_run(prob, run)
         if _merit(prob, T, checks, extra_ok(run)) <= 1.0 and all(x["ok"] for x in checks):
             break

@@ -10,7 +10,7 @@ robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa fr
             validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the fresh
             soft-landing rate and the time-area loss. The cold robust solve is the nominal
             optimum's solve time plus the multi-scenario solve's (target <= 20 s).
-robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, the default K at
+robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, SWEEP_SCENARIOS at
             SMALL_FRACTION (SWEEP_CAP Ipopt iterations per design), SAMPLES fresh drives per
             speed, one chain, into a temporary folder: wall time (target <= 5 min) and the
             speeds whose robust optimum passes.
@@ -26,7 +26,7 @@ from camless.campaigns.sweep import run_sweep
 from camless.errors import CamlessError
 from camless.io.sweep_store import FolderStore
 from camless.optimisation.pipeline import optimise
-from camless.robustness.design import DEFAULT_SCENARIOS, robust_optimise
+from camless.robustness.design import robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
 SMALL_CAPS = {2: None, 4: None, 8: None, 16: 10}  # K: Ipopt iterations at most (None: [ocp])
@@ -36,6 +36,9 @@ SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
 SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, the 1000 rpm one runs > 24 min)
+# design scenarios per speed: the cheapest design; with the default K = 8 the 1000 rpm design
+# alone ran 540 s to the cap (1500 rpm 188 s, 2000 rpm 63 s; none converged)
+SWEEP_SCENARIOS = 2
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 
 
@@ -96,7 +99,7 @@ def bench_robust_sweep(base) -> dict:
     prob = base.with_operating_point(p_0=10e6)
     design = dict(
         spreads=prob.uncertainty.case("scheduled"),
-        scenarios=DEFAULT_SCENARIOS,
+        scenarios=SWEEP_SCENARIOS,
         samples=SAMPLES,
         spread_fraction=SMALL_FRACTION,
         max_iter=SWEEP_CAP,
@@ -142,7 +145,7 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
             (
                 f"robust sweep {len(sw['speeds'])} speeds",
                 f"{sw['wall_s']:.0f} s wall",
-                f"10 MPa, K = 2 at x{SMALL_FRACTION:g} of the spread: {sw['valid']} valid, "
+                f"10 MPa, K = {SWEEP_SCENARIOS} at x{SMALL_FRACTION:g} of the spread: {sw['valid']} valid, "
                 f"{sw['robust_passes']} robust pass; target <= {sw['target_s']:.0f} s: "
                 f"{'met' if ok else 'not met'}",
             )

@@ -42,7 +42,7 @@ robust          the robust design's rows (benchmarks/robust_rows.py): K = 2 .. 1
                 scenarios at 1 % of the declared spread and K = 2, 4, 8 at the declared spread,
                 each from one cold nominal optimum at 3000 rpm / 6 MPa: the cold robust solve
                 (nominal solve + multi-scenario solve) against its 20 s target.
-robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, the default K at 1 % of the spread
+robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 at 1 % of the spread
                 (benchmarks/robust_rows.py), against its 5-minute target.
 """
 
@@ -560,7 +560,7 @@ def main() -> None:
         log("robust designs (K scenarios, two spreads) ...")
         res["robust"] = robust_rows.bench_robust(base, log)
     if "robustsweep" in only:
-        log("robust sweep (13 speeds, the default K) ...")
+        log("robust sweep (13 speeds, K = 2) ...")
         res["robust_sweep"] = robust_rows.bench_robust_sweep(base)
     if nlp:
         log("peak memory of one solve (fresh process) ...")

@@ -2,7 +2,7 @@
 # Regenerate results/<problem>/comparison/: the nominal optimum open loop, a robust optimum open
 # loop, the closed loop and the cycle-to-cycle adaptation on the same 1000 drawn drives (seed 0,
 # scheduled spread) at 3000 rpm / 6 MPa and 6000 rpm / 10 MPa. Long: about 11000 exact runs,
-# about 40 min on 2 workers (the robust design at 3000 rpm alone runs 8 min before it gives up).
+# about 11 min on 2 workers (7 and 4 min for the two points with another job on the machine).
 #   bash results/regenerate_comparison.sh
 #   CAMLESS=/path/to/camless WORKERS=2 ADAPT_SAMPLES=100 bash results/regenerate_comparison.sh
 # The closed-loop and robust result folders the comparison reads are written to $WORK (a

@@ -51,15 +51,15 @@ from camless.physics.model import IX
 from camless.problem.parameters import Problem
 
 OBJECTIVES = ("nominal", "mean")
-# Ipopt iterations of a multi-scenario solve, times [ocp] max_iter: one converged solve of two
-# scenarios at 3000 rpm / 6 MPa took 113; at 25 % of the bundled spread of c_s or amp_offset
-# 400 did not converge, so a longer cap only postpones the verdict
+# Ipopt iterations of a multi-scenario solve, times [ocp] max_iter: the converged solves at
+# 3000 rpm / 6 MPa and 1 % of the spread took 113 (K = 2), 78 (K = 4) and 61 (K = 8); at the
+# declared spread K = 4 and 8 did not converge in 300 (results/benchmark/robust_rows.txt)
 ITER_FACTOR = 1
 # bound of the spool [x_max] in the scenarios but the first: the exact model has no spool stop
 # (the opening saturates, docs/model.md (g)); the command's NLP keeps |x| <= x_max, and the
 # same bound in every scenario would ask one current to hold K spools exactly on x_max wherever
 # the command's spool rides it (K = 4 at 1 % of the spread then does not converge in 150
-# iterations; without it: 88, docs/robustness.md)
+# iterations; without it: 78, docs/robustness.md)
 SPOOL_BOUND = 3.0
 
 

@@ -59,7 +59,9 @@ ITER_FACTOR = 1
 # (the opening saturates, docs/model.md (g)); the command's NLP keeps |x| <= x_max, and the
 # same bound in every scenario would ask one current to hold K spools exactly on x_max wherever
 # the command's spool rides it (K = 4 at 1 % of the spread then does not converge in 150
-# iterations; without it: 78, docs/robustness.md)
+# iterations; without it: 78, docs/robustness.md). It replaces every spool bound of those
+# scenarios, the end's (x <= 0: the holding side) and the buffer's as well: with the end's kept,
+# K = 8 at 1 % does not converge in 150 iterations (61 without); their exact runs judge them
 SPOOL_BOUND = 3.0
 
 
@@ -196,7 +198,7 @@ def scenario_transcription(tr: Transcription, n: int, objective: str) -> Scenari
 def _z_bounds(tr: Transcription, prob: Problem, first: bool):
     """(lo, hi) of one scenario's Z block; in the scenarios but the first the current rows are
     free but for their start (the amplified command, bounded as the command) and the spool
-    within +-SPOOL_BOUND."""
+    within +-SPOOL_BOUND everywhere (the stroke's, the buffer's and the end's bounds alike)."""
     lo, hi = (tr.x.get(b, "Z") for b in bounds(tr, prob))
     if not first:
         lo[IZ_I, 1:], hi[IZ_I, 1:] = -FREE_BOUND, FREE_BOUND

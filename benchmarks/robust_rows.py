@@ -2,10 +2,11 @@
 
 robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
             nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
-            declared scheduled spread (SMALL_CAPS Ipopt iterations at most: K = 2, 4, 8 run to
-            the problem's cap, K = 16 takes about 20 s an iteration and is capped so that its
-            time per iteration is measured in minutes), and K = 2, 4, 8 at the declared spread
-            (FULL_CAP iterations at most). Per design: the multi-scenario solve's wall time,
+            declared scheduled spread (SMALL_PLAN: Ipopt iterations at most, where K = 2, 4, 8
+            run to the problem's cap and K = 16, about 20 s an iteration, is capped so that its
+            time per iteration is measured in minutes; and K = 8, 16 with the full [ocp]
+            scenario_seat_slack), and K = 2, 4, 8 at the declared spread (FULL_CAP iterations
+            at most). Per design: the multi-scenario solve's wall time,
             iterations and status, the whole design's wall time (scenario choice, solve,
             validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the fresh
             soft-landing rate and the time-area loss. The cold robust solve is the nominal
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from camless.campaigns.sweep import run_sweep
@@ -29,7 +31,9 @@ from camless.optimisation.pipeline import optimise
 from camless.robustness.design import robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
-SMALL_CAPS = {2: None, 4: None, 8: None, 16: 10}  # K: Ipopt iterations at most (None: [ocp])
+# (K, Ipopt iterations at most (None: [ocp] max_iter), [ocp] scenario_seat_slack)
+SMALL_PLAN = [(2, None, 0.0), (4, None, 0.0), (8, None, 0.0), (16, 10, 0.0)]
+SMALL_PLAN += [(8, None, 1.0), (16, None, 1.0)]
 FULL_KS = (2, 4, 8)
 FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
 SAMPLES, WORKERS = 200, 2
@@ -42,12 +46,12 @@ SWEEP_SCENARIOS = 2
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 
 
-def _design(prob, spreads, nominal, k: int, fraction: float, cap: int | None) -> dict:
+def _design(prob, spreads, nominal, k, fraction, cap, slack) -> dict:
     t0 = time.perf_counter()
-    row = dict(scenarios=k, spread_fraction=fraction, max_iter=cap)
+    row = dict(scenarios=k, spread_fraction=fraction, max_iter=cap, seat_slack=slack)
     try:
         rob = robust_optimise(
-            prob,
+            replace(prob, ocp={**prob.ocp, "scenario_seat_slack": slack}),
             spreads,
             scenarios=k,
             samples=SAMPLES,
@@ -84,13 +88,15 @@ def bench_robust(base, log=lambda text: None) -> dict:
     spreads = prob.uncertainty.case("scheduled")
     nominal = optimise(prob)
     nominal_s = float(sum(s["wall_s"] for s in nominal.solves))
-    plan = [(k, SMALL_FRACTION, c) for k, c in SMALL_CAPS.items()]
-    plan += [(k, FULL_FRACTION, FULL_CAP) for k in FULL_KS]
+    plan = [(k, SMALL_FRACTION, cap, slack) for k, cap, slack in SMALL_PLAN]
+    plan += [(k, FULL_FRACTION, FULL_CAP, 0.0) for k in FULL_KS]
     designs = []
-    for k, fraction, cap in plan:
-        d = _design(prob, spreads, nominal, k, fraction, cap)
+    for k, fraction, cap, slack in plan:
+        d = _design(prob, spreads, nominal, k, fraction, cap, slack)
         d["cold_solve_s"] = None if d["solve_s"] is None else nominal_s + d["solve_s"]
-        log(f"  K = {k} x{fraction:g}: {d['status']}, {d['iterations']} it, {d['solve_s']} s")
+        log(
+            f"  K = {k} x{fraction:g} slack {slack:g}: {d['status']}, {d['iterations']} it, {d['solve_s']} s"
+        )
         designs.append(d)
     return dict(nominal_solve_s=nominal_s, designs=designs, target_cold_s=TARGET_COLD_S)
 
@@ -131,7 +137,8 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
         per_it = f"{solve / its:.2f} s/it" if its and solve else "-"
         out.append(
             (
-                f"robust K={d['scenarios']} x{d['spread_fraction']:g}",
+                f"robust K={d['scenarios']} x{d['spread_fraction']:g}"
+                + (f" slack {d['seat_slack']:g}" if d.get("seat_slack") else ""),
                 "-" if cold is None else f"{cold:.1f} s cold solve",
                 f"{d['status']}, {d['iterations']} it ({per_it}), scenario solve "
                 f"{d['solve_s'] or 0:.1f} s, design {d['design_s']:.0f} s; fresh rate {rate}; "

@@ -39,7 +39,8 @@ exact, montecarlo, sweepwall
                 the sweep's wall time over its solve time. Alone (``--only`` of these) they skip
                 the NLP build and the memory row.
 robust          the robust design's rows (benchmarks/robust_rows.py): K = 2 .. 16 design
-                scenarios at 1 % of the declared spread and K = 2, 4, 8 at the declared spread,
+                scenarios at 1 % of the declared spread (K = 8 and 16 also with the full seat
+                slack of the scenarios) and K = 2, 4, 8 at the declared spread,
                 each from one cold nominal optimum at 3000 rpm / 6 MPa: the cold robust solve
                 (nominal solve + multi-scenario solve) against its 20 s target.
 robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 at 1 % of the spread

@@ -9,6 +9,7 @@ pressure checks the NLP's structure: one command, its own states per scenario.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,10 +18,11 @@ from typer.testing import CliRunner
 import camless.optimisation.pipeline
 from camless.cli import app
 from camless.optimisation import scenarios
-from camless.optimisation.ocp import transcription_of
+from camless.optimisation.ocp import transcription_of, variable_scale
 from camless.optimisation.scenarios import Drive, scenario_transcription, solve_scenarios
-from camless.optimisation.transcription import IZ_I
+from camless.optimisation.transcription import IZ_I, SEAT_APPROACH
 from camless.physics.model import IX
+from camless.physics.timing import window_time
 from camless.robustness.design import robust_optimise, scaled_spreads
 from camless.simulation.current import read_current_csv
 
@@ -65,23 +67,73 @@ def test_every_design_scenario_lands_within_the_limits(zero_spread, prob):
         assert r.figures["buffer_velocity_mps"] <= sc.v_buffer_max
 
 
+def design_at_one_percent(prob, nominal, k: int, max_iter: int | None = None):
+    """The robust optimum of k scenarios at 1 % of the declared spread (3 fresh samples),
+    asserted converged."""
+    spreads = prob.uncertainty.case("scheduled")
+    rob = robust_optimise(
+        prob,
+        spreads,
+        nominal=nominal,
+        scenarios=k,
+        samples=3,
+        spread_fraction=0.01,
+        max_iter=max_iter,
+    )
+    assert rob.solve.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    return rob
+
+
 def test_four_scenarios_at_one_percent_converge_and_land(prob, nominal):
     """Four design scenarios at 1 % of the declared spread: the spools of the scenarios but the
     command's run free past x_max (scenarios.SPOOL_BOUND), where the command's spool rides its
     bound; the design converges and every scenario lands within the limits in the exact run."""
-    rob = robust_optimise(
-        prob,
-        prob.uncertainty.case("scheduled"),
-        nominal=nominal,
-        scenarios=4,
-        samples=3,
-        spread_fraction=0.01,
-    )
-    assert rob.solve.stats["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    rob = design_at_one_percent(prob, nominal, 4)
     assert len(rob.runs) == 4 and rob.scenarios_land and rob.optimum.valid
     x_max = prob.drive["x_max"]
     spools = [np.max(np.abs(r.states[:, IX["x"]])) for r in rob.solve.results]
     assert spools[0] <= x_max * (1 + 1e-6) < max(spools[1:])
+
+
+def slack(prob, share: float):
+    return replace(prob, ocp={**prob.ocp, "scenario_seat_slack": share})
+
+
+def test_scenarios_seat_at_T_or_within_the_seat_slack(prob, nominal):
+    """Every scenario seats at t = T by default; with [ocp] scenario_seat_slack the scenarios
+    but the command's may have that share of what the slowest allowed seating speed covers in
+    the window tolerance left, with the same seating speed band."""
+    tr = transcription_of(prob, nominal.result.mesh)
+    f1, y, v = tr.mesh.flight_end, IX["y"], IX["v"]
+    lo0, hi0 = scenarios._z_bounds(tr, prob, True)
+    lo1, hi1 = scenarios._z_bounds(tr, prob, False)
+    assert lo0[y, f1] == hi0[y, f1] == lo1[y, f1] == hi1[y, f1] == 0.0
+    wide = slack(prob, 0.5)
+    lo2, hi2 = scenarios._z_bounds(tr, wide, False)
+    assert scenarios._z_bounds(tr, wide, True)[1][y, f1] == 0.0 < hi2[y, f1] < 1e-3
+    assert (lo2[v, f1], hi2[v, f1]) == (lo0[v, f1], hi0[v, f1])
+    sc, o = prob.scenario, prob.ocp
+    slowest = SEAT_APPROACH * o["landing_margin"] * sc.v_seat_max
+    T = window_time(sc.window_deg, sc.rpm)
+    left = hi2[y, f1] * variable_scale(prob)[y]
+    assert left == pytest.approx(0.5 * slowest * o["window_tol"] * T, rel=1e-12)
+
+
+def test_thirteen_scenarios_with_the_seat_slack_converge_and_seat_in_the_window(prob, nominal):
+    """Thirteen design scenarios at 1 % of the declared spread with the full seat slack
+    (without it, 150 iterations do not converge: docs/robustness.md): the design converges,
+    the NLP leaves each scenario at most the slack, and every exact run lifts off and seats
+    within the window tolerance."""
+    wide = slack(prob, 1.0)
+    rob = design_at_one_percent(wide, nominal, 13, max_iter=150)
+    assert len(rob.runs) == 13 and rob.optimum.valid
+    left = scenarios.seat_slack(wide)
+    T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
+    for res in rob.solve.results[1:]:
+        at_T = int(np.argmin(np.abs(res.t - T)))  # the flight's end (the first point at T)
+        assert res.states[at_T, IX["y"]] <= left * (1 + 1e-6)
+    for r in rob.runs:
+        assert r.checks["lift-off at the window start"] and r.checks["seating at the window end"]
 
 
 def test_scaled_spread_of_zero_draws_the_nominal_drive(prob):

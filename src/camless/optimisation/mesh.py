@@ -90,6 +90,16 @@ class Mesh:
         return self.K * (self.degree + 1)
 
     @property
+    def flight_start(self) -> int:
+        """Variable column of lift-off (the first flight interval's start)."""
+        return self.n_pre * (self.degree + 1)
+
+    @property
+    def flight_end(self) -> int:
+        """Variable column of seating (the last flight interval's end point)."""
+        return (self.n_pre + self.n_flight) * (self.degree + 1) - 1
+
+    @property
     def n_stroke(self) -> int:
         """Flight intervals of each stroke zone (opening and closing)."""
         if self.n_dwell:

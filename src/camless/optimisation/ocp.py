@@ -576,8 +576,7 @@ def _result(
     ratio = dwell_grading(prob, mesh, phases) if mesh.n_dwell else None
     ph = tr.phases(w)
     t = tr.times(prob, ph, ratio)
-    f1 = (mesh.n_pre + mesh.n_flight) * (mesh.degree + 1) - 1  # the flight's last point
-    v_land = float(Z[f1, IX["v"]])
+    v_land = float(Z[mesh.flight_end, IX["v"]])
     # interval starts and ends coincide (continuity); keep unique times for the table
     tt, idx = np.unique(t, return_index=True)
     Z = Z[idx]

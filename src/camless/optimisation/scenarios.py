@@ -9,10 +9,12 @@ amplified holding current ``(1 + gain_k) i_hold + offset_k``, so that its curren
 ``(1 + gain_k) i + offset_k`` at every point (one control, K state trajectories). On dwell meshes
 the stroke shares are part of the table's time grid and shared as well.
 
-The time grid is the nominal one: lift-off at t = 0 and seating at t = T hold in every scenario,
-as in the single-drive NLP. Every scenario's constraints (collocation, seat hold, lift-off,
-landing envelopes, pressures, spool) are those of the single-drive NLP; the current limits
-apply to the command (scenario 0). The objective is the nominal scenario's (``"nominal"``) or
+The time grid is the nominal one: lift-off at t = 0 holds in every scenario, as in the
+single-drive NLP; the command's scenario seats at t = T, and so do the others unless [ocp]
+scenario_seat_slack lets them seat up to that share of the window tolerance later
+(seat_slack). Every scenario's constraints (collocation, seat hold, lift-off, landing
+envelopes, pressures, spool) are those of the single-drive NLP; the current limits apply to the
+command (scenario 0). The objective is the nominal scenario's (``"nominal"``) or
 the mean over the scenarios (``"mean"``).
 
 Variables (``ScenarioTranscription.x``): ``w0``, the nominal scenario's variable vector (its
@@ -46,8 +48,15 @@ from camless.optimisation.ocp import (
     transcription_of,
     variable_scale,
 )
-from camless.optimisation.transcription import FREE_BOUND, IPOPT_OPTS, IZ_I, Transcription
+from camless.optimisation.transcription import (
+    FREE_BOUND,
+    IPOPT_OPTS,
+    IZ_I,
+    SEAT_APPROACH,
+    Transcription,
+)
 from camless.physics.model import IX
+from camless.physics.timing import window_time
 from camless.problem.parameters import Problem
 
 OBJECTIVES = ("nominal", "mean")
@@ -197,13 +206,27 @@ def scenario_transcription(tr: Transcription, n: int, objective: str) -> Scenari
 
 def _z_bounds(tr: Transcription, prob: Problem, first: bool):
     """(lo, hi) of one scenario's Z block; in the scenarios but the first the current rows are
-    free but for their start (the amplified command, bounded as the command) and the spool
-    within +-SPOOL_BOUND everywhere (the stroke's, the buffer's and the end's bounds alike)."""
+    free but for their start (the amplified command, bounded as the command), the spool
+    within +-SPOOL_BOUND everywhere (the stroke's, the buffer's and the end's bounds alike) and
+    the lift at t = T within seat_slack(prob)."""
     lo, hi = (tr.x.get(b, "Z") for b in bounds(tr, prob))
     if not first:
         lo[IZ_I, 1:], hi[IZ_I, 1:] = -FREE_BOUND, FREE_BOUND
         lo[IX["x"]], hi[IX["x"]] = -SPOOL_BOUND, SPOOL_BOUND
+        hi[IX["y"], tr.mesh.flight_end] = seat_slack(prob) / variable_scale(prob)[IX["y"]]
     return lo, hi
+
+
+def seat_slack(prob: Problem) -> float:
+    """The lift [m] a scenario but the first may have left at t = T: [ocp] scenario_seat_slack
+    times what the slowest seating speed the NLP allows (SEAT_APPROACH of the landing limit)
+    covers within the window tolerance. K equalities y(T) = 0 on one current are nearly
+    parallel (each scenario a small change of the first); the slack makes many scenarios
+    converge, but the NLP holds the rest of the lift seated, so the exact landings come out
+    harder (docs/robustness.md, "Seating of the scenarios")."""
+    sc, o = prob.scenario, prob.ocp
+    v_slow = SEAT_APPROACH * o["landing_margin"] * sc.v_seat_max
+    return o["scenario_seat_slack"] * v_slow * o["window_tol"] * window_time(sc.window_deg, sc.rpm)
 
 
 def _rate_factor(drive: Drive, nominal: Problem) -> float:

@@ -588,14 +588,14 @@ def parameters(tr: Transcription, prob: Problem, eps: np.ndarray, phases=None) -
 def _state_bounds(m: Mesh, prob: Problem, s_hold: np.ndarray):
     """(lo, hi) of the scaled Z as (K*(d+1), NZ): the physical limits, the valve on the seat
     outside the flight, lift-off from rest, a soft seating, the holding state at both ends."""
-    d, sc, dg = prob.drive, prob.scenario, m.degree
+    d, sc = prob.drive, prob.scenario
     S = variable_scale(prob)
     lo, hi = np.full((m.n_points, NZ), -FREE_BOUND), np.full((m.n_points, NZ), FREE_BOUND)
     lo[:, IX["x"]], hi[:, IX["x"]] = -1.0, 1.0
     for k in (IX["p_A"], IX["p_B"]):
         lo[:, k], hi[:, k] = d["p_min"] / S[k], d["p_max"] / S[k]
     lo[:, IZ_I], hi[:, IZ_I] = -1.0, 1.0
-    f0, f1 = m.n_pre * (dg + 1), (m.n_pre + m.n_flight) * (dg + 1) - 1  # flight start and end
+    f0, f1 = m.flight_start, m.flight_end
     lo[:, IX["y"]] = hi[:, IX["y"]] = lo[:, IX["v"]] = hi[:, IX["v"]] = 0.0
     lo[f0 : f1 + 1, IX["y"]], hi[f0 : f1 + 1, IX["y"]] = 0.0, 1.0
     lo[f0 : f1 + 1, IX["v"]], hi[f0 : f1 + 1, IX["v"]] = -FREE_BOUND, FREE_BOUND

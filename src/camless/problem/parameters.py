@@ -200,6 +200,12 @@ OCP: dict[str, tuple[str, str, str | None]] = {
         "objective (relative to TA over its rectangle; 0: none)",
         "nonneg",
     ),
+    "scenario_seat_slack": (
+        "",
+        "lift a robust design's scenarios but the nominal may have left at t = T, as a share "
+        "of what the slowest allowed seating speed covers in window_tol (0: all seat at T)",
+        "nonneg",
+    ),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -224,6 +230,7 @@ OCP_DEFAULTS: dict[str, float] = {
     "feedback_margin": 0.0,
     "max_energy": 0.0,
     "energy_weight": 0.0,
+    "scenario_seat_slack": 0.0,
 }
 _INTEGER_OCP = {
     "intervals",
@@ -976,6 +983,7 @@ def check_consistency(prob: Problem, where: str) -> None:
         ("homotopy_factor", 1.0, False),
         ("ta_tol", 1.0, False),
         ("window_tol", 1.0, False),
+        ("scenario_seat_slack", 1.0, True),
     ):
         if not (o[key] <= top if closed else o[key] < top):
             raise InputError(

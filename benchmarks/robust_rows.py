@@ -2,11 +2,10 @@
 
 robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
             nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
-            declared scheduled spread (SMALL_PLAN: Ipopt iterations at most, where K = 2, 4, 8
-            run to the problem's cap and K = 16, about 20 s an iteration, is capped so that its
-            time per iteration is measured in minutes; and K = 8, 16 with the full [ocp]
-            scenario_seat_slack), and K = 2, 4, 8 at the declared spread (FULL_CAP iterations
-            at most). Per design: the multi-scenario solve's wall time,
+            declared scheduled spread (SMALL_PLAN: each to the problem's Ipopt cap, K = 16 with
+            Ipopt's constraint regularisation of scenarios.CD_SCENARIOS; and K = 8, 16 with the
+            full [ocp] scenario_seat_slack), and K = 2, 4, 8 at the declared spread (FULL_CAP
+            iterations at most). Per design: the multi-scenario solve's wall time,
             iterations and status, the whole design's wall time (scenario choice, solve,
             validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the fresh
             soft-landing rate and the time-area loss. The cold robust solve is the nominal
@@ -32,7 +31,7 @@ from camless.robustness.design import robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
 # (K, Ipopt iterations at most (None: [ocp] max_iter), [ocp] scenario_seat_slack)
-SMALL_PLAN = [(2, None, 0.0), (4, None, 0.0), (8, None, 0.0), (16, 10, 0.0)]
+SMALL_PLAN = [(2, None, 0.0), (4, None, 0.0), (8, None, 0.0), (16, None, 0.0)]
 SMALL_PLAN += [(8, None, 1.0), (16, None, 1.0)]
 FULL_KS = (2, 4, 8)
 FULL_CAP = 300  # Ipopt iterations of a design at the declared spread

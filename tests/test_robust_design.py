@@ -119,14 +119,22 @@ def test_scenarios_seat_at_T_or_within_the_seat_slack(prob, nominal):
     assert left == pytest.approx(0.5 * slowest * o["window_tol"] * T, rel=1e-12)
 
 
-def test_thirteen_scenarios_with_the_seat_slack_converge_and_seat_in_the_window(prob, nominal):
-    """Thirteen design scenarios at 1 % of the declared spread with the full seat slack
-    (without it, 150 iterations do not converge: docs/robustness.md): the design converges,
-    the NLP leaves each scenario at most the slack, and every exact run lifts off and seats
+def test_thirteen_scenarios_converge_with_the_constraint_regularisation(prob, nominal):
+    """Thirteen design scenarios at 1 % of the declared spread, each seated at t = T: more than
+    CD_SCENARIOS, so Ipopt regularises the constraint block (without it, 150 iterations do not
+    converge: docs/robustness.md); every scenario lands within the limits in the exact run."""
+    assert 13 > scenarios.CD_SCENARIOS
+    rob = design_at_one_percent(prob, nominal, 13, max_iter=150)
+    assert len(rob.runs) == 13 and rob.scenarios_land and rob.optimum.valid
+
+
+def test_scenarios_with_the_seat_slack_seat_within_it_and_in_the_window(prob, nominal):
+    """Four design scenarios at 1 % of the declared spread with the full seat slack: the NLP
+    leaves each scenario at most the slack at t = T, and every exact run lifts off and seats
     within the window tolerance."""
     wide = slack(prob, 1.0)
-    rob = design_at_one_percent(wide, nominal, 13, max_iter=150)
-    assert len(rob.runs) == 13 and rob.optimum.valid
+    rob = design_at_one_percent(wide, nominal, 4)
+    assert rob.optimum.valid
     left = scenarios.seat_slack(wide)
     T = window_time(prob.scenario.window_deg, prob.scenario.rpm)
     for res in rob.solve.results[1:]:

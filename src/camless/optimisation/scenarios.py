@@ -72,6 +72,13 @@ ITER_FACTOR = 1
 # scenarios, the end's (x <= 0: the holding side) and the buffer's as well: with the end's kept,
 # K = 8 at 1 % does not converge in 150 iterations (61 without); their exact runs judge them
 SPOOL_BOUND = 3.0
+# more scenarios than this: Ipopt regularises the constraint block of every KKT factorisation
+# (perturb_always_cd). Each scenario's seating y(T) = 0 and lift-off are conditions on the one
+# current, nearly parallel across scenarios that are small changes of the first; at 3000 rpm /
+# 6 MPa and 1 % of the spread, without it K = 13 does not converge in 150 iterations (333 s) and
+# K = 16 runs 19 s an iteration, with it they take 91 and 92 iterations (24 s); K <= 8 converge
+# without it, K = 8 in 61 iterations against 126 with it (docs/robustness.md)
+CD_SCENARIOS = 8
 
 
 @dataclass(frozen=True)
@@ -183,9 +190,11 @@ class ScenarioTranscription:
 
     def solver(self, max_iter: int):
         """Ipopt on the multi-scenario NLP, started warm (WARM_OPTS: the start is the nominal
-        optimum with its multipliers)."""
+        optimum with its multipliers), with the constraint regularisation of CD_SCENARIOS."""
         if max_iter not in self._solvers:
             opts = dict(IPOPT_OPTS, **WARM_OPTS, max_iter=max_iter)
+            if self.n > CD_SCENARIOS:
+                opts["perturb_always_cd"] = "yes"
             nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
             self._solvers[max_iter] = ca.nlpsol(
                 "camless_scenarios", "ipopt", self._nlp, dict(nopts, **self._derivatives)

@@ -36,9 +36,9 @@ from camless.robustness.montecarlo import MonteCarlo, Sample, run_batch
 from camless.simulation.simulator import Simulator
 
 # the nominal drive and the 7 worst one-at-a-time drives: at 1 % of the bundled spread at
-# 3000 rpm / 6 MPa the only K whose table reaches the 95 % rate (96 % on 200 fresh drives,
-# 0.4 % of the time-area, 18.4 s cold idle; K = 2 and 4: 69 %; K = 16: 19 s an iteration, or with
-# [ocp] scenario_seat_slack 38 iterations to an 86.5 % table; results/benchmark/robust_rows.txt)
+# 3000 rpm / 6 MPa the smallest K whose table reaches the 95 % rate (96 % on 200 fresh drives,
+# 0.4 % of the time-area, 18.4 s cold idle; K = 2 and 4: 69 %; K = 16: 96.5 % in 92 iterations
+# against 61; results/benchmark/robust_rows.txt)
 DEFAULT_SCENARIOS = 8
 DEFAULT_TARGET_RATE = 0.95
 DEFAULT_SAMPLES = 200

@@ -1,8 +1,9 @@
 """Robust design (camless.robustness.design, camless.optimisation.scenarios, optimise --robust).
 
 The robust designs start from the shared nominal optimum at 3000 rpm / 6 MPa
-(``optimum_3000``). The zero spread makes every design scenario the nominal drive: the multi-scenario NLP
-must then return the nominal optimum, and the result must pass. A drive with 0.75 % more supply
+(``optimum_3000``). The zero spread makes every one-at-a-time row the nominal drive: the design
+has that one scenario, returns the nominal optimum and passes; two copies of the nominal drive in
+the multi-scenario NLP stay at the nominal optimum. A drive with 0.75 % more supply
 pressure checks the NLP's structure: one command, its own states per scenario.
 """
 
@@ -23,7 +24,7 @@ from camless.optimisation.scenarios import Drive, scenario_transcription, solve_
 from camless.optimisation.transcription import IZ_I, SEAT_APPROACH
 from camless.physics.model import IX
 from camless.physics.timing import window_time
-from camless.robustness.design import robust_optimise, scaled_spreads
+from camless.robustness.design import choose, robust_optimise, scaled_spreads
 from camless.simulation.current import read_current_csv
 
 runner = CliRunner()
@@ -35,8 +36,9 @@ def prob(problem):
     return problem.with_operating_point(rpm=RPM, p_0=P0)
 
 
-# the design of the command-line test below: two scenarios, three fresh samples of seed 7
-DESIGN = dict(scenarios=2, samples=3, seed=7, spread_fraction=0)
+# the design of the command-line test below: eight scenarios asked for at zero spread (one
+# distinct drive), three fresh samples of seed 7
+DESIGN = dict(scenarios=8, samples=3, seed=7, spread_fraction=0)
 
 
 @pytest.fixture(scope="module")
@@ -50,16 +52,45 @@ def zero_spread(prob, nominal):
 
 
 def test_zero_spread_robust_optimum_is_the_nominal_one(zero_spread, nominal):
+    """At zero spread every one-at-a-time row is the nominal drive: the design has the one
+    distinct scenario, whatever K was asked for, and its optimum is the nominal one."""
     rob = zero_spread
+    assert rob.requested == 8 and [s.label for s in rob.scenarios] == ["nominal"]
     assert rob.optimum.valid == nominal.valid
     ta, ta_nom = rob.optimum.figures["ta_ratio"], nominal.figures["ta_ratio"]
     assert abs(ta / ta_nom - 1) <= 1e-3
     assert rob.passes and rob.rate == 1.0
 
 
-def test_every_design_scenario_lands_within_the_limits(zero_spread, prob):
-    rob = zero_spread
-    assert len(rob.runs) == DESIGN["scenarios"]
+def test_identical_scenarios_stay_at_the_nominal_optimum(prob, nominal):
+    """The multi-scenario NLP of two copies of the nominal drive starts at a KKT point of its
+    own (the nominal optimum and its multipliers) and stays there."""
+    solved = solve_scenarios([Drive(prob), Drive(prob)], nominal.result)
+    ta = [r.figures["ta_m2s"] for r in solved.results]
+    assert ta[0] == pytest.approx(nominal.result.figures["ta_m2s"], rel=1e-3)
+    assert ta[1] == pytest.approx(ta[0], rel=1e-6)
+
+
+def test_the_choice_skips_a_drive_chosen_before(prob, nominal):
+    """An input without spread gives two rows that are the nominal drive: the choice takes
+    the next distinct rows instead, K of them."""
+    spreads = scaled_spreads(prob.uncertainty.case("scheduled"), 0.01, prob)
+    spreads["c_s"] = scaled_spreads({"c_s": spreads["c_s"]}, 0.0, prob)["c_s"]
+    chosen, ranking = choose(prob, nominal.table, spreads, 6)
+    assert len(chosen) == 6 and not any(s.label.startswith("c_s") for s in chosen)
+    rows = [tuple(s.row) for s in chosen]
+    assert len(set(rows)) == 6
+    assert any(r["input"] == "c_s" for r in ranking)
+
+
+@pytest.fixture(scope="module")
+def four(prob, nominal):
+    return design_at_one_percent(prob, nominal, 4)
+
+
+def test_every_design_scenario_lands_within_the_limits(four, prob):
+    rob = four
+    assert len(rob.runs) == 4
     sc = prob.scenario
     for r in rob.runs:
         assert r.soft and all(r.checks.values())
@@ -84,11 +115,11 @@ def design_at_one_percent(prob, nominal, k: int, max_iter: int | None = None):
     return rob
 
 
-def test_four_scenarios_at_one_percent_converge_and_land(prob, nominal):
+def test_four_scenarios_at_one_percent_converge_and_land(prob, four):
     """Four design scenarios at 1 % of the declared spread: the spools of the scenarios but the
     command's run free past x_max (scenarios.SPOOL_BOUND), where the command's spool rides its
     bound; the design converges and every scenario lands within the limits in the exact run."""
-    rob = design_at_one_percent(prob, nominal, 4)
+    rob = four
     assert len(rob.runs) == 4 and rob.scenarios_land and rob.optimum.valid
     x_max = prob.drive["x_max"]
     spools = [np.max(np.abs(r.states[:, IX["x"]])) for r in rob.solve.results]
@@ -267,7 +298,8 @@ def test_cli_records_the_choice_and_writes_the_librarys_table(tmp_path, nominal,
     np.testing.assert_allclose(table.t, expected.t, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(table.i, expected.i, rtol=1e-6, atol=1e-9)
     rep = json.loads((tmp_path / "a" / "summary.json").read_text())["robust"]
-    assert rep["scenario_count"] == 2 and len(rep["scenarios"]) == 2
+    assert rep["scenario_count"] == 1 and len(rep["scenarios"]) == 1
+    assert rep["scenarios_requested"] == 8 and "8 asked" in res.output
     assert rep["scenarios"][0]["label"] == "nominal"
     assert rep["monte_carlo"]["seed"] == 7 and rep["monte_carlo"]["samples"] == 3
     assert rep["choice"]["method"] and len(rep["choice"]["ranking"]) >= 2

@@ -954,6 +954,12 @@ def optimise_robust(
         )
 
 
+def _distinct_note(rep: dict) -> str:
+    """Why a robust design has fewer scenarios than asked for (empty if it has as many)."""
+    asked, got = rep["scenarios_requested"], rep["scenario_count"]
+    return f"; {asked} asked, the spread has {got} distinct drives" if got < asked else ""
+
+
 def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
     """The printed rows of a robust design: scenarios and their exact landings, the fresh
     Monte Carlo rate, the time-area against the nominal optimum."""
@@ -964,7 +970,8 @@ def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
         (
             "design scenarios",
             str(rep["scenario_count"]),
-            f"objective {rep['objective']}, spread x {rep['spread_fraction']:g}",
+            f"objective {rep['objective']}, spread x {rep['spread_fraction']:g}"
+            + _distinct_note(rep),
         )
     ]
     for s in rep["scenarios"]:

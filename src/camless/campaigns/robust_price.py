@@ -5,8 +5,8 @@ drives costs in time-area, and how wide a spread an open-loop table holds.
 2. At every spread fraction f (the declared spread times f around the nominal drive,
    camless.robustness.design.scaled_spreads), ascending: the robust optimum
    (camless.robustness.design.robust_optimise from the nominal optimum; where that fails or
-   does not pass, also its multi-scenario solve started from the last converged fraction's, a
-   continuation over the spread, and the better of the two kept: passing, then the fresh rate,
+   does not pass, also its multi-scenario solve started from the last converged fraction's
+   design of as many scenarios, a continuation over the spread, and the better of the two kept: passing, then the fresh rate,
    then the time-area) with its fresh Monte Carlo, and the nominal table's Monte Carlo on the
    same drives (same seed, same spread). A design that does not converge either way is
    recorded with its solver's message.
@@ -278,8 +278,8 @@ def price_of_robustness(
             max_iter=max_iter,
         )
         rob, err = _best_design(design, start)
-        if rob is not None:
-            start = rob.solve
+        if rob is not None and len(rob.scenarios) == scenarios:
+            start = rob.solve  # a design of fewer distinct drives is no start of K scenarios
         rows.append(_row(f, rob, nom, err))
         robust.append(rob)
 

@@ -4,8 +4,11 @@
 2. Scenario choice by measurement: every input of the case at its low and high bound alone
    (the one-at-a-time rows of camless.robustness.sampling), each run exactly with the nominal
    table and ranked by its worst impact over its limit, max(seat / v_seat_max, buffer /
-   v_buffer_max). The design scenarios are the nominal drive and the K - 1 worst rows. The
-   table-timing inputs (TIMING_INPUTS) are left out: the scenarios share the table's time grid,
+   v_buffer_max). The design scenarios are the nominal drive and the K - 1 worst rows that are
+   not the same drive as one chosen before (every row, at zero spread: K identical copies of
+   the seating conditions on one current make the NLP degenerate; at 6000 rpm / 10 MPa eight
+   of them do not converge in 300 iterations, docs/robustness.md), so K is at most the
+   number of distinct drives. The table-timing inputs (TIMING_INPUTS) are left out: the scenarios share the table's time grid,
    so a per-scenario shift of the table is not representable (at 3000 rpm / 6 MPa they move the
    nominal optimum's seat velocity by less than 0.1 mm/s).
 3. The multi-scenario NLP (camless.optimisation.scenarios) from the nominal optimum, its table on
@@ -76,6 +79,7 @@ class RobustOptimum:
     target_rate: float
     spread_fraction: float
     case: str
+    requested: int  # the scenario count asked for; len(scenarios) is at most that
 
     @property
     def rate(self) -> float:
@@ -124,8 +128,8 @@ def severity(prob: Problem, s: Sample) -> float:
 
 
 def choose(prob: Problem, table, spreads: dict[str, Spread], k: int, workers: int = 1):
-    """The nominal drive and the k - 1 worst one-at-a-time rows (module doc, step 2).
-    Returns (scenarios, ranking of every row)."""
+    """The nominal drive and the k - 1 worst one-at-a-time rows, each a drive not chosen before
+    (module doc, step 2). Returns (scenarios, ranking of every row)."""
     names = list(spreads)
     labels, rows = sampling.one_at_a_time(prob, spreads)
     runs = run_batch(prob, table, names, rows, workers)
@@ -151,7 +155,11 @@ def choose(prob: Problem, table, spreads: dict[str, Spread], k: int, workers: in
             "nominal", nominal, severity(prob, montecarlo.run_one(prob, table, names, nominal))
         )
     ]
-    for j in order[: max(0, k - 1)]:
+    for j in order:
+        if len(chosen) >= k:
+            break
+        if any(np.array_equal(rows[j], c.row) for c in chosen):
+            continue
         r = ranking[j]
         chosen.append(Scenario(f"{r['input']} {r['side']}", rows[j], r["severity"]))
     return chosen, ranking
@@ -232,6 +240,7 @@ def robust_optimise(
         target_rate,
         spread_fraction,
         case,
+        scenarios,
     )
 
 
@@ -261,6 +270,7 @@ def summary(rob: RobustOptimum) -> dict:
         )
     return dict(
         scenario_count=len(rob.scenarios),
+        scenarios_requested=rob.requested,
         objective=rob.solve.objective,
         case=rob.case,
         spread_fraction=rob.spread_fraction,

@@ -3,7 +3,7 @@
 robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
             nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
             declared scheduled spread (SMALL_PLAN: each to the problem's Ipopt cap, K = 16 with
-            Ipopt's constraint regularisation of scenarios.CD_SCENARIOS; and K = 8, 16 with the
+            Ipopt's constraint regularisation from [ocp] regularise_from; and K = 8, 16 with the
             full [ocp] scenario_seat_slack), and K = 2, 4, 8 at the declared spread (FULL_CAP
             iterations at most). Per design: the multi-scenario solve's wall time,
             iterations and status, the whole design's wall time (scenario choice, solve,

@@ -151,12 +151,25 @@ def test_scenarios_seat_at_T_or_within_the_seat_slack(prob, nominal):
 
 
 def test_thirteen_scenarios_converge_with_the_constraint_regularisation(prob, nominal):
-    """Thirteen design scenarios at 1 % of the declared spread, each seated at t = T: more than
-    CD_SCENARIOS, so Ipopt regularises the constraint block (without it, 150 iterations do not
-    converge: docs/robustness.md); every scenario lands within the limits in the exact run."""
-    assert 13 > scenarios.CD_SCENARIOS
+    """Thirteen design scenarios at 1 % of the declared spread, each seated at t = T: at least
+    [ocp] regularise_from, so Ipopt regularises the constraint block (without it, 150 iterations
+    do not converge: docs/robustness.md); every scenario lands within the limits in the exact
+    run."""
+    assert 13 >= prob.ocp["regularise_from"] > 8
     rob = design_at_one_percent(prob, nominal, 13, max_iter=150)
+    assert rob.solve.stats["regularised"]
     assert len(rob.runs) == 13 and rob.scenarios_land and rob.optimum.valid
+
+
+def test_regularise_from_sets_the_constraint_regularisation(prob, nominal, four):
+    """[ocp] regularise_from = 1 regularises every design: four scenarios at 1 % of the spread
+    then converge too, to another table whose scenarios all land (the default, unregularised
+    design is ``four``)."""
+    assert not four.solve.stats["regularised"]
+    every = replace(prob, ocp={**prob.ocp, "regularise_from": 1})
+    rob = design_at_one_percent(every, nominal, 4)
+    assert rob.solve.stats["regularised"] and rob.scenarios_land
+    assert rob.solve.stats["iterations"] != four.solve.stats["iterations"]
 
 
 def test_scenarios_with_the_seat_slack_seat_within_it_and_in_the_window(prob, nominal):

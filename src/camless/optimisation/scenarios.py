@@ -15,7 +15,10 @@ scenario_seat_slack lets them seat up to that share of the window tolerance late
 (seat_slack). Every scenario's constraints (collocation, seat hold, lift-off, landing
 envelopes, pressures, spool) are those of the single-drive NLP; the current limits apply to the
 command (scenario 0). The objective is the nominal scenario's (``"nominal"``) or
-the mean over the scenarios (``"mean"``).
+the mean over the scenarios (``"mean"``). The K seatings and lift-offs are conditions on the one
+current, nearly parallel across scenarios that are small changes of the first, so the KKT
+matrix is close to singular: designs of [ocp] regularise_from scenarios or more have Ipopt
+regularise its constraint block in every factorisation (perturb_always_cd).
 
 Variables (``ScenarioTranscription.x``): ``w0``, the nominal scenario's variable vector (its
 Layout: Z, U, phases), and ``Z``, the scaled states and current of every other scenario (one
@@ -72,13 +75,6 @@ ITER_FACTOR = 1
 # scenarios, the end's (x <= 0: the holding side) and the buffer's as well: with the end's kept,
 # K = 8 at 1 % does not converge in 150 iterations (61 without); their exact runs judge them
 SPOOL_BOUND = 3.0
-# more scenarios than this: Ipopt regularises the constraint block of every KKT factorisation
-# (perturb_always_cd). Each scenario's seating y(T) = 0 and lift-off are conditions on the one
-# current, nearly parallel across scenarios that are small changes of the first; at 3000 rpm /
-# 6 MPa and 1 % of the spread, without it K = 13 does not converge in 150 iterations (333 s) and
-# K = 16 runs 19 s an iteration, with it they take 91 and 92 iterations (24 s); K <= 8 converge
-# without it, K = 8 in 61 iterations against 126 with it (docs/robustness.md)
-CD_SCENARIOS = 8
 
 
 @dataclass(frozen=True)
@@ -188,18 +184,20 @@ class ScenarioTranscription:
             out.append(ca.vertcat(*[blocks[name] for name in tr.x.names]))
         return out
 
-    def solver(self, max_iter: int):
+    def solver(self, max_iter: int, regularise: bool):
         """Ipopt on the multi-scenario NLP, started warm (WARM_OPTS: the start is the nominal
-        optimum with its multipliers), with the constraint regularisation of CD_SCENARIOS."""
-        if max_iter not in self._solvers:
+        optimum with its multipliers); ``regularise``: the constraint block of every KKT
+        factorisation regularised (perturb_always_cd, [ocp] regularise_from)."""
+        key = (max_iter, regularise)
+        if key not in self._solvers:
             opts = dict(IPOPT_OPTS, **WARM_OPTS, max_iter=max_iter)
-            if self.n > CD_SCENARIOS:
+            if regularise:
                 opts["perturb_always_cd"] = "yes"
             nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
-            self._solvers[max_iter] = ca.nlpsol(
+            self._solvers[key] = ca.nlpsol(
                 "camless_scenarios", "ipopt", self._nlp, dict(nopts, **self._derivatives)
             )
-        return self._solvers[max_iter]
+        return self._solvers[key]
 
     def scenario_vectors(self, W: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
         """Every scenario's single-drive variable vector (numeric)."""
@@ -308,7 +306,8 @@ def solve_scenarios(
         lam_x0, lam_g0 = _start_multipliers(st, nominal)
     it = int(max_iter or ITER_FACTOR * probs[0].ocp["max_iter"])
     wall0 = time.perf_counter()
-    solver = st.solver(it)
+    regularise = len(drives) >= probs[0].ocp["regularise_from"]
+    solver = st.solver(it, regularise)
     sol = solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=st.lbg, ubg=st.ubg, lam_x0=lam_x0, lam_g0=lam_g0)
     ist = solver.stats()
     attempt = dict(
@@ -316,6 +315,7 @@ def solve_scenarios(
         iterations=ist["iter_count"],
         wall_s=time.perf_counter() - wall0,
         continued=_continues(start, st),
+        regularised=regularise,
     )
     if ist["return_status"] not in SUCCESS:
         _raise(probs[0], ist["return_status"], attempt, len(drives))
@@ -363,7 +363,8 @@ def _raise(prob: Problem, status: str, attempt: dict, n: int) -> None:
             f"the multi-scenario NLP of {n} scenarios did not converge ({status}, "
             f"{attempt['iterations']} iterations)",
             where,
-            "use fewer --scenarios, or raise [ocp] max_iter",
+            "use fewer --scenarios, raise [ocp] max_iter, or set [ocp] regularise_from = 1 "
+            "(the constraint regularisation for every design)",
         )
     err.attempts = (attempt,)
     raise err

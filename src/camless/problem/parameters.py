@@ -206,6 +206,12 @@ OCP: dict[str, tuple[str, str, str | None]] = {
         "of what the slowest allowed seating speed covers in window_tol (0: all seat at T)",
         "nonneg",
     ),
+    "regularise_from": (
+        "",
+        "robust designs of this many scenarios or more regularise the constraint block of "
+        "Ipopt's KKT matrix (perturb_always_cd; 1: every design)",
+        "pos",
+    ),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -231,6 +237,9 @@ OCP_DEFAULTS: dict[str, float] = {
     "max_energy": 0.0,
     "energy_weight": 0.0,
     "scenario_seat_slack": 0.0,
+    # the K = 13 and 16 designs at 3000 rpm / 6 MPa converge only with the regularisation, the
+    # K = 8 one in 61 iterations without it against 126 with it (docs/robustness.md)
+    "regularise_from": 9,
 }
 _INTEGER_OCP = {
     "intervals",
@@ -239,6 +248,7 @@ _INTEGER_OCP = {
     "homotopy_steps",
     "max_iter",
     "coarse_start",
+    "regularise_from",
 }
 # the counts that set the size of the NLP or the work of a solve: (lowest, highest, why)
 INTERVALS_RANGE = (5, 2000)  # flight intervals, the same as the command line's --intervals
@@ -249,6 +259,7 @@ OCP_COUNT_RANGE: dict[str, tuple[int, int, str]] = {
     "homotopy_steps": (0, 10, "each step is one more solve; 10 steps of 0.1 are 1e-10 widths"),
     "max_iter": (1, 100_000, "a solve that has not converged in 100000 iterations will not"),
     "coarse_start": (*INTERVALS_RANGE, "flight intervals of the coarse mesh; 0 for none"),
+    "regularise_from": (1, 10_000, "a count of design scenarios"),
 }
 
 

@@ -6,10 +6,10 @@ drives costs in time-area, and how wide a spread an open-loop table holds.
    camless.robustness.design.scaled_spreads), ascending: the robust optimum
    (camless.robustness.design.robust_optimise from the nominal optimum; where that fails or
    does not pass, also its multi-scenario solve started from the last converged fraction's
-   design of as many scenarios, a continuation over the spread, and the better of the two kept: passing, then the fresh rate,
-   then the time-area) with its fresh Monte Carlo, and the nominal table's Monte Carlo on the
-   same drives (same seed, same spread). A design that does not converge either way is
-   recorded with its solver's message.
+   design of as many scenarios, a continuation over the spread, and the better of the two
+   kept: passing, then the fresh rate, then the time-area) with its fresh Monte Carlo, and
+   the nominal table's Monte Carlo on the same drives (same seed, same spread). A design that
+   does not converge either way is recorded with its solver's message.
 3. The open-loop limit: the largest fraction at which the nominal table still reaches the target
    rate, bisected between the largest grid fraction that reaches it and the smallest that does
    not, to ``LIMIT_TOL`` of the declared spread (or LIMIT_STEPS Monte Carlo runs); the robust

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import csv
 import json
+from types import SimpleNamespace
 
 import pytest
 from typer.testing import CliRunner
 
 from camless.campaigns.robust_price import LIMIT_TOL, check_fractions, open_loop_limit
-from camless.cli import app
+from camless.cli import app, price_rows
 from camless.errors import InputError
 
 runner = CliRunner()
@@ -88,3 +89,32 @@ def test_robust_price_records_every_fraction(problem_file, tmp_path, sharing_opt
     rates = [e["rate"]["rate"] for e in rep["inputs_alone"]]
     assert len(rates) == len(rep["inputs_alone"]) > 1 and rates == sorted(rates)
     assert "open-loop limit" in res.output
+
+
+@pytest.mark.parametrize(
+    ("limit", "text"),
+    [
+        (
+            dict(nominal_fraction=0.0025, nominal_fails_at=0.005, robust_fraction=None),
+            "(fails at 0.005); no robust table passes",
+        ),
+        (
+            dict(nominal_fraction=1.0, nominal_fails_at=None, robust_fraction=0.01),
+            "(no fraction fails); robust tables pass up to 0.01",
+        ),
+    ],
+)
+def test_the_printed_limit_says_what_passes(limit, text):
+    nominal = SimpleNamespace(figures=dict(ta_ratio=1.2), valid=True)
+    price = SimpleNamespace(
+        nominal=nominal,
+        samples=200,
+        seed=1,
+        scenarios=8,
+        rows=[],
+        limit=limit,
+        target_rate=0.95,
+        inputs=[],
+    )
+    row = dict((r[0], r) for r in price_rows(price))["open-loop limit"]
+    assert row[2].endswith(text) and "None" not in row[2]

@@ -2397,13 +2397,17 @@ def price_rows(price) -> list[tuple[str, str, str]]:
             )
         )
     lim = price.limit
+    fails, robust = lim["nominal_fails_at"], lim["robust_fraction"]
+    fails_text = "no fraction fails" if fails is None else f"fails at {fails:.4g}"
+    robust_text = (
+        "no robust table passes" if robust is None else f"robust tables pass up to {robust:g}"
+    )
     rows.append(
         (
             "open-loop limit",
             "-" if lim["nominal_fraction"] is None else f"{lim['nominal_fraction']:.4g}",
             f"largest spread fraction where the nominal table lands softly in >= "
-            f"{price.target_rate:.0%} (fails at {lim['nominal_fails_at']}); robust tables "
-            f"pass up to {lim['robust_fraction']}",
+            f"{price.target_rate:.0%} ({fails_text}); {robust_text}",
         )
     )
     for e in price.inputs[:5]:

@@ -957,7 +957,8 @@ def optimise_robust(
 def _distinct_note(rep: dict) -> str:
     """Why a robust design has fewer scenarios than asked for (empty if it has as many)."""
     asked, got = rep["scenarios_requested"], rep["scenario_count"]
-    return f"; {asked} asked, the spread has {got} distinct drives" if got < asked else ""
+    drives = "drive" if got == 1 else "drives"
+    return f"; {asked} asked, the spread has {got} distinct {drives}" if got < asked else ""
 
 
 def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:

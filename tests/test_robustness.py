@@ -18,7 +18,7 @@ from camless.io.results import current_csv
 from camless.physics.oil import at_temperature
 from camless.physics.timing import window_time
 from camless.problem.oil import KELVIN_AT_0C
-from camless.problem.parameters import problem_from_dict
+from camless.problem.parameters import load_problem, problem_from_dict
 from camless.robustness import montecarlo, sampling, stats
 from camless.simulation.current import CurrentTable, step_command
 
@@ -114,6 +114,30 @@ def test_zero_spread_reproduces_simulate(tmp_path):
         ):
             assert float(row[key]) == pytest.approx(ref[key], rel=1e-10, abs=1e-15), key
         assert row["soft_landing"] == ("1" if ref["valid"] else "0")
+
+
+def test_spread_fraction_scales_the_declared_spread(tmp_path):
+    """``--spread-fraction``: every input's bounds shrink around its nominal value by the
+    factor (recorded in robustness.json); at 0 every sample is the nominal drive, which the
+    committed optimum lands softly."""
+    res = robustness(PROBLEM, OPTIMUM, tmp_path / "a", "--samples", "2", "--spread-fraction", "0.5")
+    assert res.exit_code == 0, res.output
+    half = json.loads((tmp_path / "a" / "robustness.json").read_text())
+    full = load_problem(PROBLEM).uncertainty.case("scheduled")
+    assert half["spread_fraction"] == 0.5
+    for name, sp in half["spread"].items():
+        if full[name].dist == "range":
+            c = sp["nominal"]
+            assert sp["high"] - c == pytest.approx(0.5 * (full[name].hi - c), rel=1e-12), name
+        else:
+            assert sp["high"] == pytest.approx(0.5 * full[name].hi, rel=1e-12), name
+    res = robustness(PROBLEM, OPTIMUM, tmp_path / "z", "--samples", "3", "--spread-fraction", "0")
+    assert res.exit_code == 0, res.output
+    zero = json.loads((tmp_path / "z" / "robustness.json").read_text())
+    assert zero["soft_landing"]["k"] == 3
+    assert zero["percentiles"]["seat_velocity_mps"]["max"] == pytest.approx(
+        zero["percentiles"]["seat_velocity_mps"]["min"], rel=1e-12
+    )
 
 
 def test_hard_landing_gives_zero_rate(tmp_path, problem):

@@ -77,6 +77,7 @@ from camless.robustness.design import (
     DEFAULT_SCENARIOS,
     DEFAULT_TARGET_RATE,
     robust_optimise,
+    scaled_spreads,
 )
 from camless.robustness.design import summary as robust_summary
 from camless.robustness.montecarlo import monte_carlo
@@ -1850,6 +1851,16 @@ def robustness(
         ),
     ] = None,
     force: ForceOpt = False,
+    spread_fraction: Annotated[
+        float,
+        typer.Option(
+            "--spread-fraction",
+            min=0.0,
+            max=10.0,
+            help="the case's declared spread times this factor around the nominal drive (0: "
+            "the nominal drive only), as optimise --robust designs for",
+        ),
+    ] = 1.0,
 ) -> None:
     """Monte Carlo of a current table over the problem's declared [uncertainty], each sample
     run by the exact simulator.
@@ -1865,9 +1876,14 @@ def robustness(
             base.path,
             "add one, see problems/intake_4ws2em10.toml and docs/robustness.md",
         )
-    spreads = base.uncertainty.case(case)
     prob = operating_point(oil_point(base, oil_temperature), rpm, supply_pressure)
-    out_dir = report.robustness_out_dir(prob, Path(command_), case) if out is None else out
+    spreads = scaled_spreads(base.uncertainty.case(case), spread_fraction, prob)
+    if out is None:
+        out_dir = report.robustness_out_dir(
+            prob, Path(command_), case, spread_fraction=spread_fraction
+        )
+    else:
+        out_dir = out
     report.check_out(out_dir, force=force)
     runner = None
     with err_console.status("reading the command ...") as status:
@@ -1897,8 +1913,13 @@ def robustness(
             on_progress=lambda done, total: bar.update(task, completed=done, total=total),
             runner=runner,
         )
-    title = f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} spread"
-    files = robustness_files(prob, mc, title, command=command_, case=case)
+    scale = "" if spread_fraction == 1.0 else f" x {spread_fraction:g}"
+    title = (
+        f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} spread{scale}"
+    )
+    files = robustness_files(
+        prob, mc, title, command=command_, case=case, spread_fraction=spread_fraction
+    )
     with err_console.status("writing results ..."):
         export_dir = write_result_dir(
             out_dir, files, problem=prob.name, kind="robustness", force=force

@@ -94,15 +94,20 @@ def robust_price_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path
 
 
 def robustness_out_dir(
-    prob: Problem, command: Path, case: str, root: str | Path = RESULTS_ROOT
+    prob: Problem,
+    command: Path,
+    case: str,
+    root: str | Path = RESULTS_ROOT,
+    spread_fraction: float = 1.0,
 ) -> Path:
-    """``<root>/<problem name>/robustness/<rpm>rpm_<p0>MPa_<command>_<case>``: the folder of a
-    Monte Carlo run of a command ("step", a result folder or a CSV file, named by its stem)."""
+    """``<root>/<problem name>/robustness/<rpm>rpm_<p0>MPa_<command>_<case>[_x<fraction>]``:
+    the folder of a Monte Carlo run of a command ("step", a result folder or a CSV file, named
+    by its stem) over the case's spread, times ``spread_fraction`` where that is not 1."""
     sc = prob.scenario
     label = command.name if command.is_dir() else command.stem
-    return (
-        Path(root) / prob.name / "robustness" / f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}"
-    )
+    scaled = "" if spread_fraction == 1.0 else f"_x{spread_fraction:g}"
+    name = f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}{scaled}"
+    return Path(root) / prob.name / "robustness" / name
 
 
 def failed_dir(out_dir: str | Path) -> Path:

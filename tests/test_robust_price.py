@@ -118,3 +118,20 @@ def test_the_printed_limit_says_what_passes(limit, text):
     )
     row = dict((r[0], r) for r in price_rows(price))["open-loop limit"]
     assert row[2].endswith(text) and "None" not in row[2]
+
+
+def test_a_loss_that_rounds_to_zero_prints_without_a_sign():
+    """The zero-spread design's time-area can lie a few 1e-8 above the nominal optimum's."""
+    row = dict(spread_fraction=0.0, ta_ratio=0.69, robust_rate=1.0, ta_loss=-5e-8, nominal_rate=1.0)
+    price = SimpleNamespace(
+        nominal=SimpleNamespace(figures=dict(ta_ratio=0.69), valid=True),
+        samples=200,
+        seed=1,
+        scenarios=8,
+        rows=[row],
+        limit=dict(nominal_fraction=0.0, nominal_fails_at=None, robust_fraction=0.0),
+        target_rate=0.95,
+        inputs=[],
+    )
+    text = dict((r[0], r[2]) for r in price_rows(price))["spread x 0"]
+    assert "loss 0.0%" in text and "-0.0" not in text

@@ -955,6 +955,11 @@ def optimise_robust(
         )
 
 
+def _no_negative_zero(v: float) -> float:
+    """A share rounded to 0.1 %, without the sign of a value that rounds to zero ("-0.0 %")."""
+    return round(v, 3) + 0.0
+
+
 def _distinct_note(rep: dict) -> str:
     """Why a robust design has fewer scenarios than asked for (empty if it has as many)."""
     asked, got = rep["scenarios_requested"], rep["scenario_count"]
@@ -996,7 +1001,8 @@ def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
         (
             "TA / TA_cam robust / nominal",
             f"{_fmt(rep['ta_ratio'])} / {_fmt(rep['nominal_optimum']['ta_ratio'])}",
-            f"loss {100 * rep['ta_loss']:.1f} % of the nominal optimum's time-area",
+            f"loss {100 * _no_negative_zero(rep['ta_loss']):.1f} % of the nominal optimum's "
+            "time-area",
         ),
         (
             "robust solve",
@@ -2407,7 +2413,7 @@ def price_rows(price) -> list[tuple[str, str, str]]:
     ]
     for r in price.rows:
         robust = (
-            f"robust {pct(r['robust_rate'])} soft, loss {pct(r['ta_loss'])}"
+            f"robust {pct(r['robust_rate'])} soft, loss {pct(_no_negative_zero(r['ta_loss']))}"
             if r["ta_ratio"] is not None
             else f"robust design: {r['status']} ({r['message']})"
         )

@@ -5,12 +5,13 @@
    (the one-at-a-time rows of camless.robustness.sampling), each run exactly with the nominal
    table and ranked by its worst impact over its limit, max(seat / v_seat_max, buffer /
    v_buffer_max). The design scenarios are the nominal drive and the K - 1 worst rows that are
-   not the same drive as one chosen before (every row, at zero spread: K identical copies of
-   the seating conditions on one current make the NLP degenerate; at 6000 rpm / 10 MPa eight
-   of them do not converge in 300 iterations, docs/robustness.md), so K is at most the
-   number of distinct drives. The table-timing inputs (TIMING_INPUTS) are left out: the scenarios share the table's time grid,
-   so a per-scenario shift of the table is not representable (at 3000 rpm / 6 MPa they move the
-   nominal optimum's seat velocity by less than 0.1 mm/s).
+   not the same drive as one chosen before, so K is at most the number of distinct drives (at
+   zero spread every row is the nominal drive; identical copies of the seating conditions on
+   one current make the NLP degenerate: eight of them at 6000 rpm / 10 MPa do not converge in
+   300 iterations, docs/robustness.md). The table-timing inputs (TIMING_INPUTS) are left out:
+   the scenarios share the table's time grid, so a per-scenario shift of the table is not
+   representable (at 3000 rpm / 6 MPa they move the nominal optimum's seat velocity by less
+   than 0.1 mm/s).
 3. The multi-scenario NLP (camless.optimisation.scenarios) from the nominal optimum, its table on
    the controller's grid, re-timed on the nominal drive where only its landing fails
    (pipeline.validated_table).

@@ -72,15 +72,16 @@ def test_identical_scenarios_stay_at_the_nominal_optimum(prob, nominal):
 
 
 def test_the_choice_skips_a_drive_chosen_before(prob, nominal):
-    """An input without spread gives two rows that are the nominal drive: the choice takes
-    the next distinct rows instead, K of them."""
-    spreads = scaled_spreads(prob.uncertainty.case("scheduled"), 0.01, prob)
-    spreads["c_s"] = scaled_spreads({"c_s": spreads["c_s"]}, 0.0, prob)["c_s"]
-    chosen, ranking = choose(prob, nominal.table, spreads, 6)
-    assert len(chosen) == 6 and not any(s.label.startswith("c_s") for s in chosen)
-    rows = [tuple(s.row) for s in chosen]
-    assert len(set(rows)) == 6
-    assert any(r["input"] == "c_s" for r in ranking)
+    """Only c_s spread (1 % of its bounds), every other input without: all their rows are the
+    nominal drive, and they rank with the nominal table's own severity. Asked for five, the
+    choice has the three distinct drives (the nominal one, c_s low and high), each once."""
+    declared = prob.uncertainty.case("scheduled")
+    spreads = scaled_spreads(declared, 0.0, prob)
+    spreads["c_s"] = scaled_spreads({"c_s": declared["c_s"]}, 0.01, prob)["c_s"]
+    chosen, ranking = choose(prob, nominal.table, spreads, 5)
+    assert sorted(s.label for s in chosen) == ["c_s high", "c_s low", "nominal"]
+    assert len({tuple(s.row) for s in chosen}) == 3
+    assert len(ranking) > 5  # the rows that repeat the nominal drive were there to take
 
 
 @pytest.fixture(scope="module")

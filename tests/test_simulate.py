@@ -426,3 +426,26 @@ def test_valve_leaves_the_buffer_at_once_under_a_closing_force(problem):
     k = kinds.index("buffer_impact")
     assert kinds[k + 1] == "leave_buffer"
     assert res.events[k + 1]["t"] == res.events[k]["t"]
+
+
+def test_a_valve_at_rest_again_before_it_rose_is_seated(problem):
+    """A lift-off at a seat impact (an opening force just above F_t) whose velocity passes zero
+    with the valve not yet above the seat is seated again: in a flight mode the same event
+    would come back at the same instant without end (a closed-loop run stopped so at its
+    seating, docs/simulator.md). Above the seat the friction rule decides as before."""
+    d, sc = problem.drive, problem.scenario
+    table = step_command(d["i_max"], sc.i_hold, d["di_dt_max"], -0.8e-3, 4.4e-3, -2e-3, 16e-3)
+    sim = Simulator(problem)
+    res = sim.run(table)
+    num = sim._numeric(table)
+    t, s = float(res.t[-1]), np.append(res.states[-1], 0.0)  # and the time-area integral
+    s[IX["y"]], s[IX["v"]] = 0.0, 0.0
+    mode, events = simulate._Mode(spool=1, valve="up"), []
+    assert not sim._switch(mode, "valve_zero", t, s, num, events, d["y_max"])
+    assert mode.valve == "seat" and s[IX["y"]] == 0.0 and events[-1]["kind"] == "valve_stop"
+    s[IX["y"]] = 1e-6  # above the seat: stuck, or sliding on by the force
+    mode = simulate._Mode(spool=1, valve="up")
+    sim._switch(mode, "valve_zero", t, s, num, [], d["y_max"])
+    F_net = float(num.forces(t, s)[0])
+    assert mode.valve == ("stuck" if abs(F_net) <= d["F_t"] else "up" if F_net > 0 else "down")
+    assert s[IX["y"]] == 1e-6

@@ -10,7 +10,10 @@ between them (found by root finding on the integrator's dense output, not by sam
 * flight             -> buffer  when y reaches y_max (impact velocity recorded);
 * buffer             -> flight  when the closing force exceeds F_t;
 * sliding            -> stuck   when the velocity passes zero and |force| <= stiction, else the
-                                friction direction flips (same for the spool with F_ts).
+                                friction direction flips (same for the spool with F_ts);
+* rising from the seat -> seat  when the velocity passes zero with the valve not yet above it
+                                (an opening force that falls back below F_t within the first
+                                step after the lift-off).
 
 Within a mode the right-hand side is smooth (the friction direction is a mode input, never
 ``sign(v)``), so a stiff integrator can take large steps; the pressure modes are stiff (a seated
@@ -650,7 +653,13 @@ class Simulator:
             events.append(dict(kind="valve_slip", t=t, y=float(s[IX["y"]]), v=0.0))
         elif kind == "valve_zero":
             s[IX["v"]] = 0.0
-            if abs(F_net) <= d["F_t"]:
+            if mode.valve == "up" and s[IX["y"]] <= 0.0:
+                # off the seat and at rest again before it rose: the opening force fell back
+                # below the stiction within the first step; seated (a flight mode here would
+                # stop at once again, without end)
+                s[IX["y"]] = 0.0
+                mode.valve = "seat"
+            elif abs(F_net) <= d["F_t"]:
                 mode.valve = "stuck"
             else:
                 mode.valve = "up" if F_net > 0 else "down"

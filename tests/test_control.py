@@ -177,6 +177,12 @@ def test_runner_seeds_the_noise_from_the_sample(optimum_3000, controller_3000):
     c = run(prob, table, {"E_c": 1.4e9 * (1 + 1e-12), "amp_gain": 0.0})
     assert np.array_equal(a.current, b.current)
     assert not np.array_equal(a.current[: len(c.current)], c.current[: len(a.current)])
+    # one noise sequence for every drive (the tolerance search): the same run for both inputs
+    fixed = loop.Runner(controller_3000, seed=3, noise_per_drive=False)
+    d = fixed(prob, table, {"E_c": 1.4e9, "amp_gain": 0.0})
+    e = fixed(prob, table, {"E_c": 1.4e9 * (1 + 1e-12), "amp_gain": 0.0})
+    assert np.allclose(d.current[:100], e.current[:100], rtol=0, atol=1e-9)
+    assert not np.array_equal(d.current[:100], a.current[:100])
 
 
 # -- the closed-loop folder -------------------------------------------------------------------

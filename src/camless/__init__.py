@@ -26,7 +26,9 @@ The public API (docstrings in Google style; see docs/api.md)::
   :class:`Optimum` as ``opt.robustness`` before :func:`write_result`); :func:`robust_optimise`
   designs one table for the nominal drive and the worst drives of a spread (a
   :class:`RobustOptimum`), :func:`price_of_robustness` what that costs in time-area over a range
-  of spreads and how wide a spread an open-loop table holds (a :class:`Price`).
+  of spreads and how wide a spread an open-loop table holds (a :class:`Price`), and
+  :func:`held_tolerances` how far each declared input may move alone before a table (or a
+  controller in the loop) lands hard (a :class:`Tolerances`).
 * Feedback: :func:`design_controller` designs the sampled position feedback around an
   :class:`Optimum` (TV-LQR and Kalman filter, a :class:`Design`), :func:`simulate_closed_loop`
   runs it in the exact simulator on any drive, :func:`closed_loop` does both with a Monte Carlo
@@ -65,6 +67,7 @@ from camless.optimisation.validate import Validation
 from camless.problem.parameters import Problem, load_problem
 from camless.robustness.block import robustness_block
 from camless.robustness.design import RobustOptimum, robust_optimise
+from camless.robustness.tolerance import Tolerances, held_tolerances
 from camless.simulation.baseline import StepBaseline
 from camless.simulation.current import CurrentTable
 from camless.simulation.run import CommandRun
@@ -96,12 +99,14 @@ __all__ = [
     "StepBaseline",
     "Strategy",
     "SweepResult",
+    "Tolerances",
     "Validation",
     "ValidationFailed",
     "adapt",
     "closed_loop",
     "compare",
     "design_controller",
+    "held_tolerances",
     "interpolate_maps",
     "interpolate_tables",
     "least_energy_pressure",

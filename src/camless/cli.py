@@ -59,6 +59,7 @@ from camless.io.results import write_result_dir
 from camless.io.robust_price import write_price
 from camless.io.robustness import result_files as robustness_files
 from camless.io.sweep_store import OIL_MAPS_DCM, FolderStore, oil_speed_store, write_oil_maps
+from camless.io.tolerances import result_files as tolerance_files
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
 from camless.optimisation.scenarios import OBJECTIVES
@@ -81,6 +82,9 @@ from camless.robustness.design import (
 )
 from camless.robustness.design import summary as robust_summary
 from camless.robustness.montecarlo import monte_carlo
+from camless.robustness.tolerance import BISECT_STEPS as TOLERANCE_BISECTIONS
+from camless.robustness.tolerance import LEVELS as TOLERANCE_LEVELS
+from camless.robustness.tolerance import held_tolerances
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
 app = typer.Typer(
@@ -1791,31 +1795,50 @@ def lift_figure(
 
 # ---------------------------------------------------------------------------------------------
 # robustness of a current table (camless.robustness, camless.io.robustness)
+SampleCommandOpt = Annotated[
+    str,
+    typer.Option(
+        "--command",
+        help="coil current: 'step', a CSV table (t_s / t_ms / t_us and current_A / "
+        "current_mA), a result folder holding current.csv, or a closed-loop folder "
+        "(optimise --closed-loop): its controller in the loop of every run",
+        show_default=False,
+    ),
+]
+CaseOpt = Annotated[
+    str,
+    typer.Option(
+        "--case",
+        help="uncertainty case: 'scheduled' ([uncertainty]: what a controller "
+        "scheduling on oil temperature and rail pressure cannot see) or 'unscheduled' "
+        "([uncertainty.unscheduled] over it)",
+    ),
+]
+
+
+def uncertain_point(
+    problem: Path, oil_temperature, rpm, supply_pressure
+) -> tuple[Problem, Problem]:
+    """(the problem file as read, the problem at the options' point) of a command that needs
+    the file's [uncertainty]; InputError without it."""
+    base = load_problem(problem)
+    if base.uncertainty is None:
+        raise InputError(
+            "the problem file declares no [uncertainty] table",
+            base.path,
+            "add one, see problems/intake_4ws2em10.toml and docs/robustness.md",
+        )
+    return base, operating_point(oil_point(base, oil_temperature), rpm, supply_pressure)
+
+
 @command()
 def robustness(
     problem: ProblemArg,
-    command_: Annotated[
-        str,
-        typer.Option(
-            "--command",
-            help="coil current: 'step', a CSV table (t_s / t_ms / t_us and current_A / "
-            "current_mA), a result folder holding current.csv, or a closed-loop folder "
-            "(optimise --closed-loop): its controller in the loop of every sample",
-            show_default=False,
-        ),
-    ],
+    command_: SampleCommandOpt,
     rpm: RpmOpt = None,
     supply_pressure: PressureOpt = None,
     oil_temperature: OilTempOpt = None,
-    case: Annotated[
-        str,
-        typer.Option(
-            "--case",
-            help="uncertainty case: 'scheduled' ([uncertainty]: what a controller "
-            "scheduling on oil temperature and rail pressure cannot see) or 'unscheduled' "
-            "([uncertainty.unscheduled] over it)",
-        ),
-    ] = "scheduled",
+    case: CaseOpt = "scheduled",
     samples: Annotated[
         int, typer.Option("--samples", min=1, max=1_000_000, help="Monte Carlo samples")
     ] = 200,
@@ -1875,14 +1898,7 @@ def robustness(
     rates, the worst sample, a one-at-a-time table and sensitivity indices: robustness.json,
     samples.csv, impact_histograms.png, landing_fan.png, tornado.png (docs/robustness.md).
     """
-    base = load_problem(problem)
-    if base.uncertainty is None:
-        raise InputError(
-            "the problem file declares no [uncertainty] table",
-            base.path,
-            "add one, see problems/intake_4ws2em10.toml and docs/robustness.md",
-        )
-    prob = operating_point(oil_point(base, oil_temperature), rpm, supply_pressure)
+    base, prob = uncertain_point(problem, oil_temperature, rpm, supply_pressure)
     spreads = scaled_spreads(base.uncertainty.case(case), spread_fraction, prob)
     if out is None:
         out_dir = report.robustness_out_dir(
@@ -1891,19 +1907,7 @@ def robustness(
     else:
         out_dir = out
     report.check_out(out_dir, force=force)
-    runner = None
-    with err_console.status("reading the command ...") as status:
-        if is_closed_loop(Path(command_)):
-            des = read_controller(command_, prob)
-            table, label, runner = (
-                des.table,
-                f"closed loop {Path(command_).name}",
-                Runner(des, seed),
-            )
-        else:
-            table, label = command_table(
-                prob, command_, progress=lambda text: status.update(text + " ...")
-            )
+    table, label, runner = _command_and_runner(prob, command_, seed)
     sc = prob.scenario
     with _progress_bar() as bar:
         task = bar.add_task(f"{samples} samples, {case}", total=1)
@@ -1932,6 +1936,21 @@ def robustness(
         )
     _print_robustness(title, files["robustness.json"])
     out_console.print(f"results: {export_dir}/ ({', '.join(files)})", markup=False)
+
+
+def _command_and_runner(prob: Problem, command_: str, seed: int, noise_per_drive: bool = True):
+    """(table, label, runner) of a --command: a closed-loop folder's feedforward and its
+    controller in the loop (sensor noise seeded by ``seed``, and by each drive's inputs with
+    ``noise_per_drive``), else the table alone (no runner)."""
+    with err_console.status("reading the command ...") as status:
+        if is_closed_loop(Path(command_)):
+            des = read_controller(command_, prob)
+            runner = Runner(des, seed, noise_per_drive)
+            return des.table, f"closed loop {Path(command_).name}", runner
+        table, label = command_table(
+            prob, command_, progress=lambda text: status.update(text + " ...")
+        )
+    return table, label, None
 
 
 def _print_robustness(title: str, text: str) -> None:
@@ -1977,6 +1996,126 @@ def _print_robustness(title: str, text: str) -> None:
     rows.append(("worst sample", str(rep["worst"]["sample"]), "inputs in robustness.json"))
     rows.append(("exact simulation p50", pct(rep["sim_wall_s"]["p50"], 1e3, 0), "ms per run"))
     rows.append(("wall time", pct(rep["wall_s"], 1, 1), "s"))
+    _print_wide(_table(title, rows))
+
+
+@command(name="tolerances")
+def tolerances(
+    problem: ProblemArg,
+    command_: SampleCommandOpt,
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    oil_temperature: OilTempOpt = None,
+    case: CaseOpt = "scheduled",
+    levels: Annotated[
+        int,
+        typer.Option(
+            "--levels",
+            min=0,
+            max=20,
+            help="the scan's smallest fraction of the way to a bound is 2^-LEVELS",
+        ),
+    ] = TOLERANCE_LEVELS,
+    bisections: Annotated[
+        int,
+        typer.Option("--bisections", min=0, max=20, help="bisections after the first hard landing"),
+    ] = TOLERANCE_BISECTIONS,
+    seed: Annotated[
+        int,
+        typer.Option(
+            "--seed",
+            min=0,
+            help="seed of a closed loop's sensor noise: one noise sequence for every run",
+        ),
+    ] = 0,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, max=64, help="parallel processes")
+    ] = 1,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="result folder (default: results/<problem>/tolerances/<rpm>rpm_<p0>MPa_"
+            "<command>_<case>/); replaced atomically",
+            show_default=False,
+        ),
+    ] = None,
+    force: ForceOpt = False,
+) -> None:
+    """How far each declared input may move alone before the command lands hard: per input
+    and side, the held fraction of the way from the nominal value to the declared bound.
+
+    Prints the inputs from the tightest and writes tolerances.json, tolerances.csv and
+    tolerances.png (docs/robustness.md, "Held tolerances").
+    """
+    base, prob = uncertain_point(problem, oil_temperature, rpm, supply_pressure)
+    spreads = base.uncertainty.case(case)
+    out_dir = out or report.robustness_out_dir(prob, Path(command_), case, kind="tolerances")
+    report.check_out(out_dir, force=force)
+    table, label, runner = _command_and_runner(prob, command_, seed, noise_per_drive=False)
+    with _progress_bar() as bar:
+        task = bar.add_task(f"{len(spreads)} inputs, two sides", total=1)
+        tol = held_tolerances(
+            prob,
+            table,
+            spreads,
+            workers,
+            runner,
+            levels,
+            bisections,
+            on_progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    sc = prob.scenario
+    title = f"{prob.name}: {label} at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa, {case} spread"
+    noise = None if runner is None else f"one sensor-noise sequence for every run, seed {seed}"
+    files = tolerance_files(prob, tol, title, command=command_, case=case, sensor_noise=noise)
+    with err_console.status("writing results ..."):
+        export_dir = write_result_dir(
+            out_dir, files, problem=prob.name, kind="tolerances", force=force
+        )
+    _print_tolerances(title, json.loads(files["tolerances.json"]))
+    out_console.print(f"results: {export_dir}/ ({', '.join(files)})", markup=False)
+
+
+def _offset_text(value: float | None, unit: str) -> str:
+    """A held or declared offset as a person reads it (%, us, mA, K, SI otherwise)."""
+    if value is None:
+        return "-"
+    k, shown = {"fraction": (100.0, "%"), "s": (1e6, "us"), "A": (1e3, "mA")}.get(unit, (1.0, unit))
+    return f"{value * k:+.3g} {shown}".rstrip()
+
+
+def _print_tolerances(title: str, rep: dict) -> None:
+    nom = rep["nominal"]
+    rows = [
+        (
+            "nominal drive",
+            "soft" if nom["soft_landing"] else "HARD",
+            f"seat {_fmt(nom['seat_velocity_mps'])} / buffer {_fmt(nom['buffer_velocity_mps'])}"
+            " m/s" + ("" if nom["soft_landing"] else ": no input holds anything"),
+        )
+    ]
+    for r in rep["held"]:
+        held = "whole bound" if r["first_hard_fraction"] is None else f"{r['held_fraction']:.2%}"
+        if r["first_hard_fraction"] is None:
+            hard = "soft up to the bound"
+        elif r["hard_message"]:
+            hard = f"from {r['first_hard_fraction']:.2%} the run fails (tolerances.json)"
+        else:
+            hard = (
+                f"hard from {r['first_hard_fraction']:.2%}: seat {_fmt(r['hard_seat_velocity_mps'])}"
+                f" / buffer {_fmt(r['hard_buffer_velocity_mps'])} m/s"
+            )
+        rows.append(
+            (
+                f"{r['input']} {r['side']}",
+                held,
+                f"holds {_offset_text(r['held_offset'], r['offset_unit'])} of "
+                f"{r['spread']}; {hard}",
+            )
+        )
+    s = rep["search"]
+    rows.append(("runs", str(s["runs"]), f"exact runs, {s['wall_s']:.1f} s"))
     _print_wide(_table(title, rows))
 
 

@@ -241,14 +241,16 @@ class Runner:
     camless.robustness.montecarlo): ``runner(prob, table, inputs) -> SimResult`` runs the
     design on the drawn drive with the drawn table; the amplifier's drawn gain error scales the
     correction as it scales the table, and the sensor noise is seeded from the inputs (the same
-    sample draws the same noise in any process and chunk)."""
+    sample draws the same noise in any process and chunk). ``noise_per_drive`` False: every
+    drive gets the one noise sequence of ``seed`` (a search along one input then sees the
+    input's effect, not another noise sequence at each step)."""
 
-    def __init__(self, des: Design, seed: int = 0):
-        self.des, self.seed = des, seed
+    def __init__(self, des: Design, seed: int = 0, noise_per_drive: bool = True):
+        self.des, self.seed, self.noise_per_drive = des, seed, noise_per_drive
 
     def __call__(self, prob: Problem, table: CurrentTable, inputs: dict) -> SimResult:
         values = np.array([inputs[k] for k in sorted(inputs)], dtype=float)
-        seed = [self.seed, *values.view(np.uint32).tolist()]
+        seed = [self.seed, *values.view(np.uint32).tolist()] if self.noise_per_drive else self.seed
         gain = 1.0 + inputs.get("amp_gain", 0.0)
         return simulate(self.des, prob, table, seed=seed, gain=gain).run
 

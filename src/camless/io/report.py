@@ -99,15 +99,17 @@ def robustness_out_dir(
     case: str,
     root: str | Path = RESULTS_ROOT,
     spread_fraction: float = 1.0,
+    kind: str = "robustness",
 ) -> Path:
-    """``<root>/<problem name>/robustness/<rpm>rpm_<p0>MPa_<command>_<case>[_x<fraction>]``:
-    the folder of a Monte Carlo run of a command ("step", a result folder or a CSV file, named
-    by its stem) over the case's spread, times ``spread_fraction`` where that is not 1."""
+    """``<root>/<problem name>/<kind>/<rpm>rpm_<p0>MPa_<command>_<case>[_x<fraction>]``: the
+    folder of a Monte Carlo run (kind "robustness") or a tolerance search ("tolerances") of a
+    command ("step", a result folder or a CSV file, named by its stem) over the case's spread,
+    times ``spread_fraction`` where that is not 1."""
     sc = prob.scenario
     label = command.name if command.is_dir() else command.stem
     scaled = "" if spread_fraction == 1.0 else f"_x{spread_fraction:g}"
     name = f"{sc.rpm:g}rpm_{sc.p_0 / 1e6:g}MPa_{label}_{case}{scaled}"
-    return Path(root) / prob.name / "robustness" / name
+    return Path(root) / prob.name / kind / name
 
 
 def failed_dir(out_dir: str | Path) -> Path:

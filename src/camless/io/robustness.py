@@ -116,7 +116,8 @@ def result_files(prob: Problem, mc: MonteCarlo, title: str, **extra) -> dict:
     return files
 
 
-def _figure(size):
+def agg_figure(size):
+    """A matplotlib figure on the Agg canvas (no display needed), laid out constrained."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -128,7 +129,7 @@ def _figure(size):
 def plot_histograms(path: Path, prob: Problem, mc: MonteCarlo, rep: dict, title: str) -> None:
     """Seat and buffer impact velocities of every sample against their limits."""
     sc = prob.scenario
-    fig = _figure((10, 4.2))
+    fig = agg_figure((10, 4.2))
     axes = fig.subplots(1, 2)
     sl = rep["soft_landing"]
     for ax, key, limit, label in (
@@ -160,7 +161,7 @@ def plot_histograms(path: Path, prob: Problem, mc: MonteCarlo, rep: dict, title:
 def plot_fan(path: Path, prob: Problem, mc: MonteCarlo, title: str, half_ms: float = 1.5) -> None:
     """Lift and velocity of the traced samples over +-half_ms around the nominal buffer arrival
     and seating."""
-    fig = _figure((11, 7))
+    fig = agg_figure((11, 7))
     axes = fig.subplots(2, 2, sharex="col")
     nom = mc.nominal
     t_seat = nom.figures["seating_s"]
@@ -199,7 +200,7 @@ def plot_fan(path: Path, prob: Problem, mc: MonteCarlo, title: str, half_ms: flo
 def plot_tornado(path: Path, prob: Problem, rep: dict, title: str) -> None:
     """Seat impact velocity with each input at its low / high bound (one at a time)."""
     rows = rep["one_at_a_time"][:16][::-1]
-    fig = _figure((9, 0.35 * len(rows) + 2))
+    fig = agg_figure((9, 0.35 * len(rows) + 2))
     ax = fig.subplots()
     v0 = rep["nominal"]["figures"]["seat_velocity_mps"] or prob.scenario.v_seat_max
     seen = [r[f"{s}_seat_velocity_mps"] for r in rows for s in ("low", "high")]

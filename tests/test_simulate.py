@@ -428,24 +428,26 @@ def test_valve_leaves_the_buffer_at_once_under_a_closing_force(problem):
     assert res.events[k + 1]["t"] == res.events[k]["t"]
 
 
-def test_a_valve_at_rest_again_before_it_rose_is_seated(problem):
-    """A lift-off at a seat impact (an opening force just above F_t) whose velocity passes zero
-    with the valve not yet above the seat is seated again: in a flight mode the same event
-    would come back at the same instant without end (a closed-loop run stopped so at its
-    seating, docs/simulator.md). Above the seat the friction rule decides as before."""
+def test_a_flight_of_no_length_holds_the_valve_where_it_is(problem):
+    """A valve that left rest (a lift-off at a seat impact, a stop with the force just past the
+    stiction) and whose velocity passes zero at that same instant is held: seated at the seat,
+    stuck mid-stroke. In a flight mode the same event would come back at that instant without
+    end (runs stopped so, docs/simulator.md). A stop at a later instant keeps the friction
+    rule."""
     d, sc = problem.drive, problem.scenario
     table = step_command(d["i_max"], sc.i_hold, d["di_dt_max"], -0.8e-3, 4.4e-3, -2e-3, 16e-3)
     sim = Simulator(problem)
     res = sim.run(table)
     num = sim._numeric(table)
-    t, s = float(res.t[-1]), np.append(res.states[-1], 0.0)  # and the time-area integral
-    s[IX["y"]], s[IX["v"]] = 0.0, 0.0
-    mode, events = simulate._Mode(spool=1, valve="up"), []
-    assert not sim._switch(mode, "valve_zero", t, s, num, events, d["y_max"])
-    assert mode.valve == "seat" and s[IX["y"]] == 0.0 and events[-1]["kind"] == "valve_stop"
-    s[IX["y"]] = 1e-6  # above the seat: stuck, or sliding on by the force
-    mode = simulate._Mode(spool=1, valve="up")
-    sim._switch(mode, "valve_zero", t, s, num, [], d["y_max"])
-    F_net = float(num.forces(t, s)[0])
-    assert mode.valve == ("stuck" if abs(F_net) <= d["F_t"] else "up" if F_net > 0 else "down")
-    assert s[IX["y"]] == 1e-6
+    t = float(res.t[-1])
+    for y, before, held in ((0.0, "liftoff", "seat"), (7.8e-5, "valve_stop", "stuck")):
+        s = np.append(res.states[-1], 0.0)  # and the time-area integral
+        s[IX["y"]], s[IX["v"]] = y, 0.0
+        while num.forces(t, s)[0] <= d["F_t"] + 0.5:  # an opening force past the stiction
+            s[IX["p_A"]] += 1e4
+        mode, events = simulate._Mode(spool=1, valve="up"), [dict(kind=before, t=t)]
+        assert not sim._switch(mode, "valve_zero", t, s, num, events, d["y_max"])
+        assert mode.valve == held and s[IX["y"]] == y and events[-1]["kind"] == "valve_stop"
+        later = simulate._Mode(spool=1, valve="up")
+        sim._switch(later, "valve_zero", t, s, num, [dict(kind=before, t=t - 1e-6)], d["y_max"])
+        assert later.valve == "up"  # the friction rule: the force is past the stiction

@@ -11,9 +11,9 @@ between them (found by root finding on the integrator's dense output, not by sam
 * buffer             -> flight  when the closing force exceeds F_t;
 * sliding            -> stuck   when the velocity passes zero and |force| <= stiction, else the
                                 friction direction flips (same for the spool with F_ts);
-* rising from the seat -> seat  when the velocity passes zero with the valve not yet above it
-                                (an opening force that falls back below F_t within the first
-                                step after the lift-off).
+* a flight of no length -> held when the velocity passes zero at the instant the valve left
+                                rest (a force just past the stiction that falls back within
+                                the first step): seated, on the buffer or stuck where it is.
 
 Within a mode the right-hand side is smooth (the friction direction is a mode input, never
 ``sign(v)``), so a stiff integrator can take large steps; the pressure modes are stiff (a seated
@@ -68,6 +68,9 @@ SOLVERS = {"LSODA": None, "Radau": Radau, "BDF": BDF}  # None: stepping.LsodaSte
 ROOT_TOL = 4 * np.finfo(float).eps  # relative and absolute time tolerance of an event's root
 # events whose value is a state alone (velocity zero, contact): no force evaluation
 _STATE_EVENTS = ("spool_zero", "valve_zero", "seat_impact", "buffer_impact")
+# the valve's events after which it moves from rest (a following valve_zero at the same instant
+# is a flight of no length)
+_FROM_REST = ("liftoff", "valve_slip", "valve_stop", "leave_buffer")
 _ONES = np.ones(NX + 1)  # the finiteness test of a step's state: a dot product with it
 
 
@@ -653,12 +656,13 @@ class Simulator:
             events.append(dict(kind="valve_slip", t=t, y=float(s[IX["y"]]), v=0.0))
         elif kind == "valve_zero":
             s[IX["v"]] = 0.0
-            if mode.valve == "up" and s[IX["y"]] <= 0.0:
-                # off the seat and at rest again before it rose: the opening force fell back
-                # below the stiction within the first step; seated (a flight mode here would
-                # stop at once again, without end)
-                s[IX["y"]] = 0.0
-                mode.valve = "seat"
+            if events and events[-1]["t"] == t and events[-1]["kind"] in _FROM_REST:
+                # at rest again at the instant it left rest: the force past the stiction fell
+                # back within the first step; held where it is (a flight mode would stop at
+                # once again, without end)
+                y = min(max(float(s[IX["y"]]), 0.0), y_max)
+                s[IX["y"]] = y
+                mode.valve = "seat" if y == 0.0 else "buffer" if y == y_max else "stuck"
             elif abs(F_net) <= d["F_t"]:
                 mode.valve = "stuck"
             else:

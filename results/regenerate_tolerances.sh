@@ -2,8 +2,9 @@
 # Regenerate results/<problem>/tolerances/: every declared input's held tolerance (`camless
 # tolerances`: alone, each side, the largest fraction of the way to its declared bound at which
 # the landing stays soft) of the nominal optimum open loop and of its closed loop (one
-# sensor-noise sequence, seed 0) at 3000 rpm / 6 MPa and 6000 rpm / 10 MPa. About 1450 exact
-# runs, about 2 min on 2 workers.
+# sensor-noise sequence, seed 0) at 3000 rpm / 6 MPa and 6000 rpm / 10 MPa, and of the robust
+# table designed for 1 % of the spread at 3000 rpm. About 1800 exact runs and one robust
+# design, about 3 min on 2 workers.
 #   bash results/regenerate_tolerances.sh
 #   CAMLESS=/path/to/camless WORKERS=2 bash results/regenerate_tolerances.sh
 # The closed-loop folders the searches read are written to $WORK (a temporary folder unless
@@ -30,4 +31,11 @@ point() {
 
 point 3000 6MPa $RI/fig7_3000rpm_6MPa
 point 6000 10MPa $RI/fig8_6000rpm_10MPa
+# the robust table designed for 1 % of the spread (K = 8, the design that passes at 3000 rpm)
+run optimise $I --rpm 3000 --supply-pressure 6MPa --robust --spread-fraction 0.01 \
+  --robust-samples 50 --robustness 0 --force --out "$WORK/3000rpm_6MPa_robust_x0.01"
+robust="$WORK/3000rpm_6MPa_robust_x0.01"
+[ -d "$robust" ] || robust="$robust.failed"  # below its target rate (exit 5): the table it reached
+run tolerances $I --rpm 3000 --supply-pressure 6MPa --command "$robust" --workers "$WORKERS" \
+  --force --out "$RI/tolerances/3000rpm_6MPa_robust_x0.01"
 du -sh "$RI/tolerances" | tee -a "$LOG"

@@ -158,7 +158,7 @@ def test_thirteen_scenarios_converge_with_the_constraint_regularisation(prob, no
     run."""
     assert 13 >= prob.ocp["regularise_from"] > 8
     rob = design_at_one_percent(prob, nominal, 13, max_iter=150)
-    assert rob.solve.stats["regularised"]
+    assert rob.solve.stats["regularised"] and rob.solve.stats["free_barrier"]
     assert len(rob.runs) == 13 and rob.scenarios_land and rob.optimum.valid
 
 
@@ -170,6 +170,18 @@ def test_regularise_from_sets_the_constraint_regularisation(prob, nominal, four)
     every = replace(prob, ocp={**prob.ocp, "regularise_from": 1})
     rob = design_at_one_percent(every, nominal, 4)
     assert rob.solve.stats["regularised"] and rob.scenarios_land
+    assert rob.solve.stats["iterations"] != four.solve.stats["iterations"]
+
+
+def test_free_barrier_from_sets_the_barrier_mode(prob, nominal, four):
+    """[ocp] free_barrier_from = 1 keeps Ipopt's adaptive barrier in its free mode for every
+    design: four scenarios at 1 % of the spread then take another path to a table whose
+    scenarios all land (the default design ``four`` has it off: K < free_barrier_from)."""
+    assert not four.solve.stats["free_barrier"]
+    assert 4 < prob.ocp["free_barrier_from"] <= 16
+    free = replace(prob, ocp={**prob.ocp, "free_barrier_from": 1})
+    rob = design_at_one_percent(free, nominal, 4)
+    assert rob.solve.stats["free_barrier"] and rob.scenarios_land
     assert rob.solve.stats["iterations"] != four.solve.stats["iterations"]
 
 

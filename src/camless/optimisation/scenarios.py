@@ -18,7 +18,8 @@ command (scenario 0). The objective is the nominal scenario's (``"nominal"``) or
 the mean over the scenarios (``"mean"``). The K seatings and lift-offs are conditions on the one
 current, nearly parallel across scenarios that are small changes of the first, so the KKT
 matrix is close to singular: designs of [ocp] regularise_from scenarios or more have Ipopt
-regularise its constraint block in every factorisation (perturb_always_cd).
+regularise its constraint block in every factorisation (perturb_always_cd), and designs of
+[ocp] free_barrier_from or more keep its adaptive barrier in the free mode (NEAR_OPTS).
 
 Variables (``ScenarioTranscription.x``): ``w0``, the nominal scenario's variable vector (its
 Layout: Z, U, phases), and ``Z``, the scaled states and current of every other scenario (one
@@ -40,6 +41,7 @@ from camless.optimisation.layout import Layout
 from camless.optimisation.mesh import Mesh
 from camless.optimisation.ocp import (
     INFEASIBLE,
+    NEAR_OPTS,
     SUCCESS,
     WARM_OPTS,
     OcpResult,
@@ -184,15 +186,19 @@ class ScenarioTranscription:
             out.append(ca.vertcat(*[blocks[name] for name in tr.x.names]))
         return out
 
-    def solver(self, max_iter: int, regularise: bool):
+    def solver(self, max_iter: int, regularise: bool, free_barrier: bool = False):
         """Ipopt on the multi-scenario NLP, started warm (WARM_OPTS: the start is the nominal
         optimum with its multipliers); ``regularise``: the constraint block of every KKT
-        factorisation regularised (perturb_always_cd, [ocp] regularise_from)."""
-        key = (max_iter, regularise)
+        factorisation regularised (perturb_always_cd, [ocp] regularise_from);
+        ``free_barrier``: the adaptive barrier never falls back to its monotone mode
+        (NEAR_OPTS, [ocp] free_barrier_from)."""
+        key = (max_iter, regularise, free_barrier)
         if key not in self._solvers:
             opts = dict(IPOPT_OPTS, **WARM_OPTS, max_iter=max_iter)
             if regularise:
                 opts["perturb_always_cd"] = "yes"
+            if free_barrier:
+                opts.update(NEAR_OPTS)
             nopts = {"print_time": False, "calc_lam_p": False, "ipopt": opts}
             self._solvers[key] = ca.nlpsol(
                 "camless_scenarios", "ipopt", self._nlp, dict(nopts, **self._derivatives)
@@ -307,7 +313,8 @@ def solve_scenarios(
     it = int(max_iter or ITER_FACTOR * probs[0].ocp["max_iter"])
     wall0 = time.perf_counter()
     regularise = len(drives) >= probs[0].ocp["regularise_from"]
-    solver = st.solver(it, regularise)
+    free = 0 < probs[0].ocp["free_barrier_from"] <= len(drives)
+    solver = st.solver(it, regularise, free)
     sol = solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=st.lbg, ubg=st.ubg, lam_x0=lam_x0, lam_g0=lam_g0)
     ist = solver.stats()
     attempt = dict(
@@ -316,6 +323,7 @@ def solve_scenarios(
         wall_s=time.perf_counter() - wall0,
         continued=_continues(start, st),
         regularised=regularise,
+        free_barrier=free,
     )
     if ist["return_status"] not in SUCCESS:
         _raise(probs[0], ist["return_status"], attempt, len(drives))

@@ -212,6 +212,12 @@ OCP: dict[str, tuple[str, str, str | None]] = {
         "Ipopt's KKT matrix (perturb_always_cd; 1: every design)",
         "pos",
     ),
+    "free_barrier_from": (
+        "",
+        "robust designs of this many scenarios or more keep Ipopt's adaptive barrier in its "
+        "free mode (adaptive_mu_globalization never-monotone-mode; 0: no design)",
+        "nonneg",
+    ),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -240,6 +246,9 @@ OCP_DEFAULTS: dict[str, float] = {
     # the K = 13 and 16 designs at 3000 rpm / 6 MPa converge only with the regularisation, the
     # K = 8 one in 61 iterations without it against 126 with it (docs/robustness.md)
     "regularise_from": 9,
+    # with the regularisation, K = 11 / 13 / 16 at 3000 rpm / 6 MPa take 37 / 32 / 33 iterations
+    # in the free mode against 95 / 91 / 92; K = 8 without it 89 against 57 (docs/robustness.md)
+    "free_barrier_from": 9,
 }
 _INTEGER_OCP = {
     "intervals",
@@ -249,6 +258,7 @@ _INTEGER_OCP = {
     "max_iter",
     "coarse_start",
     "regularise_from",
+    "free_barrier_from",
 }
 # the counts that set the size of the NLP or the work of a solve: (lowest, highest, why)
 INTERVALS_RANGE = (5, 2000)  # flight intervals, the same as the command line's --intervals
@@ -260,6 +270,7 @@ OCP_COUNT_RANGE: dict[str, tuple[int, int, str]] = {
     "max_iter": (1, 100_000, "a solve that has not converged in 100000 iterations will not"),
     "coarse_start": (*INTERVALS_RANGE, "flight intervals of the coarse mesh; 0 for none"),
     "regularise_from": (1, 10_000, "a count of design scenarios"),
+    "free_barrier_from": (0, 10_000, "a count of design scenarios (0: none)"),
 }
 
 

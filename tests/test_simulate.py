@@ -447,7 +447,10 @@ def test_a_flight_of_no_length_holds_the_valve_where_it_is(problem):
             s[IX["p_A"]] += 1e4
         mode, events = simulate._Mode(spool=1, valve="up"), [dict(kind=before, t=t)]
         assert not sim._switch(mode, "valve_zero", t, s, num, events, d["y_max"])
-        assert mode.valve == held and s[IX["y"]] == y and events[-1]["kind"] == "valve_stop"
+        assert mode.valve == held and s[IX["y"]] == y
+        # it never left: a lift-off is taken back (the contact the controller's reference
+        # reads from the events stays seated), a stop before it stays the one stop
+        assert [e["kind"] for e in events] == ([] if before == "liftoff" else ["valve_stop"])
         later = simulate._Mode(spool=1, valve="up")
         sim._switch(later, "valve_zero", t, s, num, [dict(kind=before, t=t - 1e-6)], d["y_max"])
         assert later.valve == "up"  # the friction rule: the force is past the stiction

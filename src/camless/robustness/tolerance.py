@@ -139,8 +139,9 @@ def held_tolerances(
     on_progress: Callable[[int, int], None] | None = None,
 ) -> Tolerances:
     """Every input of ``spreads`` with a spread, alone on each side (module doc); ``workers``
-    processes share the sides (``runner`` must pickle then). A nominal drive that does not land
-    softly holds nothing: no side is searched."""
+    processes share the sides (``runner`` must pickle then; a closed loop's runner with
+    ``noise_per_drive=False`` gives every run one noise sequence, as ``camless tolerances``
+    does). A nominal drive that does not land softly holds nothing: no side is searched."""
     if levels < 0 or steps < 0:
         raise InputError("the scan levels and bisection steps must be >= 0", "tolerances")
     wall = time.perf_counter()

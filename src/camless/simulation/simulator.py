@@ -69,7 +69,7 @@ ROOT_TOL = 4 * np.finfo(float).eps  # relative and absolute time tolerance of an
 # events whose value is a state alone (velocity zero, contact): no force evaluation
 _STATE_EVENTS = ("spool_zero", "valve_zero", "seat_impact", "buffer_impact")
 # the valve's events after which it moves from rest (a following valve_zero at the same instant
-# is a flight of no length)
+# is a flight of no length: the valve never left, and the event is taken back but for a stop)
 _FROM_REST = ("liftoff", "valve_slip", "valve_stop", "leave_buffer")
 _ONES = np.ones(NX + 1)  # the finiteness test of a step's state: a dot product with it
 
@@ -658,15 +658,16 @@ class Simulator:
             s[IX["v"]] = 0.0
             if events and events[-1]["t"] == t and events[-1]["kind"] in _FROM_REST:
                 # at rest again at the instant it left rest: the force past the stiction fell
-                # back within the first step; held where it is (a flight mode would stop at
-                # once again, without end)
+                # back within the first step, so it never left; held where it is, and the
+                # leaving is taken back from the events (a flight mode would stop at once
+                # again, without end)
+                if events[-1]["kind"] != "valve_stop":
+                    events.pop()
                 y = min(max(float(s[IX["y"]]), 0.0), y_max)
                 s[IX["y"]] = y
                 mode.valve = "seat" if y == 0.0 else "buffer" if y == y_max else "stuck"
-            elif abs(F_net) <= d["F_t"]:
-                mode.valve = "stuck"
-            else:
-                mode.valve = "up" if F_net > 0 else "down"
+                return False
+            mode.valve = "stuck" if abs(F_net) <= d["F_t"] else "up" if F_net > 0 else "down"
             events.append(dict(kind="valve_stop", t=t, y=float(s[IX["y"]]), v=0.0))
         elif kind == "seat_impact":
             events.append(dict(kind="seat_impact", t=t, y=0.0, v=float(s[IX["v"]])))

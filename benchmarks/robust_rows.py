@@ -39,8 +39,8 @@ SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
 SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, the 1000 rpm one runs > 24 min)
-# design scenarios per speed: the cheapest design; with the default K = 8 the 1000 rpm design
-# alone ran 540 s to the cap (1500 rpm 188 s, 2000 rpm 63 s; none converged)
+# design scenarios per speed: the cheapest design; with the default K = 8 the sweep's first
+# four designs (3000, 1000, 3500, 4500 rpm) took 240 s (results/README.md, "Benchmark")
 SWEEP_SCENARIOS = 2
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 

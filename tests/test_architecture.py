@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("camless.simulation",),
     ("camless.physics",),
     ("camless.problem",),
-    ("camless.errors",),
+    ("camless.errors", "camless._threads"),
 )
 
 

@@ -46,6 +46,7 @@ The public API (docstrings in Google style; see docs/api.md)::
   and an exit code.
 """
 
+import camless._threads  # noqa: F401  (first: the BLAS thread count, before any solver loads)
 from camless.campaigns.adaptation import Adaptation, Drift, Law, adapt
 from camless.campaigns.closed_loop import ClosedLoopResult, closed_loop
 from camless.campaigns.comparison import Comparison, Strategy, compare

@@ -66,7 +66,7 @@ from camless.problem.parameters import Problem
 
 OBJECTIVES = ("nominal", "mean")
 # Ipopt iterations of a multi-scenario solve, times [ocp] max_iter: the converged solves at
-# 3000 rpm / 6 MPa and 1 % of the spread took 113 (K = 2), 78 (K = 4) and 61 (K = 8); at the
+# 3000 rpm / 6 MPa and 1 % of the spread took 77 (K = 2), 65 (K = 4) and 38 (K = 8); at the
 # declared spread K = 4 and 8 did not converge in 300 (results/benchmark/robust_rows.txt)
 ITER_FACTOR = 1
 # bound of the spool [x_max] in the scenarios but the first: the exact model has no spool stop

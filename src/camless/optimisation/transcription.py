@@ -75,6 +75,9 @@ IPOPT_OPTS = {
     "mu_strategy": "adaptive",
     "nlp_scaling_method": "none",
     "mumps_pivtol": 1e-4,
+    # Ipopt may raise the pivot tolerance when a solve looks inaccurate, by default up to 0.1:
+    # MUMPS then delays pivots into ever larger fronts (docs/optimisation.md, "Solving")
+    "mumps_pivtolmax": 1e-4,
 }
 
 

@@ -244,10 +244,12 @@ OCP_DEFAULTS: dict[str, float] = {
     "energy_weight": 0.0,
     "scenario_seat_slack": 0.0,
     # the K = 13 and 16 designs at 3000 rpm / 6 MPa converge only with the regularisation, the
-    # K = 8 one in 61 iterations without it against 126 with it (docs/robustness.md)
+    # K = 8 one in 61 iterations without it against 126 with it (two BLAS threads,
+    # docs/robustness.md)
     "regularise_from": 9,
     # with the regularisation, K = 11 / 13 / 16 at 3000 rpm / 6 MPa take 37 / 32 / 33 iterations
-    # in the free mode against 95 / 91 / 92; K = 8 without it 89 against 57 (docs/robustness.md)
+    # in the free mode against 95 / 91 / 92; K = 8 without it 89 against 57 (two BLAS threads,
+    # docs/robustness.md)
     "free_barrier_from": 9,
 }
 _INTEGER_OCP = {

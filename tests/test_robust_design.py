@@ -286,9 +286,13 @@ def test_composed_derivatives_are_those_of_the_multi_scenario_nlp(prob, nominal,
         d["hess_lag"](W, P, lam_f, lam_g),
     )
     for ref, got in zip(whole(W, P, lam_f, lam_g), composed):
-        ref, got = np.array(ca.DM(ref).full()), np.array(ca.DM(got).full())
+        # compared on the union of the two sparsities: the dense Hessian would be 0.5 GB
+        ref, got = ca.DM(ref), ca.DM(got)
         assert ref.shape == got.shape
-        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        both = ref.sparsity().unite(got.sparsity())
+        ref_nz = np.array(ca.project(ref, both).nonzeros())
+        got_nz = np.array(ca.project(got, both).nonzeros())
+        np.testing.assert_allclose(got_nz, ref_nz, rtol=1e-12, atol=1e-12 * np.abs(ref_nz).max())
     assert d["grad_f"].sparsity_out(1).is_dense()  # Ipopt reads the gradient as a dense vector
 
 

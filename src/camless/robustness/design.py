@@ -41,7 +41,7 @@ from camless.simulation.simulator import Simulator
 
 # the nominal drive and the 7 worst one-at-a-time drives: at 1 % of the bundled spread at
 # 3000 rpm / 6 MPa the smallest K whose table lands about 95 % of 200 fresh drives (94.0 % for
-# 5.5 % of the time-area, 11.7 s cold idle; K = 2 and 4: 69 %; K = 16: 95.0 % for 0.17 %, 9.5 s;
+# 5.5 % of the time-area, 11.3 s cold idle; K = 2 and 4: 69 %; K = 16: 95.0 % for 0.17 %, 9.9 s;
 # results/benchmark/robust_rows.txt; the default K is open, docs/robustness.md "Open")
 DEFAULT_SCENARIOS = 8
 DEFAULT_TARGET_RATE = 0.95

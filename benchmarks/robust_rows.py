@@ -71,8 +71,9 @@ def _design(prob, spreads, nominal, k, fraction, cap, slack) -> dict:
         st = rob.solve.stats
         row.update(
             status=st["status"],
-            iterations=st["iterations"],
-            solve_s=st["wall_s"],
+            iterations=st["total_iterations"],
+            solve_s=st["total_wall_s"],
+            corrections=sum(bool(c.get("kept")) for c in rob.corrections),
             n_variables=st["n_variables"],
             rate=rob.rate,
             ta_loss=rob.ta_loss,

@@ -99,6 +99,7 @@ PROBLEM_CASES: dict[str, list[str]] = {
     "ocp_seat_slack_above_one": ["[ocp] scenario_seat_slack = 1.5", "<= 1"],
     "ocp_regularise_from_zero": ["[ocp] regularise_from", "must be positive", "got 0"],
     "ocp_free_barrier_from_negative": ["[ocp] free_barrier_from", "must not be negative", "-1"],
+    "ocp_scenario_corrections_above_range": ["[ocp] scenario_corrections", "11"],
     "name_with_path": ["'name' = '../../intake'", "path separator"],
     "gas_boolean": ["[scenario.gas]", "'p_cyl' must hold plain numbers", "True at position 0"],
     "gas_below_vacuum": ["[scenario.gas]", "p_cyl[0] = -100 MPa (gauge)", "-0.1013 .. 50 MPa"],

@@ -971,6 +971,16 @@ def _distinct_note(rep: dict) -> str:
     return f"; {asked} asked, the spread has {got} distinct {drives}" if got < asked else ""
 
 
+def _corrections_note(rep: dict) -> str:
+    """The landing corrections of a robust design (empty without any)."""
+    rounds = rep["corrections"]
+    if not rounds:
+        return ""
+    kept = sum(bool(r["kept"]) for r in rounds)
+    lowest = min(s["landing_margin"] for s in rep["scenarios"])
+    return f"; {len(rounds)} landing corrections, {kept} kept (lowest margin {lowest:.2f})"
+
+
 def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
     """The printed rows of a robust design: scenarios and their exact landings, the fresh
     Monte Carlo rate, the time-area against the nominal optimum."""
@@ -1010,9 +1020,9 @@ def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:
         ),
         (
             "robust solve",
-            _fmt(rep["solve"]["wall_s"], 1, 2),
-            f"s, {rep['solve']['iterations']} Ipopt iterations, {rep['solve']['n_variables']} "
-            "variables",
+            _fmt(rep["solve"]["total_wall_s"], 1, 2),
+            f"s, {rep['solve']['total_iterations']} Ipopt iterations, "
+            f"{rep['solve']['n_variables']} variables" + _corrections_note(rep),
         ),
         ("robust verdict", "PASS" if rep["passes"] else "FAILED", ""),
     ]

@@ -68,6 +68,7 @@ PRICE_COLUMNS = (
     "nominal_seat_velocity_p95_mps",
     "iterations",
     "continued",
+    "corrections",
     "solve_s",
     "message",
 )
@@ -162,9 +163,10 @@ def _row(f: float, rob, nom: dict, err: CamlessError | None) -> dict:
         robust_rate_high=rr["rate"]["high"],
         scenarios_land=rob.scenarios_land,
         seat_velocity_p95_mps=rr["seat_p95"],
-        iterations=rob.solve.stats["iterations"],
-        continued=rob.solve.stats["continued"],
-        solve_s=rob.solve.stats["wall_s"],
+        iterations=rob.solve.stats["total_iterations"],
+        continued=rob.solve.stats["design_continued"],
+        solve_s=rob.solve.stats["total_wall_s"],
+        corrections=sum(bool(c.get("kept")) for c in rob.corrections),
     )
     return row
 

@@ -218,6 +218,12 @@ OCP: dict[str, tuple[str, str, str | None]] = {
         "free mode (adaptive_mu_globalization never-monotone-mode; 0: no design)",
         "nonneg",
     ),
+    "scenario_corrections": (
+        "",
+        "re-solves of a robust design with the landing margins of the scenarios whose exact "
+        "runs land too hard lowered (0: none)",
+        "nonneg",
+    ),
 }
 OCP_DEFAULTS: dict[str, float] = {
     "intervals": 60,
@@ -251,6 +257,7 @@ OCP_DEFAULTS: dict[str, float] = {
     # in the free mode against 95 / 91 / 92; K = 8 without it 89 against 57 (two BLAS threads,
     # docs/robustness.md)
     "free_barrier_from": 9,
+    "scenario_corrections": 2,
 }
 _INTEGER_OCP = {
     "intervals",
@@ -261,6 +268,7 @@ _INTEGER_OCP = {
     "coarse_start",
     "regularise_from",
     "free_barrier_from",
+    "scenario_corrections",
 }
 # the counts that set the size of the NLP or the work of a solve: (lowest, highest, why)
 INTERVALS_RANGE = (5, 2000)  # flight intervals, the same as the command line's --intervals
@@ -273,6 +281,7 @@ OCP_COUNT_RANGE: dict[str, tuple[int, int, str]] = {
     "coarse_start": (*INTERVALS_RANGE, "flight intervals of the coarse mesh; 0 for none"),
     "regularise_from": (1, 10_000, "a count of design scenarios"),
     "free_barrier_from": (0, 10_000, "a count of design scenarios (0: none)"),
+    "scenario_corrections": (0, 10, "each round is one more multi-scenario solve"),
 }
 
 

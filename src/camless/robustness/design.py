@@ -15,9 +15,19 @@
 3. The multi-scenario NLP (camless.optimisation.scenarios) from the nominal optimum, its table on
    the controller's grid, re-timed on the nominal drive where only its landing fails
    (pipeline.validated_table).
-4. Validation: the nominal drive (every check of an optimum), every design scenario run exactly
+4. The exact run of every design scenario on that table.
+5. Landing corrections ([ocp] scenario_corrections rounds at most): the NLP's smooth model and
+   the exact run differ by micrometres at the end of a stroke, and a scenario the NLP lands at
+   its limit can hit harder in the exact run. Every scenario but the nominal one whose exact run
+   exceeds an impact limit gets a landing margin of [ocp] landing_margin over the ratio of its
+   exact impact to its NLP's (corrected_margins), and the multi-scenario NLP is solved again
+   from its last solution, validated and run again (steps 3-4). A round is kept if its
+   scenarios land at least as well (_standing); the rounds end when every scenario lands, when
+   a round does not improve, or when its solve fails.
+6. Validation: the nominal drive (every check of an optimum), every design scenario run exactly
    (each must land within the limits and pass every limit check), and a Monte Carlo on fresh
-   samples (seed ``seed``; the design choice draws none) with camless.robustness.montecarlo.
+   samples (seed ``seed``; the design choice and the corrections draw none) with
+   camless.robustness.montecarlo.
 
 The robust optimum passes if all of that holds and the fresh soft-landing rate reaches
 ``target_rate``.
@@ -26,10 +36,11 @@ The robust optimum passes if all of that holds and the fresh soft-landing rate r
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from camless.errors import CamlessError
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE, Optimum
 from camless.optimisation.scenarios import Drive, ScenarioResult, solve_scenarios
@@ -47,6 +58,11 @@ DEFAULT_SCENARIOS = 8
 DEFAULT_TARGET_RATE = 0.95
 DEFAULT_SAMPLES = 200
 TIMING_INPUTS = ("timing_offset", "timing_jitter")
+# landing corrections (module doc, step 5): a corrected margin is at least this share of [ocp]
+# landing_margin, and an NLP impact is taken as at least this share of its limit (an NLP that
+# does not touch the buffer where the exact run hits it)
+MIN_MARGIN_SHARE = 0.25
+MIN_NLP_IMPACT = 0.05
 CHOICE_METHOD = (
     "nominal drive, then the one-at-a-time bounds of the case's inputs ranked by "
     "max(seat / v_seat_max, buffer / v_buffer_max) in the exact run of the nominal optimum"
@@ -81,6 +97,7 @@ class RobustOptimum:
     spread_fraction: float
     case: str
     requested: int  # the scenario count asked for; len(scenarios) is at most that
+    corrections: list[dict] = field(default_factory=list)  # the landing corrections' rounds
 
     @property
     def rate(self) -> float:
@@ -93,6 +110,15 @@ class RobustOptimum:
     @property
     def scenarios_land(self) -> bool:
         return all(r.soft and all(r.checks.values()) for r in self.runs)
+
+    @property
+    def landing_margins(self) -> list[float]:
+        """Every design scenario's landing margin: the last kept correction's, else [ocp]
+        landing_margin."""
+        kept = [c for c in self.corrections if c.get("kept")]
+        if kept:
+            return list(kept[-1]["landing_margins"])
+        return [float(self.optimum.prob.ocp["landing_margin"])] * len(self.scenarios)
 
     @property
     def passes(self) -> bool:
@@ -208,27 +234,15 @@ def robust_optimise(
     say("choosing the design scenarios (one at a time, exact runs)")
     chosen, ranking = choose(prob, nominal.table, spreads, scenarios, workers)
     say(f"multi-scenario NLP, {len(chosen)} scenarios")
-    t0 = time.perf_counter()
-    solved = solve_scenarios(
-        drives_of(prob, nominal.table, names, chosen), nominal.result, objective, max_iter, start
+    drives = drives_of(prob, nominal.table, names, chosen)
+    args = (objective, max_iter, start)
+    design = _designed(prob, nominal, names, chosen, drives, args, sample, say)
+    design, corrections = _corrected(
+        design, prob, nominal, names, chosen, drives, max_iter, sample, say
     )
-    rec = dict(
-        level=solved.nominal.smoothing["level"],
-        intervals=solved.nominal.mesh.n_flight,
-        buffer_phase=solved.nominal.mesh.n_dwell > 0,
-        warm=True,
-        scenarios=len(chosen),
-        status=solved.stats["status"],
-        iterations=solved.stats["iterations"],
-        wall_s=time.perf_counter() - t0,
-    )
-    say("validating by exact simulation")
-    sim = Simulator(prob)
-    val, table, phasing = pipeline.validated_table(solved.nominal, sim, sample, progress)
-    optimum = Optimum(solved.nominal, val, [rec], nominal.step, table, phasing)
-    runs = [montecarlo.run_one(prob, table, names, s.row) for s in chosen]
+    optimum, runs, solved = design
     say(f"Monte Carlo on {samples} fresh samples")
-    mc = montecarlo.monte_carlo(prob, table, spreads, samples, seed, workers, oat=False)
+    mc = montecarlo.monte_carlo(prob, optimum.table, spreads, samples, seed, workers, oat=False)
     return RobustOptimum(
         optimum,
         nominal,
@@ -242,7 +256,131 @@ def robust_optimise(
         spread_fraction,
         case,
         scenarios,
+        corrections,
     )
+
+
+def _designed(prob, nominal, names, chosen, drives, solve_args, sample, say=lambda t: None):
+    """(optimum, exact runs of the design scenarios, multi-scenario solution) of one
+    multi-scenario solve of ``drives`` (``solve_args``: objective, Ipopt cap, start), its table
+    validated on the nominal drive (with the landing re-timing)."""
+    t0 = time.perf_counter()
+    solved = solve_scenarios(drives, nominal.result, *solve_args)
+    rec = dict(
+        level=solved.nominal.smoothing["level"],
+        intervals=solved.nominal.mesh.n_flight,
+        buffer_phase=solved.nominal.mesh.n_dwell > 0,
+        warm=True,
+        scenarios=len(chosen),
+        status=solved.stats["status"],
+        iterations=solved.stats["iterations"],
+        wall_s=time.perf_counter() - t0,
+    )
+    say("validating by exact simulation")
+    sim = Simulator(prob)
+    val, table, phasing = pipeline.validated_table(solved.nominal, sim, sample)
+    optimum = Optimum(solved.nominal, val, [rec], nominal.step, table, phasing)
+    runs = [montecarlo.run_one(prob, table, names, s.row) for s in chosen]
+    return optimum, runs, solved
+
+
+def landing_ratio(prob: Problem, run: Sample, nlp: dict) -> float:
+    """How much harder a design scenario's exact run lands than its NLP: the exact impact over
+    the NLP's, at the impact (seat or buffer) that exceeds its limit most; 1 where the exact run
+    lands within both limits."""
+    sc, f = prob.scenario, run.figures
+    worst = 1.0
+    for key, limit in (("seat", sc.v_seat_max), ("buffer", sc.v_buffer_max)):
+        exact = f[f"{key}_velocity_mps"]
+        if not np.isfinite(exact) or exact <= limit:
+            continue
+        worst = max(worst, exact / max(abs(nlp[f"{key}_velocity_mps"]), MIN_NLP_IMPACT * limit))
+    return worst
+
+
+def corrected_margins(prob: Problem, margins: np.ndarray, ratios: np.ndarray) -> np.ndarray:
+    """The landing margins of the next correction round: each scenario whose exact run lands
+    ``ratio`` times harder than its NLP gets [ocp] landing_margin / ratio (never more than its
+    margin, never less than MIN_MARGIN_SHARE of landing_margin); the nominal scenario (0) keeps
+    its margin: its table is re-timed on the nominal drive."""
+    aim = prob.ocp["landing_margin"]
+    out = np.array(margins, dtype=float)
+    hard = np.asarray(ratios) > 1.0
+    hard[0] = False
+    out[hard] = np.clip(aim / np.asarray(ratios)[hard], MIN_MARGIN_SHARE * aim, out[hard])
+    return out
+
+
+def _with_margins(drives: list[Drive], margins: np.ndarray) -> list[Drive]:
+    """The drives with their own [ocp] landing_margin."""
+    return [
+        replace(d, prob=replace(d.prob, ocp={**d.prob.ocp, "landing_margin": float(m)}))
+        for d, m in zip(drives, margins)
+    ]
+
+
+def _standing(prob: Problem, runs: list[Sample]) -> tuple[int, float]:
+    """A design's rank by its scenarios' exact runs: how many land within every limit and
+    pass every check, then minus the worst severity (higher is better)."""
+    ok = sum(r.soft and all(r.checks.values()) for r in runs)
+    return ok, -max(severity(prob, r) for r in runs)
+
+
+def _corrected(design, prob, nominal, names, chosen, drives, max_iter, sample, say):
+    """Landing corrections (module doc, step 5): up to [ocp] scenario_corrections re-solves,
+    each with the margins of the scenarios that land too hard lowered by how much harder their
+    exact runs land than their NLP (corrected_margins), continued from the last solution; a
+    round is kept if its scenarios land at least as well (_standing), else (or when its solve
+    fails) the last kept design stands. The final solve's stats gain total_iterations and
+    total_wall_s over every solve and design_continued, whether the first solve started from
+    an earlier design (``start``). Returns (design, the rounds' records)."""
+    margins = np.full(len(drives), prob.ocp["landing_margin"])
+    first = design[2].stats
+    rounds: list[dict] = []
+    for k in range(int(prob.ocp["scenario_corrections"])):
+        _, runs, solved = design
+        ratios = [landing_ratio(prob, r, res.figures) for r, res in zip(runs, solved.results)]
+        new = corrected_margins(prob, margins, np.array(ratios))
+        if np.array_equal(new, margins):
+            break
+        say(f"landing correction {k + 1}: {int(np.sum(new < margins))} scenarios")
+        rec = dict(round=k + 1, landing_margins=[float(m) for m in new])
+        args = (solved.objective, max_iter, solved)
+        try:
+            trial = _designed(
+                prob, nominal, names, chosen, _with_margins(drives, new), args, sample
+            )
+        except CamlessError as err:
+            att = (getattr(err, "attempts", None) or [{}])[0]
+            rounds.append(
+                dict(rec, kept=False, **_solve_figures(att), message=str(err).splitlines()[0])
+            )
+            break
+        ok, worst = _standing(prob, trial[1])
+        kept = (ok, worst) >= _standing(prob, runs)
+        rounds.append(
+            dict(
+                rec,
+                kept=kept,
+                **_solve_figures(trial[2].stats),
+                scenarios_landing=ok,
+                worst_severity=-worst,
+            )
+        )
+        if not kept:
+            break
+        design, margins = trial, new
+    design[2].stats.update(
+        total_iterations=first["iterations"] + sum(r.get("iterations") or 0 for r in rounds),
+        total_wall_s=first["wall_s"] + sum(r.get("wall_s") or 0.0 for r in rounds),
+        design_continued=first["continued"],
+    )
+    return design, rounds
+
+
+def _solve_figures(stats: dict) -> dict:
+    """A solve's status, iterations and wall time (of its stats or its error's attempt)."""
+    return {k: stats.get(k) for k in ("status", "iterations", "wall_s")}
 
 
 def summary(rob: RobustOptimum) -> dict:
@@ -252,13 +390,14 @@ def summary(rob: RobustOptimum) -> dict:
     prob = rob.optimum.prob
     nominal_row = sampling.nominal_row(prob, rob.names)
     scen = []
-    for s, r, res in zip(rob.scenarios, rob.runs, rob.solve.results):
+    for s, r, res, margin in zip(rob.scenarios, rob.runs, rob.solve.results, rob.landing_margins):
         changed = {k: float(v) for k, v, v0 in zip(rob.names, s.row, nominal_row) if v != v0}
         scen.append(
             dict(
                 label=s.label,
                 inputs=changed,
                 chosen_severity=s.severity,
+                landing_margin=margin,
                 nlp_seat_velocity_mps=res.figures["seat_velocity_mps"],
                 nlp_buffer_velocity_mps=res.figures["buffer_velocity_mps"],
                 seat_velocity_mps=r.figures["seat_velocity_mps"],
@@ -279,6 +418,7 @@ def summary(rob: RobustOptimum) -> dict:
         scenarios=scen,
         scenarios_land=rob.scenarios_land,
         solve=rob.solve.stats,
+        corrections=rob.corrections,
         monte_carlo=dict(
             samples=mcs["samples"],
             seed=mcs["seed"],

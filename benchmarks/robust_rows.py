@@ -1,15 +1,17 @@
 """Benchmark rows of the robust design (run by benchmarks/run.py, ``--only robust``).
 
-robust      ``camless.robustness.design.robust_optimise`` at 3000 rpm / 6 MPa from one cold
-            nominal optimum, with K = 2, 4, 8, 16 design scenarios at SMALL_FRACTION of the
-            declared scheduled spread (SMALL_PLAN: each to the problem's Ipopt cap, K = 16 with
-            Ipopt's constraint regularisation from [ocp] regularise_from; and K = 8, 16 with the
-            full [ocp] scenario_seat_slack), and K = 2, 4, 8 at the declared spread (FULL_CAP
-            iterations at most). Per design: the multi-scenario solve's wall time,
-            iterations and status, the whole design's wall time (scenario choice, solve,
-            validation, a SAMPLES-sample fresh Monte Carlo on WORKERS workers), the fresh
-            soft-landing rate and the time-area loss. The cold robust solve is the nominal
-            optimum's solve time plus the multi-scenario solve's (target <= 20 s).
+robust      ``camless.robustness.design.robust_optimise`` from one cold nominal optimum per
+            operating point (POINT_PLANS). At 3000 rpm / 6 MPa: K = 2, 4, 8, 16 design
+            scenarios at SMALL_FRACTION of the declared scheduled spread (SMALL_PLAN: each to
+            the problem's Ipopt cap, K = 16 with Ipopt's constraint regularisation from [ocp]
+            regularise_from; and K = 8, 16 with the full [ocp] scenario_seat_slack), and K = 2,
+            4, 8 at the declared spread; at 6000 rpm / 10 MPa K = 8 and 16 at SMALL_FRACTION
+            (FULL_CAP iterations at most). Per design: the multi-scenario solves' wall time and
+            iterations (the landing corrections' included) and the status, the whole design's
+            wall time (scenario choice, solves, validation, a SAMPLES-sample fresh Monte Carlo
+            on WORKERS workers), the fresh soft-landing rate, the time-area loss and whether it
+            passes. The cold robust solve is the nominal optimum's solve time plus the
+            multi-scenario solves' (target <= 20 s).
 robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, SWEEP_SCENARIOS at
             SMALL_FRACTION (SWEEP_CAP Ipopt iterations per design), SAMPLES fresh drives per
             speed, one chain, into a temporary folder: wall time (target <= 5 min) and the
@@ -35,6 +37,12 @@ SMALL_PLAN = [(2, None, 0.0), (4, None, 0.0), (8, None, 0.0), (16, None, 0.0)]
 SMALL_PLAN += [(8, None, 1.0), (16, None, 1.0)]
 FULL_KS = (2, 4, 8)
 FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
+# per operating point (rpm, p_0): (K, fraction, Ipopt cap, seat slack) of each design row
+POINT_PLANS = {
+    (3000.0, 6e6): [(k, SMALL_FRACTION, cap, slack) for k, cap, slack in SMALL_PLAN]
+    + [(k, FULL_FRACTION, FULL_CAP, 0.0) for k in FULL_KS],
+    (6000.0, 10e6): [(8, SMALL_FRACTION, FULL_CAP, 0.0), (16, SMALL_FRACTION, FULL_CAP, 0.0)],
+}
 SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
@@ -84,20 +92,21 @@ def _design(prob, spreads, nominal, k, fraction, cap, slack) -> dict:
 
 
 def bench_robust(base, log=lambda text: None) -> dict:
-    prob = base.with_operating_point(rpm=3000, p_0=6e6)
-    spreads = prob.uncertainty.case("scheduled")
-    nominal = optimise(prob)
-    nominal_s = float(sum(s["wall_s"] for s in nominal.solves))
-    plan = [(k, SMALL_FRACTION, cap, slack) for k, cap, slack in SMALL_PLAN]
-    plan += [(k, FULL_FRACTION, FULL_CAP, 0.0) for k in FULL_KS]
-    designs = []
-    for k, fraction, cap, slack in plan:
-        d = _design(prob, spreads, nominal, k, fraction, cap, slack)
-        d["cold_solve_s"] = None if d["solve_s"] is None else nominal_s + d["solve_s"]
-        log(
-            f"  K = {k} x{fraction:g} slack {slack:g}: {d['status']}, {d['iterations']} it, {d['solve_s']} s"
-        )
-        designs.append(d)
+    designs, nominal_s = [], {}
+    for (rpm, p_0), plan in POINT_PLANS.items():
+        prob = base.with_operating_point(rpm=rpm, p_0=p_0)
+        spreads = prob.uncertainty.case("scheduled")
+        nominal = optimise(prob)
+        nominal_s[f"{rpm:g}"] = t_nom = float(sum(s["wall_s"] for s in nominal.solves))
+        for k, fraction, cap, slack in plan:
+            d = _design(prob, spreads, nominal, k, fraction, cap, slack)
+            d.update(rpm=rpm, p_0=p_0)
+            d["cold_solve_s"] = None if d["solve_s"] is None else t_nom + d["solve_s"]
+            log(
+                f"  {rpm:g} rpm K = {k} x{fraction:g} slack {slack:g}: {d['status']}, "
+                f"{d['iterations']} it, {d['solve_s']} s"
+            )
+            designs.append(d)
     return dict(nominal_solve_s=nominal_s, designs=designs, target_cold_s=TARGET_COLD_S)
 
 
@@ -125,6 +134,10 @@ def bench_robust_sweep(base) -> dict:
     )
 
 
+def _share(v) -> str:
+    return "-" if v is None else f"{100 * v:.2f} %"
+
+
 def rows(res: dict) -> list[tuple[str, str, str]]:
     out = []
     r = res.get("robust") or {"designs": []}
@@ -137,11 +150,13 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
         per_it = f"{solve / its:.2f} s/it" if its and solve else "-"
         out.append(
             (
-                f"robust K={d['scenarios']} x{d['spread_fraction']:g}"
+                f"robust {d.get('rpm', 3000):g} K={d['scenarios']} x{d['spread_fraction']:g}"
                 + (f" slack {d['seat_slack']:g}" if d.get("seat_slack") else ""),
                 "-" if cold is None else f"{cold:.1f} s cold solve",
                 f"{d['status']}, {d['iterations']} it ({per_it}), scenario solve "
-                f"{d['solve_s'] or 0:.1f} s, design {d['design_s']:.0f} s; fresh rate {rate}; "
+                f"{d['solve_s'] or 0:.1f} s, {d.get('corrections') or 0} landing corrections, "
+                f"design {d['design_s']:.0f} s; fresh rate {rate}, loss {_share(d.get('ta_loss'))}, "
+                f"{'passes' if d.get('passes') else 'fails'}; "
                 f"target <= {r['target_cold_s']:.0f} s converged: {verdict}",
             )
         )

@@ -21,6 +21,7 @@ from camless.robustness.design import (
     MIN_MARGIN_SHARE,
     MIN_NLP_IMPACT,
     corrected_margins,
+    improves,
     landing_ratio,
     robust_optimise,
     summary,
@@ -65,6 +66,14 @@ def test_hard_scenarios_get_the_margin_over_their_ratio_and_the_nominal_keeps_it
     assert new[4] == 0.5  # aim / 1.1 would be more than its margin
 
 
+def test_a_round_is_kept_only_if_neither_the_count_nor_the_worst_landing_is_worse():
+    assert improves((14, 1.21), (16, 0.65))
+    assert improves((14, 1.21), (14, 1.21))
+    # one more scenario lands, but the worst hits almost twice as hard: not kept
+    assert not improves((14, 1.21), (15, 2.28))
+    assert not improves((14, 1.21), (13, 0.9))
+
+
 @pytest.fixture(scope="module")
 def nominal(prob):
     return optimise(prob)
@@ -91,6 +100,7 @@ def test_without_corrections_a_scenario_lands_harder_than_its_nlp(prob, nominal)
     v_nlp = prob.ocp["landing_margin"] * sc.v_seat_max  # the NLP's seat bound (Ipopt's tol)
     for r, res in hard:
         assert abs(res.figures["seat_velocity_mps"]) <= v_nlp * (1 + 1e-6)
+        assert landing_ratio(prob, r, res.figures) > sc.v_seat_max / v_nlp
 
 
 def test_the_corrected_design_lands_every_scenario_and_records_its_margins(prob, nominal):

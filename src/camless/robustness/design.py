@@ -21,9 +21,9 @@
    its limit can hit harder in the exact run. Every scenario but the nominal one whose exact run
    exceeds an impact limit gets a landing margin of [ocp] landing_margin over the ratio of its
    exact impact to its NLP's (corrected_margins), and the multi-scenario NLP is solved again
-   from its last solution, validated and run again (steps 3-4). A round is kept if its
-   scenarios land at least as well (_standing); the rounds end when every scenario lands, when
-   a round does not improve, or when its solve fails.
+   from its last solution, validated and run again (steps 3-4). A round is kept if at least
+   as many scenarios land and the worst lands no harder (_standing); the rounds end when every
+   scenario lands, when a round is not kept, or when its solve fails.
 6. Validation: the nominal drive (every check of an optimum), every design scenario run exactly
    (each must land within the limits and pass every limit check), and a Monte Carlo on fresh
    samples (seed ``seed``; the design choice and the corrections draw none) with
@@ -320,18 +320,24 @@ def _with_margins(drives: list[Drive], margins: np.ndarray) -> list[Drive]:
 
 
 def _standing(prob: Problem, runs: list[Sample]) -> tuple[int, float]:
-    """A design's rank by its scenarios' exact runs: how many land within every limit and
-    pass every check, then minus the worst severity (higher is better)."""
+    """A design's scenarios in their exact runs: how many land within every limit and pass
+    every check, and the worst severity (a correction is kept if neither is worse)."""
     ok = sum(r.soft and all(r.checks.values()) for r in runs)
-    return ok, -max(severity(prob, r) for r in runs)
+    return ok, max(severity(prob, r) for r in runs)
+
+
+def improves(before: tuple[int, float], after: tuple[int, float]) -> bool:
+    """Whether a correction round is kept: its (scenarios landing, worst severity) against
+    the last kept design's, at least as many landing and the worst no harder."""
+    return after[0] >= before[0] and after[1] <= before[1]
 
 
 def _corrected(design, prob, nominal, names, chosen, drives, max_iter, sample, say):
     """Landing corrections (module doc, step 5): up to [ocp] scenario_corrections re-solves,
     each with the margins of the scenarios that land too hard lowered by how much harder their
     exact runs land than their NLP (corrected_margins), continued from the last solution; a
-    round is kept if its scenarios land at least as well (_standing), else (or when its solve
-    fails) the last kept design stands. The final solve's stats gain total_iterations and
+    round is kept if at least as many scenarios land and the worst lands no harder
+    (_standing), else (or when its solve fails) the last kept design stands. The final solve's stats gain total_iterations and
     total_wall_s over every solve and design_continued, whether the first solve started from
     an earlier design (``start``). Returns (design, the rounds' records)."""
     margins = np.full(len(drives), prob.ocp["landing_margin"])
@@ -357,14 +363,14 @@ def _corrected(design, prob, nominal, names, chosen, drives, max_iter, sample, s
             )
             break
         ok, worst = _standing(prob, trial[1])
-        kept = (ok, worst) >= _standing(prob, runs)
+        kept = improves(_standing(prob, runs), (ok, worst))
         rounds.append(
             dict(
                 rec,
                 kept=kept,
                 **_solve_figures(trial[2].stats),
                 scenarios_landing=ok,
-                worst_severity=-worst,
+                worst_severity=worst,
             )
         )
         if not kept:

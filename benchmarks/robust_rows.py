@@ -12,10 +12,10 @@ robust      ``camless.robustness.design.robust_optimise`` from one cold nominal 
             on WORKERS workers), the fresh soft-landing rate, the time-area loss and whether it
             passes. The cold robust solve is the nominal optimum's solve time plus the
             multi-scenario solves' (target <= 20 s).
-robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, SWEEP_SCENARIOS at
-            SMALL_FRACTION (SWEEP_CAP Ipopt iterations per design), SAMPLES fresh drives per
-            speed, one chain, into a temporary folder: wall time (target <= 5 min) and the
-            speeds whose robust optimum passes.
+robustsweep ``camless sweep --robust`` at 10 MPa, 1000..7000 rpm step 500, at SMALL_FRACTION
+            of the spread, once per SWEEP_PLAN row (K scenarios, an Ipopt cap per design),
+            SAMPLES fresh drives per speed, one chain, into a temporary folder: wall time
+            (target <= 5 min) and the speeds whose robust optimum passes.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from camless.campaigns.sweep import run_sweep
 from camless.errors import CamlessError
 from camless.io.sweep_store import FolderStore
 from camless.optimisation.pipeline import optimise
-from camless.robustness.design import robust_optimise
+from camless.robustness.design import DEFAULT_SCENARIOS, robust_optimise
 
 SMALL_FRACTION, FULL_FRACTION = 0.01, 1.0
 # (K, Ipopt iterations at most (None: [ocp] max_iter), [ocp] scenario_seat_slack)
@@ -41,15 +41,17 @@ FULL_CAP = 300  # Ipopt iterations of a design at the declared spread
 POINT_PLANS = {
     (3000.0, 6e6): [(k, SMALL_FRACTION, cap, slack) for k, cap, slack in SMALL_PLAN]
     + [(k, FULL_FRACTION, FULL_CAP, 0.0) for k in FULL_KS],
-    (6000.0, 10e6): [(8, SMALL_FRACTION, FULL_CAP, 0.0), (16, SMALL_FRACTION, FULL_CAP, 0.0)],
+    # K = 8 here (no constraint regularisation below [ocp] regularise_from) spent 14 min in
+    # MUMPS's unblocked kernels without finishing 300 iterations (docs/robustness.md)
+    (6000.0, 10e6): [(16, SMALL_FRACTION, FULL_CAP, 0.0)],
 }
 SAMPLES, WORKERS = 200, 2
 TARGET_COLD_S = 20.0
 TARGET_SWEEP_S = 300.0
-SWEEP_CAP = 150  # Ipopt iterations per speed's design (uncapped, the 1000 rpm one runs > 24 min)
-# design scenarios per speed: the cheapest design; with the default K = 8 the sweep's first
-# four designs (3000, 1000, 3500, 4500 rpm) took 240 s (results/README.md, "Benchmark")
-SWEEP_SCENARIOS = 2
+# the sweep's designs: (scenarios per speed, Ipopt iterations per design at most); K = 2 is
+# the cheapest design, K = 16 the default (DEFAULT_SCENARIOS). Uncapped, the K = 2 design at
+# 1000 rpm runs > 24 min; at K = 16 the 1000-3000 rpm designs do not converge in 150
+SWEEP_PLAN = [(2, 150), (DEFAULT_SCENARIOS, 60)]
 SWEEP_SPEEDS = [1000.0 + 500.0 * k for k in range(13)]
 
 
@@ -111,13 +113,18 @@ def bench_robust(base, log=lambda text: None) -> dict:
 
 
 def bench_robust_sweep(base) -> dict:
+    """One sweep per SWEEP_PLAN row."""
+    return dict(sweeps=[_sweep(base, k, cap) for k, cap in SWEEP_PLAN])
+
+
+def _sweep(base, k: int, cap: int) -> dict:
     prob = base.with_operating_point(p_0=10e6)
     design = dict(
         spreads=prob.uncertainty.case("scheduled"),
-        scenarios=SWEEP_SCENARIOS,
+        scenarios=k,
         samples=SAMPLES,
         spread_fraction=SMALL_FRACTION,
-        max_iter=SWEEP_CAP,
+        max_iter=cap,
     )
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -125,11 +132,14 @@ def bench_robust_sweep(base) -> dict:
         wall = time.perf_counter() - t0
     recs = res.records.values()
     return dict(
+        scenarios=k,
+        max_iter=cap,
         speeds=SWEEP_SPEEDS,
         wall_s=wall,
         valid=sum(bool(r.get("valid")) for r in recs),
         robust_passes=sum(bool(r.get("robust_passes")) for r in recs),
         robust_status={f"{r['rpm']:g}": r.get("robust_status") for r in recs},
+        passing_speeds=[r["rpm"] for r in recs if r.get("robust_passes")],
         target_s=TARGET_SWEEP_S,
     )
 
@@ -160,16 +170,18 @@ def rows(res: dict) -> list[tuple[str, str, str]]:
                 f"target <= {r['target_cold_s']:.0f} s converged: {verdict}",
             )
         )
-    sw = res.get("robust_sweep")
-    if sw:
+    sweeps = (res.get("robust_sweep") or {}).get("sweeps", [])
+    for sw in sweeps:
         ok = sw["wall_s"] <= sw["target_s"]
+        speeds = ", ".join(f"{v:g}" for v in sorted(sw["passing_speeds"])) or "none"
         out.append(
             (
-                f"robust sweep {len(sw['speeds'])} speeds",
+                f"robust sweep {len(sw['speeds'])} speeds K={sw['scenarios']}",
                 f"{sw['wall_s']:.0f} s wall",
-                f"10 MPa, K = {SWEEP_SCENARIOS} at x{SMALL_FRACTION:g} of the spread: {sw['valid']} valid, "
-                f"{sw['robust_passes']} robust pass; target <= {sw['target_s']:.0f} s: "
-                f"{'met' if ok else 'not met'}",
+                f"10 MPa, K = {sw['scenarios']} at x{SMALL_FRACTION:g} of the spread, "
+                f"{sw['max_iter']} Ipopt iterations per design: {sw['valid']} valid, "
+                f"{sw['robust_passes']} robust passes ({speeds} rpm); "
+                f"target <= {sw['target_s']:.0f} s: {'met' if ok else 'not met'}",
             )
         )
     return out

@@ -40,10 +40,11 @@ exact, montecarlo, sweepwall
                 the NLP build and the memory row.
 robust          the robust design's rows (benchmarks/robust_rows.py): K = 2 .. 16 design
                 scenarios at 1 % of the declared spread (K = 8 and 16 also with the full seat
-                slack of the scenarios) and K = 2, 4, 8 at the declared spread,
-                each from one cold nominal optimum at 3000 rpm / 6 MPa: the cold robust solve
-                (nominal solve + multi-scenario solve) against its 20 s target.
-robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 at 1 % of the spread
+                slack of the scenarios) and K = 2, 4, 8 at the declared spread, each from one
+                cold nominal optimum at 3000 rpm / 6 MPa, and K = 16 at 1 % at 6000 rpm /
+                10 MPa: the cold robust solve (nominal solve + multi-scenario solves) against
+                its 20 s target.
+robustsweep     ``camless sweep --robust`` at 10 MPa, 13 speeds, K = 2 and 16 at 1 % of the spread
                 (benchmarks/robust_rows.py), against its 5-minute target.
 """
 

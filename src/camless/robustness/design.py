@@ -50,11 +50,11 @@ from camless.robustness import montecarlo, sampling
 from camless.robustness.montecarlo import MonteCarlo, Sample, run_batch
 from camless.simulation.simulator import Simulator
 
-# the nominal drive and the 7 worst one-at-a-time drives: at 1 % of the bundled spread at
-# 3000 rpm / 6 MPa the smallest K whose table lands about 95 % of 200 fresh drives (94.0 % for
-# 5.5 % of the time-area, 11.3 s cold idle; K = 2 and 4: 69 %; K = 16: 95.0 % for 0.17 %, 9.9 s;
-# results/benchmark/robust_rows.txt; the default K is open, docs/robustness.md "Open")
-DEFAULT_SCENARIOS = 8
+# the nominal drive and the 15 worst one-at-a-time drives: at 1 % of the bundled spread the
+# smallest K whose tables pass at both 3000 rpm / 6 MPa and 6000 rpm / 10 MPa; K = 8 misses
+# 95 % at 3000 rpm and at 6000 rpm spends minutes in MUMPS without the constraint
+# regularisation (results/benchmark/robust_rows.txt, docs/robustness.md "Scenario choice")
+DEFAULT_SCENARIOS = 16
 DEFAULT_TARGET_RATE = 0.95
 DEFAULT_SAMPLES = 200
 TIMING_INPUTS = ("timing_offset", "timing_jitter")

@@ -31,7 +31,8 @@ point() {
 
 point 3000 6MPa $RI/fig7_3000rpm_6MPa
 point 6000 10MPa $RI/fig8_6000rpm_10MPa
-# the robust table designed for 1 % of the spread (K = 8, the design that passes at 3000 rpm)
+# the robust table designed for 1 % of the spread (the default K = 16: 95.0 % of 200 fresh drives
+# soft in benchmark/robust_rows.txt; 47 of the 50 here, so it exits 5 and its table is in .failed)
 run optimise $I --rpm 3000 --supply-pressure 6MPa --robust --spread-fraction 0.01 \
   --robust-samples 50 --robustness 0 --force --out "$WORK/3000rpm_6MPa_robust_x0.01"
 robust="$WORK/3000rpm_6MPa_robust_x0.01"

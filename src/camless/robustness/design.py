@@ -337,9 +337,10 @@ def _corrected(design, prob, nominal, names, chosen, drives, max_iter, sample, s
     each with the margins of the scenarios that land too hard lowered by how much harder their
     exact runs land than their NLP (corrected_margins), continued from the last solution; a
     round is kept if at least as many scenarios land and the worst lands no harder
-    (_standing), else (or when its solve fails) the last kept design stands. The final solve's stats gain total_iterations and
-    total_wall_s over every solve and design_continued, whether the first solve started from
-    an earlier design (``start``). Returns (design, the rounds' records)."""
+    (_standing, improves), else (or when its solve fails) the last kept design stands. The
+    final solve's stats gain total_iterations and total_wall_s over every solve and
+    design_continued, whether the first solve started from an earlier design (``start``).
+    Returns (design, the rounds' records)."""
     margins = np.full(len(drives), prob.ocp["landing_margin"])
     first = design[2].stats
     rounds: list[dict] = []

@@ -13,7 +13,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 WORKERS=${WORKERS:-2}
 SAMPLES=${SAMPLES:-200}
 SCENARIOS=${SCENARIOS:-16}  # the default K: its tables pass at 1 % of the spread at both points (benchmark/robust_rows.txt)
-MAX_ITER=${MAX_ITER:-300}  # Ipopt iterations per robust design: the converged ones at 3000 rpm take <= 114
+MAX_ITER=${MAX_ITER:-300}  # Ipopt iterations per robust solve: the converged designs at 3000 rpm take <= 88
 FRACTIONS=${FRACTIONS:-0,0.005,0.01,0.015,0.02,0.03,0.05,0.1,0.25,0.5,1}
 I=problems/intake_4ws2em10.toml
 RI=results/intake_4ws2em10

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from camless.cli import _corrections_note
 from camless.optimisation.pipeline import optimise
 from camless.robustness.design import (
     MIN_MARGIN_SHARE,
@@ -116,3 +117,14 @@ def test_the_corrected_design_lands_every_scenario_and_records_its_margins(prob,
     st = rep["solve"]
     assert st["total_iterations"] > st["iterations"] and st["total_wall_s"] > st["wall_s"]
     assert rob.ta_loss < 0.01
+
+
+def test_the_printed_solve_row_names_the_corrections():
+    assert _corrections_note(dict(corrections=[], scenarios=[])) == ""
+    rep = dict(
+        corrections=[dict(kept=True), dict(kept=False)],
+        scenarios=[dict(landing_margin=0.8), dict(landing_margin=0.509)],
+    )
+    assert _corrections_note(rep) == "; 2 landing corrections, 1 kept (lowest margin 0.51)"
+    one = dict(rep, corrections=[dict(kept=True)])
+    assert _corrections_note(one).startswith("; 1 landing correction, 1 kept")

@@ -978,7 +978,8 @@ def _corrections_note(rep: dict) -> str:
         return ""
     kept = sum(bool(r["kept"]) for r in rounds)
     lowest = min(s["landing_margin"] for s in rep["scenarios"])
-    return f"; {len(rounds)} landing corrections, {kept} kept (lowest margin {lowest:.2f})"
+    noun = "correction" if len(rounds) == 1 else "corrections"
+    return f"; {len(rounds)} landing {noun}, {kept} kept (lowest margin {lowest:.2f})"
 
 
 def robust_rows(prob: Problem, rob) -> list[tuple[str, str, str]]:

@@ -257,6 +257,8 @@ OCP_DEFAULTS: dict[str, float] = {
     # in the free mode against 95 / 91 / 92; K = 8 without it 89 against 57 (two BLAS threads,
     # docs/robustness.md)
     "free_barrier_from": 9,
+    # the 6000 rpm / 10 MPa designs at 0.5-2 % of the spread keep one round; a second runs where
+    # the first leaves a scenario too hard (docs/robustness.md, "Landing corrections")
     "scenario_corrections": 2,
 }
 _INTEGER_OCP = {

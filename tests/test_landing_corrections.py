@@ -114,8 +114,8 @@ def test_the_corrected_design_lands_every_scenario_and_records_its_margins(prob,
     rep = json.loads(json.dumps(summary(rob)))
     assert rep["corrections"][0]["round"] == 1
     assert [s["landing_margin"] for s in rep["scenarios"]] == pytest.approx(margins)
-    st = rep["solve"]
-    assert st["total_iterations"] > st["iterations"] and st["total_wall_s"] > st["wall_s"]
+    st = rep["solve"]  # the totals count the first solve and the kept round
+    assert st["total_iterations"] > st["iterations"] == rep["corrections"][0]["iterations"]
     assert rob.ta_loss < 0.01
 
 

@@ -28,7 +28,9 @@ The public API (docstrings in Google style; see docs/api.md)::
   :class:`RobustOptimum`), :func:`price_of_robustness` what that costs in time-area over a range
   of spreads and how wide a spread an open-loop table holds (a :class:`Price`), and
   :func:`held_tolerances` how far each declared input may move alone before a table (or a
-  controller in the loop) lands hard (a :class:`Tolerances`).
+  controller in the loop) lands hard (a :class:`Tolerances`); :func:`identify` fits a drive's
+  declared inputs to its recorded cycles (:class:`Record`) and returns an
+  :class:`Identification` (the identified drive and the command for it).
 * Feedback: :func:`design_controller` designs the sampled position feedback around an
   :class:`Optimum` (TV-LQR and Kalman filter, a :class:`Design`), :func:`simulate_closed_loop`
   runs it in the exact simulator on any drive, :func:`closed_loop` does both with a Monte Carlo
@@ -68,6 +70,7 @@ from camless.optimisation.validate import Validation
 from camless.problem.parameters import Problem, load_problem
 from camless.robustness.block import robustness_block
 from camless.robustness.design import RobustOptimum, robust_optimise
+from camless.robustness.identify import Identification, Record, identify, simulated_record
 from camless.robustness.tolerance import Tolerances, held_tolerances
 from camless.simulation.baseline import StepBaseline
 from camless.simulation.current import CurrentTable
@@ -86,6 +89,7 @@ __all__ = [
     "Design",
     "Drift",
     "Front",
+    "Identification",
     "InfeasibleError",
     "InputError",
     "Law",
@@ -94,6 +98,7 @@ __all__ = [
     "Optimum",
     "Price",
     "Problem",
+    "Record",
     "RobustOptimum",
     "SimResult",
     "SolverError",
@@ -108,6 +113,7 @@ __all__ = [
     "compare",
     "design_controller",
     "held_tolerances",
+    "identify",
     "interpolate_maps",
     "interpolate_tables",
     "least_energy_pressure",
@@ -123,6 +129,7 @@ __all__ = [
     "run_oil_sweep",
     "simulate",
     "simulate_closed_loop",
+    "simulated_record",
     "sweep",
     "write_result",
 ]

@@ -54,11 +54,18 @@ from camless.io.controller import (
     read_controller,
 )
 from camless.io.folders import make_result_dir
+from camless.io.identification import (
+    check_record_target,
+    identification_files,
+    read_record,
+    write_record,
+)
 from camless.io.report import default_out_dir
 from camless.io.results import write_result_dir
 from camless.io.robust_price import write_price
 from camless.io.robustness import result_files as robustness_files
 from camless.io.sweep_store import OIL_MAPS_DCM, FolderStore, oil_speed_store, write_oil_maps
+from camless.io.tables import array_table
 from camless.io.tolerances import result_files as tolerance_files
 from camless.optimisation import pipeline
 from camless.optimisation.pipeline import DEFAULT_SAMPLE
@@ -81,10 +88,14 @@ from camless.robustness.design import (
     scaled_spreads,
 )
 from camless.robustness.design import summary as robust_summary
+from camless.robustness.identify import DEFAULT_MAX_ITER as DEFAULT_IDENTIFY_ITER
+from camless.robustness.identify import identified_optimum, record_of_run
+from camless.robustness.identify import identify as run_identify
 from camless.robustness.montecarlo import monte_carlo
 from camless.robustness.tolerance import BISECT_STEPS as TOLERANCE_BISECTIONS
 from camless.robustness.tolerance import LEVELS as TOLERANCE_LEVELS
 from camless.robustness.tolerance import held_tolerances
+from camless.simulation.current import current_rows
 from camless.simulation.run import STEP, CommandRun, command_table, simulate_command
 
 app = typer.Typer(
@@ -287,8 +298,19 @@ def simulate(
     ] = STEP,
     sensor_seed: Annotated[
         int,
-        typer.Option("--sensor-seed", min=0, help="seed of a closed loop's sensor noise"),
+        typer.Option(
+            "--sensor-seed", min=0, help="seed of a closed loop's or a --record's sensor noise"
+        ),
     ] = 0,
+    record: Annotated[
+        Path | None,
+        typer.Option(
+            "--record",
+            help="also write the run's lift as the [sensor] reads it (rate, noise seeded by "
+            "--sensor-seed, resolution) to this record CSV (t_s, lift_m), for camless identify",
+            show_default=False,
+        ),
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -307,6 +329,8 @@ def simulate(
     prob = operating_point(oil_point(load_problem(problem), oil_temperature), rpm, supply_pressure)
     out_dir = default_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force)
+    if record is not None:
+        check_record_target(record)
     with err_console.status("reading the command ...") as status:
         if is_closed_loop(Path(command_)):
             des = read_controller(command_, prob)
@@ -318,10 +342,14 @@ def simulate(
             )
     with err_console.status("writing results ..."):
         report.write_result(out_dir, run, force=force)
+        if record is not None:
+            write_record(record, record_of_run(prob, run.table, run.run, sensor_seed))
     out_console.print(_table(report.run_title(run), run_rows(run)))
     out_console.print(
         f"results: {out_dir}/ (trajectory.csv, current.csv, summary.json, lift.png)", markup=False
     )
+    if record is not None:
+        out_console.print(f"record: {record} (the command played: {out_dir}/current.csv)")
 
 
 def energy_rows(fig: dict) -> list[tuple[str, str, str]]:
@@ -2128,6 +2156,120 @@ def _print_tolerances(title: str, rep: dict) -> None:
     s = rep["search"]
     rows.append(("runs", str(s["runs"]), f"exact runs, {s['wall_s']:.1f} s"))
     _print_wide(_table(title, rows))
+
+
+# ---------------------------------------------------------------------------------------------
+# identification of a drive from recorded cycles (camless.robustness.identify)
+@command(name="identify")
+def identify(
+    problem: ProblemArg,
+    command_: Annotated[
+        str,
+        typer.Option(
+            "--command",
+            help="the command the records played: a CSV table (t_s / t_ms / t_us and "
+            "current_A / current_mA) or a result folder holding current.csv",
+        ),
+    ],
+    records: Annotated[
+        list[Path],
+        typer.Option(
+            "--record",
+            help="a recorded cycle: CSV with t_s (on the command's clock) and lift_m; "
+            "repeat for more cycles",
+        ),
+    ],
+    rpm: RpmOpt = None,
+    supply_pressure: PressureOpt = None,
+    inputs: Annotated[
+        str | None,
+        typer.Option(
+            "--inputs",
+            help="the inputs to fit, comma-separated (default: every declared one)",
+            show_default=False,
+        ),
+    ] = None,
+    max_iter: Annotated[
+        int,
+        typer.Option("--max-iter", min=1, max=1000, help="objective evaluations at most"),
+    ] = DEFAULT_IDENTIFY_ITER,
+    optimise_: Annotated[
+        bool,
+        typer.Option(
+            "--optimise",
+            help="also optimise the identified drive and write command.csv, the command "
+            "its amplifier plays as the optimum",
+        ),
+    ] = False,
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="result folder; replaced atomically"),
+    ] = Path("results/identified"),
+    force: ForceOpt = False,
+) -> None:
+    """Fit a drive's declared inputs to its recorded cycles (lift readings), the declared
+    spread as the prior (docs/robustness.md, "Identification").
+
+    Writes identified.json and identified.csv (with --optimise: command.csv too).
+    """
+    prob = operating_point(load_problem(problem), rpm, supply_pressure)
+    report.check_out(out, force=force)
+    names = None if inputs is None else [n.strip() for n in inputs.split(",") if n.strip()]
+    table, _ = command_table(prob, command_)
+    recs = [read_record(r, table) for r in records]
+    with err_console.status(f"fitting {len(recs)} recorded cycle(s) ..."):
+        ident = run_identify(prob, recs, names, max_iter=max_iter)
+    files = identification_files(prob, ident, [str(r) for r in records])
+    opt = None
+    if optimise_:
+        with err_console.status("optimising the identified drive ..."):
+            opt, cmd = identified_optimum(prob, ident)
+        files = identification_files(prob, ident, [str(r) for r in records], opt)
+        if opt.valid:
+            files["command.csv"] = array_table(*current_rows(cmd, prob.scenario.rpm))
+    with err_console.status("writing results ..."):
+        write_result_dir(out, files, problem=prob.name, kind="identification", force=force)
+    _print_identification(prob, json.loads(files["identified.json"]))
+    out_console.print(f"results: {out}/ ({', '.join(files)})", markup=False)
+    if opt is not None and not opt.valid:
+        raise ValidationFailed(
+            "the identified drive's optimum failed validation by exact simulation",
+            f"{out}/identified.json",
+            "see its optimum block; try more records or --inputs with fewer inputs",
+        )
+
+
+def _print_identification(prob: Problem, rep: dict) -> None:
+    fit = rep["fit"]
+    rows = [
+        (
+            r["input"],
+            f"{r['fitted']:.6g} {r['unit']}".rstrip(),
+            f"nominal {r['nominal']:.6g}, {r['shift_std']:+.2f} prior std",
+        )
+        for r in rep["inputs"]
+    ]
+    rows.append(
+        (
+            "fit",
+            f"chi2 {fit['chi2']:.3g}",
+            f"{fit['evaluations']} evaluations, {fit['wall_s']:.1f} s",
+        )
+    )
+    best = rep.get("optimum")
+    if best is not None:
+        rows.append(
+            (
+                "optimum",
+                f"TA/TA_cam {best['ta_ratio']:.4f}",
+                f"{'valid' if best['valid'] else 'NOT VALID'}: seat "
+                f"{_fmt(best['seat_velocity_mps'])} / buffer {_fmt(best['buffer_velocity_mps'])} m/s",
+            )
+        )
+    sc = prob.scenario
+    _print_wide(
+        _table(f"{prob.name}: identified at {sc.rpm:g} rpm, p_0 = {sc.p_0 / 1e6:g} MPa", rows)
+    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -63,6 +63,21 @@ def spread_value(sp: Spread, u: np.ndarray, nominal: float, p_0: float) -> np.nd
     return nominal + off * base if sp.relative else nominal + off
 
 
+def spread_moments(sp: Spread, nominal: float, p_0: float) -> tuple[float, float, float, float]:
+    """Mean, standard deviation and the bounds (lowest, highest) of the value a spread draws
+    (nominal: the input's own; a normal spread's bounds are its cut at NORMAL_SIGMAS)."""
+    if sp.dist == "range":
+        return 0.5 * (sp.lo + sp.hi), (sp.hi - sp.lo) / np.sqrt(12.0), sp.lo, sp.hi
+    if sp.dist == "normal":
+        mean, std, lo, hi = 0.0, sp.sigma, -NORMAL_SIGMAS * sp.sigma, NORMAL_SIGMAS * sp.sigma
+    elif sp.dist == "sine":
+        mean, std, lo, hi = 0.0, sp.hi / np.sqrt(2.0), -sp.hi, sp.hi
+    else:
+        mean, std, lo, hi = 0.5 * (sp.lo + sp.hi), (sp.hi - sp.lo) / np.sqrt(12.0), sp.lo, sp.hi
+    base = (p_0 if sp.name == "p_0_ripple" else nominal) if sp.relative else 1.0
+    return nominal + mean * base, std * base, nominal + lo * base, nominal + hi * base
+
+
 def draw(prob: Problem, spreads: dict[str, Spread], n: int, seed: int) -> np.ndarray:
     """n samples (rows) of the inputs of ``spreads`` (columns, in their order)."""
     names = list(spreads)

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Regenerate results/benchmark/known_drive/: what knowing the drive would give
+# (benchmarks/closed_loop_known_drive.py). For each drawn drive of the scheduled spread the
+# optimum of that drive itself, open loop and with the controller around it, at 3000 rpm / 6 MPa
+# and 6000 rpm / 10 MPa, [ocp] feedback_margin 0 and 0.5; unknown to the design either the supply
+# ripple and the timing jitter (the inputs that change from cycle to cycle) or the jitter alone.
+# 200 drives each (seed 0: the first 200 of the comparison's 1000), and 1000 drives for the
+# two rows that reach 99 % on 200. About 45 min on 2 workers.
+#   bash results/regenerate_known_drive.sh
+#   PYTHON=/path/to/python WORKERS=2 bash results/regenerate_known_drive.sh
+set -uo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+PYTHON=${PYTHON:-.venv/bin/python}
+WORKERS=${WORKERS:-2}
+OUT=results/benchmark/known_drive
+LOG=results/regenerate_known_drive.log
+export OPENBLAS_NUM_THREADS=1
+mkdir -p "$OUT"
+: > "$LOG"
+
+# row RPM P0 MARGIN UNKNOWN SAMPLES
+row() {
+  local name="${1}_m${3}_${4%%,*}_n${5}"
+  local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
+    --unknown "$4" --samples "$5" --workers "$WORKERS" --out "$OUT/$name.json")
+  echo "\$ python benchmarks/closed_loop_known_drive.py ${args[*]}" | tee -a "$LOG"
+  "$PYTHON" benchmarks/closed_loop_known_drive.py "${args[@]}" 2>&1 | tee -a "$LOG"
+  echo | tee -a "$LOG"
+}
+
+for point in "3000 6MPa" "6000 10MPa"; do
+  for margin in 0 0.5; do
+    for unknown in p_0_ripple,timing_jitter timing_jitter; do
+      row $point $margin $unknown 200
+    done
+  done
+done
+row 3000 6MPa 0.5 timing_jitter 1000
+row 6000 10MPa 0 timing_jitter 1000

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from camless.cli import app
-from camless.errors import InputError
+from camless.errors import InfeasibleError, InputError
 from camless.io.identification import read_record
 from camless.io.tables import array_table
 from camless.robustness import sampling
@@ -260,3 +260,38 @@ def test_a_record_never_replaces_another_file(recorded, tmp_path):
     assert res.exit_code == 2 and "not a record CSV" in res.stderr
     assert precious.read_text(encoding="utf-8") == "a,b\n1,2\n"
     assert not (tmp_path / "sim").exists()
+
+
+def test_a_failed_optimisation_keeps_the_identification(recorded, problem_file, monkeypatch):
+    """identify --optimise whose optimisation fails: the identification is written, no
+    command.csv, the optimiser's exit code."""
+    import camless.cli
+
+    def infeasible(prob, ident, warm=None):
+        raise InfeasibleError("no current profile meets the limits", "test")
+
+    monkeypatch.setattr(camless.cli, "identified_optimum", infeasible)
+    work, _, command, rec = recorded
+    out = work / "id_failed"
+    res = runner.invoke(
+        app,
+        [
+            "identify",
+            str(problem_file),
+            "--command",
+            str(command),
+            "--record",
+            str(rec),
+            "--inputs",
+            "c_s",
+            "--max-iter",
+            "3",
+            "--optimise",
+            "--out",
+            str(out),
+        ],
+    )
+    assert res.exit_code == InfeasibleError.exit_code, res.output
+    assert "no current profile" in res.stderr and "Traceback" not in res.output
+    assert (out / "identified.json").is_file() and not (out / "command.csv").exists()
+    assert "optimum" not in json.loads((out / "identified.json").read_text(encoding="utf-8"))

@@ -44,7 +44,7 @@ from camless.campaigns.robust_price import (
 )
 from camless.campaigns.sweep import parse_rpm_list, run_sweep
 from camless.control.loop import Runner, command_run
-from camless.errors import CamlessError, InfeasibleError, InputError, ValidationFailed
+from camless.errors import CamlessError, InfeasibleError, InputError, SolverError, ValidationFailed
 from camless.io import report
 from camless.io.adaptation import result_files as adaptation_files
 from camless.io.comparison import adapted_strategy, strategy_of
@@ -2220,17 +2220,23 @@ def identify(
     with err_console.status(f"fitting {len(recs)} recorded cycle(s) ..."):
         ident = run_identify(prob, recs, names, max_iter=max_iter)
     files = identification_files(prob, ident, [str(r) for r in records])
-    opt = None
+    opt, failure = None, None
     if optimise_:
         with err_console.status("optimising the identified drive ..."):
-            opt, cmd = identified_optimum(prob, ident)
-        files = identification_files(prob, ident, [str(r) for r in records], opt)
-        if opt.valid:
-            files["command.csv"] = array_table(*current_rows(cmd, prob.scenario.rpm))
+            try:
+                opt, cmd = identified_optimum(prob, ident)
+            except (InfeasibleError, SolverError) as exc:
+                failure = exc  # the identification is written all the same
+        if opt is not None:
+            files = identification_files(prob, ident, [str(r) for r in records], opt)
+            if opt.valid:
+                files["command.csv"] = array_table(*current_rows(cmd, prob.scenario.rpm))
     with err_console.status("writing results ..."):
         write_result_dir(out, files, problem=prob.name, kind="identification", force=force)
     _print_identification(prob, json.loads(files["identified.json"]))
     out_console.print(f"results: {out}/ ({', '.join(files)})", markup=False)
+    if failure is not None:
+        raise failure
     if opt is not None and not opt.valid:
         raise ValidationFailed(
             "the identified drive's optimum failed validation by exact simulation",

@@ -5,7 +5,9 @@
 # and 6000 rpm / 10 MPa, [ocp] feedback_margin 0 and 0.5; unknown to the design either the supply
 # ripple and the timing jitter (the inputs that change from cycle to cycle) or the jitter alone.
 # 200 drives each (seed 0: the first 200 of the comparison's 1000), and 1000 drives for the
-# two rows that reach 99 % on 200. About 45 min on 2 workers.
+# two rows that reach 99 % on 200 (about 45 min on 2 workers). Then the same two rows with the
+# drive identified from learning cycles instead of known (--identify 3 --rounds 2), on 20 and
+# 100 drives (about 25 min each).
 #   bash results/regenerate_known_drive.sh
 #   PYTHON=/path/to/python WORKERS=2 bash results/regenerate_known_drive.sh
 set -uo pipefail
@@ -18,11 +20,12 @@ export OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT"
 : > "$LOG"
 
-# row RPM P0 MARGIN UNKNOWN SAMPLES
+# row RPM P0 MARGIN UNKNOWN SAMPLES [identified]
 row() {
-  local name="${1}_m${3}_${4%%,*}_n${5}"
+  local name="${1}_m${3}_${4%%,*}${6:+_$6}_n${5}"
   local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
     --unknown "$4" --samples "$5" --workers "$WORKERS" --out "$OUT/$name.json")
+  [ -n "${6:-}" ] && args+=(--identify 3 --rounds 2 --rows)
   echo "\$ python benchmarks/closed_loop_known_drive.py ${args[*]}" | tee -a "$LOG"
   "$PYTHON" benchmarks/closed_loop_known_drive.py "${args[@]}" 2>&1 | tee -a "$LOG"
   echo | tee -a "$LOG"
@@ -37,3 +40,5 @@ for point in "3000 6MPa" "6000 10MPa"; do
 done
 row 3000 6MPa 0.5 timing_jitter 1000
 row 6000 10MPa 0 timing_jitter 1000
+row 3000 6MPa 0.5 timing_jitter 20 identified
+row 6000 10MPa 0 timing_jitter 100 identified

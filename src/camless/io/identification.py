@@ -48,8 +48,10 @@ def read_record(path: str | Path, table: CurrentTable) -> Record:
     if len(t) < 2 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
         raise InputError("a record needs two or more readings, every cell a number", where)
     if np.any(np.diff(t) <= 0):
-        k = int(np.argmax(np.diff(t) <= 0)) + 3  # file line of the first reading out of order
-        raise InputError(f"line {k}: the times must rise", where, "one row per reading, in order")
+        k = int(np.argmax(np.diff(t) <= 0)) + 2  # the first reading out of order, from 1
+        raise InputError(
+            f"reading {k}: the times must rise", where, "one row per reading, in order"
+        )
     if t[0] < table.t[0] - 1e-9 or t[-1] > table.t[-1] + 1e-9:
         raise InputError(
             f"the readings span {t[0]:g} .. {t[-1]:g} s, outside the command's "

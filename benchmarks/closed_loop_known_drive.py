@@ -47,38 +47,19 @@ from camless.errors import CamlessError
 from camless.optimisation.pipeline import optimise
 from camless.problem.parameters import load_problem, parse_quantity
 from camless.robustness import sampling
-from camless.robustness.identify import identify, simulated_record
+from camless.robustness.identify import command_of, drive_of, identify, simulated_record
 from camless.robustness.montecarlo import run_one
 from camless.robustness.stats import rate_interval
-from camless.simulation.current import CurrentTable
 
-TABLE_INPUTS = ("timing_offset", "timing_jitter", "amp_gain", "amp_offset")
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
 _STATE: dict = {}
 
 
-def own_drive(prob, names: list[str], row: np.ndarray, unknown: tuple[str, ...]):
-    """The drive a known-drive design optimises for: every drawn physical input of ``row``
-    except the unknown ones (at their nominal values), without the table inputs."""
-    nominal = sampling.nominal_row(prob, names)
-    known = [k for k, n in enumerate(names) if n not in unknown and n not in TABLE_INPUTS]
-    values = np.where(np.isin(np.arange(len(names)), known), row, nominal)
-    placeholder = CurrentTable(np.array([0.0, 1.0]), np.zeros(2))
-    phys = [n for n in names if n not in TABLE_INPUTS]
-    drive, _ = sampling.drawn_drive(
-        prob, placeholder, phys, np.array([values[names.index(n)] for n in phys])
-    )
-    return drive
-
-
-def own_command(table: CurrentTable, names: list[str], row: np.ndarray, unknown) -> CurrentTable:
-    """The command whose amplifier output is ``table`` on the drive of ``row`` (the known table
-    inputs undone: offset, gain, then the timing)."""
-    x = {n: (0.0 if n in unknown else float(v)) for n, v in zip(names, row)}
-    shift = x.get("timing_offset", 0.0) + x.get("timing_jitter", 0.0)
-    gain, offset = x.get("amp_gain", 0.0), x.get("amp_offset", 0.0)
-    return CurrentTable(table.t - shift, (table.i - offset) / (1.0 + gain))
+def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]:
+    """The drawn values a known-drive design is given: every input of ``row`` but the
+    unknown ones (which the design takes at their nominal values)."""
+    return {n: float(v) for n, v in zip(names, row) if n not in unknown}
 
 
 def _init(prob, unknown, cycles: int, rounds: int) -> None:
@@ -103,8 +84,9 @@ def designed(k: int, row: np.ndarray):
     values themselves, or (``--identify``) from an identification of learning cycles."""
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
-        opt = optimise(own_drive(prob, names, row, unknown), warm=_STATE["warm"])
-        return opt, own_command(opt.table, names, row, unknown), {}
+        known = known_values(names, row, unknown)
+        opt = optimise(drive_of(prob, known), warm=_STATE["warm"])
+        return opt, command_of(opt.table, known), {}
     rng = np.random.default_rng([IDENTIFY_SEED, k])
     command, records, ident = _STATE["table"], [], None
     for _ in range(_STATE["rounds"]):

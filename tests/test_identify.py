@@ -146,6 +146,12 @@ def recorded(tmp_path_factory, problem_file, optimum_3000):
     return work, drive, command, rec
 
 
+def _identify(problem_file, command, rec, out, *options):
+    """`camless identify` of one record with ``options``."""
+    argv = ["identify", str(problem_file), "--command", str(command), "--record", str(rec)]
+    return runner.invoke(app, [*argv, *options, "--out", str(out)])
+
+
 def test_simulate_writes_a_record_that_reads_back(recorded, problem):
     work, _, command, rec = recorded
     header = rec.read_text(encoding="utf-8").splitlines()[0]
@@ -164,22 +170,7 @@ def test_identify_and_its_command_land_the_drive_softly(recorded, problem_file):
     where the nominal table hits the seat."""
     work, drive, command, rec = recorded
     out = work / "id"
-    res = runner.invoke(
-        app,
-        [
-            "identify",
-            str(problem_file),
-            "--command",
-            str(command),
-            "--record",
-            str(rec),
-            "--inputs",
-            "c_s",
-            "--optimise",
-            "--out",
-            str(out),
-        ],
-    )
+    res = _identify(problem_file, command, rec, out, "--inputs", "c_s", "--optimise")
     assert res.exit_code == 0, res.output
     rep = json.loads((out / "identified.json").read_text(encoding="utf-8"))
     (row,) = rep["inputs"]
@@ -221,20 +212,7 @@ def test_identify_refuses_bad_records_with_exit_2(recorded, problem_file, tmp_pa
         inputs = ["--inputs", "k_phi"]
     bad.write_text("\n".join(lines) + "\n", encoding="utf-8")
     out = tmp_path / "out"
-    res = runner.invoke(
-        app,
-        [
-            "identify",
-            str(problem_file),
-            "--command",
-            str(command),
-            "--record",
-            str(bad),
-            *inputs,
-            "--out",
-            str(out),
-        ],
-    )
+    res = _identify(problem_file, command, bad, out, *inputs)
     assert res.exit_code == 2, res.output
     assert expect in res.stderr and "Traceback" not in res.output
     assert not out.exists()
@@ -273,24 +251,8 @@ def test_a_failed_optimisation_keeps_the_identification(recorded, problem_file, 
     monkeypatch.setattr(camless.cli, "identified_optimum", infeasible)
     work, _, command, rec = recorded
     out = work / "id_failed"
-    res = runner.invoke(
-        app,
-        [
-            "identify",
-            str(problem_file),
-            "--command",
-            str(command),
-            "--record",
-            str(rec),
-            "--inputs",
-            "c_s",
-            "--max-iter",
-            "3",
-            "--optimise",
-            "--out",
-            str(out),
-        ],
-    )
+    options = ("--inputs", "c_s", "--max-iter", "3", "--optimise")
+    res = _identify(problem_file, command, rec, out, *options)
     assert res.exit_code == InfeasibleError.exit_code, res.output
     assert "no current profile" in res.stderr and "Traceback" not in res.output
     assert (out / "identified.json").is_file() and not (out / "command.csv").exists()

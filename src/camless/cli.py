@@ -2219,18 +2219,16 @@ def identify(
     recs = [read_record(r, table) for r in records]
     with err_console.status(f"fitting {len(recs)} recorded cycle(s) ..."):
         ident = run_identify(prob, recs, names, max_iter=max_iter)
-    files = identification_files(prob, ident, [str(r) for r in records])
-    opt, failure = None, None
+    opt, cmd, failure = None, None, None
     if optimise_:
         with err_console.status("optimising the identified drive ..."):
             try:
                 opt, cmd = identified_optimum(prob, ident)
             except (InfeasibleError, SolverError) as exc:
                 failure = exc  # the identification is written all the same
-        if opt is not None:
-            files = identification_files(prob, ident, [str(r) for r in records], opt)
-            if opt.valid:
-                files["command.csv"] = array_table(*current_rows(cmd, prob.scenario.rpm))
+    files = identification_files(prob, ident, [str(r) for r in records], opt)
+    if opt is not None and opt.valid:
+        files["command.csv"] = array_table(*current_rows(cmd, prob.scenario.rpm))
     with err_console.status("writing results ..."):
         write_result_dir(out, files, problem=prob.name, kind="identification", force=force)
     _print_identification(prob, json.loads(files["identified.json"]))

@@ -75,12 +75,7 @@ class Feedback:
 
     def read(self, y: float) -> float:
         """The sensor's reading of lift y [m]: noise, then quantisation."""
-        sen = self.des.sensor
-        if self.rng is not None and sen.noise > 0:
-            y = y + sen.noise * self.rng.standard_normal()
-        if sen.resolution > 0:
-            y = sen.resolution * np.round(y / sen.resolution)
-        return float(y)
+        return float(self.des.sensor.read(y, self.rng))
 
     def __call__(self, t: float, s: np.ndarray) -> float:
         des, k, d = self.des, self.k, self.des.delay

@@ -139,7 +139,7 @@ def identification_files(
         case=ident.case,
         records=records,
         fit=dict(
-            evaluations=ident.iterations,
+            evaluations=ident.evaluations,
             chi2=ident.chi2,
             wall_s=ident.wall_s,
             meaning="chi2: mean squared residual of the readings per their noise (1: the noise)",

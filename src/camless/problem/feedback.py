@@ -35,6 +35,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from camless.errors import InputError
 from camless.problem.oil import Parse, entry, unknown_key
 
@@ -78,6 +80,16 @@ class Sensor:
     noise: float = SENSOR["noise"][2]
     resolution: float = SENSOR["resolution"][2]
     delay: float = SENSOR["delay"][2]
+
+    def read(self, y, rng=None):
+        """The readings of lift y [m] (a number or an array): white noise of ``noise`` rms
+        drawn from ``rng`` (a numpy Generator; None: none), then quantisation to
+        ``resolution``."""
+        if rng is not None and self.noise > 0:
+            y = y + self.noise * rng.standard_normal(np.shape(y))
+        if self.resolution > 0:
+            y = self.resolution * np.round(np.asarray(y) / self.resolution)
+        return y
 
 
 @dataclass(frozen=True)

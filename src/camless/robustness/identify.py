@@ -70,7 +70,7 @@ class Identification:
         prior_std: their declared standard deviations.
         cycles: per record, the fitted ripple and jitter (the per-cycle inputs declared).
         chi2: the mean squared residual of the readings per their sigma (1: the noise).
-        iterations: evaluations of the objective (each one exact run per record).
+        evaluations: evaluations of the objective (each one exact run per record).
         wall_s: wall time [s].
         case: the uncertainty case whose spreads were the prior.
     """
@@ -80,25 +80,37 @@ class Identification:
     prior_std: dict[str, float]
     cycles: list[dict[str, float]]
     chi2: float
-    iterations: int
+    evaluations: int
     wall_s: float
     case: str = "scheduled"
     z: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
 
     def drive(self, prob: Problem) -> Problem:
-        """The identified drive: ``prob`` with the fitted physical inputs (the table inputs are
-        the command's: :meth:`command`)."""
-        phys = [n for n in self.names if n not in TABLE_INPUTS]
-        placeholder = CurrentTable(np.array([0.0, 1.0]), np.zeros(2))
-        row = np.array([self.values[n] for n in phys])
-        return sampling.drawn_drive(prob, placeholder, phys, row)[0]
+        """The identified drive (:func:`drive_of` the fitted values)."""
+        return drive_of(prob, self.values)
 
     def command(self, table: CurrentTable) -> CurrentTable:
-        """The command whose amplifier output on the identified drive is ``table``: the fitted
-        offset and gain undone, earlier by the fitted timing offset."""
-        v = self.values
-        gain, offset = v.get("amp_gain", 0.0), v.get("amp_offset", 0.0)
-        return CurrentTable(table.t - v.get("timing_offset", 0.0), (table.i - offset) / (1 + gain))
+        """The command for ``table`` on the identified drive (:func:`command_of`)."""
+        return command_of(table, self.values)
+
+
+def drive_of(prob: Problem, values: dict[str, float]) -> Problem:
+    """``prob`` with the physical inputs among ``values`` (a drawn drive without its table
+    inputs, which act on the command: :func:`command_of`)."""
+    phys = [n for n in values if n not in TABLE_INPUTS]
+    placeholder = CurrentTable(np.array([0.0, 1.0]), np.zeros(2))
+    row = np.array([values[n] for n in phys])
+    return sampling.drawn_drive(prob, placeholder, phys, row)[0]
+
+
+def command_of(table: CurrentTable, values: dict[str, float]) -> CurrentTable:
+    """The command whose amplifier output is ``table`` on a drive of the table inputs among
+    ``values``: the offset and gain undone, earlier by the timing offset and jitter (the
+    inverse of sampling.drawn_drive's mapping of the table)."""
+    v = values
+    gain, offset = v.get("amp_gain", 0.0), v.get("amp_offset", 0.0)
+    shift = v.get("timing_offset", 0.0) + v.get("timing_jitter", 0.0)
+    return CurrentTable(table.t - shift, (table.i - offset) / (1 + gain))
 
 
 class _Prior:
@@ -307,17 +319,6 @@ def sensor_times(prob: Problem, t0: float, t1: float) -> np.ndarray:
     return t0 + dt * np.arange(int(np.floor((t1 - t0) / dt * (1 + 1e-12))) + 1)
 
 
-def read_lift(prob: Problem, lift: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-    """The [sensor]'s readings of the lifts [m]: its noise (seeded by ``rng``; None: none),
-    then its quantisation."""
-    sen = prob.sensor or Sensor()
-    if rng is not None and sen.noise > 0:
-        lift = lift + sen.noise * rng.standard_normal(len(lift))
-    if sen.resolution > 0:
-        lift = sen.resolution * np.round(lift / sen.resolution)
-    return lift
-
-
 def simulated_record(
     prob: Problem,
     table: CurrentTable,
@@ -326,9 +327,11 @@ def simulated_record(
     rng: np.random.Generator | None,
 ) -> Record:
     """A record of the drawn drive ``row`` (``names``: its inputs; none: ``prob`` itself)
-    playing ``table``: its exact lift read at the [sensor] rate (read_lift)."""
+    playing ``table``: its exact lift read at the [sensor] rate (``Sensor.read``)."""
     t = sensor_times(prob, table.t[0], table.t[-1])
-    return Record(table, t, read_lift(prob, lift_at(prob, table, names, row, t), rng))
+    return Record(
+        table, t, (prob.sensor or Sensor()).read(lift_at(prob, table, names, row, t), rng)
+    )
 
 
 def record_of_run(prob: Problem, table: CurrentTable, run: SimResult, seed: int | None) -> Record:
@@ -336,7 +339,7 @@ def record_of_run(prob: Problem, table: CurrentTable, run: SimResult, seed: int 
     noise seeded by ``seed`` (None: none)."""
     t = sensor_times(prob, table.t[0], table.t[-1])
     rng = None if seed is None else np.random.default_rng(seed)
-    return Record(table, t, read_lift(prob, run_lift(run, t), rng))
+    return Record(table, t, (prob.sensor or Sensor()).read(run_lift(run, t), rng))
 
 
 def identified_optimum(prob: Problem, ident: Identification, warm=None):

@@ -14,13 +14,21 @@ so that the amplifier plays the optimum itself.
     python benchmarks/closed_loop_known_drive.py problems/intake_4ws2em10.toml \
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
         [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R]] [--workers 2]
-        [--out FILE.json]
+        [--landing-margin 0.5] [--pressure-step 0.005] [--controller KEY=VALUE,...]
+        [--out FILE.json [--rows]]
 
 ``--identify N``: the design does not know the drive; it identifies it
 (camless.robustness.identify) from N learning cycles - the nominal optimum's table played on
 the drive, each cycle with its own ripple and jitter, the lift read at the [sensor] rate with
 its noise - and optimises the identified drive. ``--rounds R``: R times, each round N more
 cycles with the last round's command, identified from all cycles so far.
+
+``--pressure-step S`` (with the ripple known, i.e. read): the design is not made at the
+cycle's read supply pressure itself but at the nearest pressure of an axis p_0 (1 + k S), as an
+ECU with one table per rail pressure would pick it, shifted so that a table serves the cell of
+readings where the nominal optimum keeps the most landing margin (``window_centre``; S = 0: the
+read pressure, shifted the same way). ``--landing-margin`` and ``--controller`` set the
+problem's [ocp] landing_margin and [controller] values for every design.
 
 Prints the soft landings of the open and the closed loop among the drawn drives (the same
 drives as ``camless robustness --seed 0``), the largest seat and buffer impact velocities and
@@ -35,7 +43,7 @@ import json
 import statistics
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
 from multiprocessing import Pool
 from pathlib import Path
 
@@ -53,7 +61,52 @@ from camless.robustness.stats import rate_interval
 
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
+WINDOW_REACH, WINDOW_STEP = 0.02, 0.0005  # the nominal table's landing margins over p_0
 _STATE: dict = {}
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The supply pressure a design is made for, from the cycle's reading: the tables of a
+    pressure axis p_set (1 + k step) (step 0: every pressure), the one made at
+    p_read / (1 + centre) rounded to the axis: a table made at p serves the readings
+    p (1 + centre +- step / 2), the cell ``window_centre`` finds the most margin in."""
+
+    p_set: float
+    step: float
+    centre: float
+
+    def pressure(self, p_read: float) -> float:
+        p = p_read / (1.0 + self.centre)
+        if not self.step:
+            return p
+        return self.p_set * (1.0 + self.step * round((p / self.p_set - 1.0) / self.step))
+
+
+def landing_margins(prob, table, reach: float = WINDOW_REACH, step: float = WINDOW_STEP):
+    """(r, margin): the nominal drive at supply pressures p_0 (1 + r) around the table's own,
+    r in steps of ``step`` within +-``reach``, and the table's landing margin there, the
+    smaller of 1 - v_seat / v_seat_max and 1 - v_buffer / v_buffer_max (negative: hard)."""
+    sc = prob.scenario
+    r = np.arange(-round(reach / step), round(reach / step) + 1) * step
+    margin = []
+    for x in r:
+        f = run_one(prob, table, ["p_0"], np.array([sc.p_0 * (1 + x)])).figures
+        seat, buffer = f["seat_velocity_mps"], f["buffer_velocity_mps"]
+        margin.append(min(1 - seat / sc.v_seat_max, 1 - buffer / sc.v_buffer_max))
+    return r, np.array(margin)
+
+
+def window_centre(r: np.ndarray, margin: np.ndarray, step: float) -> float:
+    """Where a table serves the readings of its pressure-axis cell (width ``step``): the
+    centre c of the cell r in [c - step / 2, c + step / 2] whose smallest landing margin is
+    the largest."""
+    half = round(step / 2 / (r[1] - r[0]))
+    cells = range(half, len(r) - half)
+    best = max(cells, key=lambda k: (margin[k - half : k + half + 1].min(), -abs(r[k])))
+    if margin[best - half : best + half + 1].min() <= 0:
+        raise SystemExit(f"no cell of {100 * step:g} % of p_0 the nominal optimum lands softly")
+    return float(r[best])
 
 
 def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]:
@@ -62,9 +115,10 @@ def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]
     return {n: float(v) for n, v in zip(names, row) if n not in unknown}
 
 
-def _init(prob, unknown, cycles: int, rounds: int) -> None:
+def _init(prob, unknown, cycles: int, rounds: int, schedule) -> None:
     nominal = optimise(prob)
     _STATE.update(prob=prob, unknown=unknown, warm=nominal.seed, table=nominal.table)
+    _STATE.update(schedule=schedule)
     _STATE.update(cycles=cycles, rounds=rounds, spreads=prob.uncertainty.case("scheduled"))
     _STATE["names"] = list(_STATE["spreads"])
 
@@ -79,13 +133,21 @@ def cycle_row(row: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+def scheduled(drive):
+    """The drive at the supply pressure its design is made for (``--pressure-step``)."""
+    sch = _STATE["schedule"]
+    return (
+        drive if sch is None else drive.with_operating_point(p_0=sch.pressure(drive.scenario.p_0))
+    )
+
+
 def designed(k: int, row: np.ndarray):
     """The optimum the design makes for drive k and the command that plays it: from the drawn
     values themselves, or (``--identify``) from an identification of learning cycles."""
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
         known = known_values(names, row, unknown)
-        opt = optimise(drive_of(prob, known), warm=_STATE["warm"])
+        opt = optimise(scheduled(drive_of(prob, known)), warm=_STATE["warm"])
         return opt, command_of(opt.table, known), {}
     rng = np.random.default_rng([IDENTIFY_SEED, k])
     command, records, ident = _STATE["table"], [], None
@@ -99,7 +161,7 @@ def designed(k: int, row: np.ndarray):
         if "p_0_ripple" not in unknown:  # the cycle's supply pressure read
             ripple = row[names.index("p_0_ripple")]
             drive = drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
-        opt = optimise(drive, warm=_STATE["warm"])
+        opt = optimise(scheduled(drive), warm=_STATE["warm"])
         command = ident.command(opt.table)
     return opt, command, dict(chi2=ident.chi2, identify_s=ident.wall_s)
 
@@ -148,6 +210,17 @@ def summary(rows: list[dict], n: int) -> dict:
     return out
 
 
+def controller_of(ctl, settings: str):
+    """``ctl`` with the SI values of ``settings`` ("key=value,...", keys of [controller])."""
+    keys = {f.name for f in fields(ctl)}
+    kv = dict(item.split("=", 1) for item in settings.split(","))
+    if not set(kv) <= keys:
+        raise SystemExit(
+            f"--controller: unknown keys {sorted(set(kv) - keys)}; known: {sorted(keys)}"
+        )
+    return replace(ctl, **{k: float(v) for k, v in kv.items()})
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("problem")
@@ -159,22 +232,51 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--identify", type=int, default=0, help="learning cycles per round")
     ap.add_argument("--rounds", type=int, default=1, help="identification rounds")
+    ap.add_argument("--landing-margin", type=float, help="[ocp] landing_margin")
+    ap.add_argument(
+        "--pressure-step",
+        type=float,
+        help="design at the read pressure's table of a pressure axis of this step (share of p_0;"
+        " 0: at the read pressure itself), centred on the nominal table's soft window",
+    )
+    ap.add_argument(
+        "--controller",
+        default="",
+        help="[controller] settings, e.g. process_noise=0.01,weight_current=10",
+    )
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
     a = ap.parse_args(argv)
     p_0 = parse_quantity(a.supply_pressure, "Pa", "--supply-pressure")
     prob = load_problem(a.problem).with_operating_point(rpm=a.rpm, p_0=p_0)
     prob = replace(prob, ocp=dict(prob.ocp, feedback_margin=a.margin))
+    if a.landing_margin is not None:
+        prob = replace(prob, ocp=dict(prob.ocp, landing_margin=a.landing_margin))
+    if a.controller:
+        prob = replace(prob, controller=controller_of(prob.controller, a.controller))
+    schedule = None
+    if a.pressure_step is not None:
+        centre = window_centre(*landing_margins(prob, optimise(prob).table), a.pressure_step)
+        schedule = Schedule(p_0, a.pressure_step, centre)
+        print(
+            f"a table serves the readings {100 * centre:+.2f} +- {50 * a.pressure_step:g} % of its p_0"
+        )
     unknown = tuple(u for u in a.unknown.split(",") if u)
     spreads = prob.uncertainty.case("scheduled")
     X = sampling.draw(prob, spreads, a.samples, 0)
     wall = time.perf_counter()
-    with Pool(a.workers, initializer=_init, initargs=(prob, unknown, a.identify, a.rounds)) as pool:
+    with Pool(
+        a.workers, initializer=_init, initargs=(prob, unknown, a.identify, a.rounds, schedule)
+    ) as pool:
         rows = sorted(pool.imap_unordered(one_drive, enumerate(X)), key=lambda r: r["k"])
     res = dict(
         rpm=a.rpm,
         p_0_Pa=p_0,
         feedback_margin=a.margin,
+        landing_margin=prob.ocp["landing_margin"],
+        pressure_step=a.pressure_step,
+        centre=schedule and schedule.centre,
+        controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,
         **summary(rows, a.samples),

@@ -14,8 +14,8 @@ so that the amplifier plays the optimum itself.
     python benchmarks/closed_loop_known_drive.py problems/intake_4ws2em10.toml \
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
         [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R]] [--workers 2]
-        [--landing-margin 0.5] [--pressure-step 0.005] [--controller KEY=VALUE,...]
-        [--out FILE.json [--rows]]
+        [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G]]
+        [--controller KEY=VALUE,...] [--drives K,...] [--out FILE.json [--rows]]
 
 ``--identify N``: the design does not know the drive; it identifies it
 (camless.robustness.identify) from N learning cycles - the nominal optimum's table played on
@@ -27,8 +27,10 @@ cycles with the last round's command, identified from all cycles so far.
 cycle's read supply pressure itself but at the nearest pressure of an axis p_0 (1 + k S), as an
 ECU with one table per rail pressure would pick it, shifted so that a table serves the cell of
 readings where the nominal optimum keeps the most landing margin (``window_centre``; S = 0: the
-read pressure, shifted the same way). ``--landing-margin`` and ``--controller`` set the
-problem's [ocp] landing_margin and [controller] values for every design.
+read pressure, shifted the same way; ``--cell-guard G``: the margin taken over the cell
+widened by G on each side). ``--landing-margin`` and ``--controller`` set the problem's [ocp]
+landing_margin and [controller] values for every design; ``--drives 1,3,15`` runs only those
+of the drawn drives.
 
 Prints the soft landings of the open and the closed loop among the drawn drives (the same
 drives as ``camless robustness --seed 0``), the largest seat and buffer impact velocities and
@@ -97,15 +99,19 @@ def landing_margins(prob, table, reach: float = WINDOW_REACH, step: float = WIND
     return r, np.array(margin)
 
 
-def window_centre(r: np.ndarray, margin: np.ndarray, step: float) -> float:
+def window_centre(r: np.ndarray, margin: np.ndarray, step: float, guard: float = 0.0) -> float:
     """Where a table serves the readings of its pressure-axis cell (width ``step``): the
-    centre c of the cell r in [c - step / 2, c + step / 2] whose smallest landing margin is
-    the largest."""
-    half = round(step / 2 / (r[1] - r[0]))
+    centre c of the cell r in [c - step / 2, c + step / 2] whose smallest landing margin over
+    the cell widened by ``guard`` on each side is the largest (the guard keeps the cell off an
+    edge whose place differs from drive to drive)."""
+    half = round((step / 2 + guard) / (r[1] - r[0]))
     cells = range(half, len(r) - half)
     best = max(cells, key=lambda k: (margin[k - half : k + half + 1].min(), -abs(r[k])))
     if margin[best - half : best + half + 1].min() <= 0:
-        raise SystemExit(f"no cell of {100 * step:g} % of p_0 the nominal optimum lands softly")
+        raise SystemExit(
+            f"no cell of {100 * step:g} % of p_0 (guard {100 * guard:g} %) the nominal optimum"
+            " lands softly"
+        )
     return float(r[best])
 
 
@@ -221,7 +227,31 @@ def controller_of(ctl, settings: str):
     return replace(ctl, **{k: float(v) for k, v in kv.items()})
 
 
-def main(argv: list[str]) -> int:
+def problem_of(a, p_0: float):
+    """The problem of the command line: its operating point, [ocp] and [controller] options."""
+    prob = load_problem(a.problem).with_operating_point(rpm=a.rpm, p_0=p_0)
+    prob = replace(prob, ocp=dict(prob.ocp, feedback_margin=a.margin))
+    if a.landing_margin is not None:
+        prob = replace(prob, ocp=dict(prob.ocp, landing_margin=a.landing_margin))
+    if a.controller:
+        prob = replace(prob, controller=controller_of(prob.controller, a.controller))
+    return prob
+
+
+def schedule_of(prob, a) -> Schedule | None:
+    """The pressure axis of ``--pressure-step``, its cell placed on the nominal optimum's
+    landing margins (None without the option)."""
+    if a.pressure_step is None:
+        return None
+    r, margin = landing_margins(prob, optimise(prob).table)
+    centre = window_centre(r, margin, a.pressure_step, a.cell_guard)
+    print(
+        f"a table serves the readings {100 * centre:+.2f} +- {50 * a.pressure_step:g} % of its p_0"
+    )
+    return Schedule(prob.scenario.p_0, a.pressure_step, centre)
+
+
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("problem")
     ap.add_argument("--rpm", type=float, default=3000.0)
@@ -237,38 +267,41 @@ def main(argv: list[str]) -> int:
         "--pressure-step",
         type=float,
         help="design at the read pressure's table of a pressure axis of this step (share of p_0;"
-        " 0: at the read pressure itself), centred on the nominal table's soft window",
+        " 0: at the read pressure), its cell where the nominal optimum keeps the most margin",
     )
     ap.add_argument(
         "--controller",
         default="",
         help="[controller] settings, e.g. process_noise=0.01,weight_current=10",
     )
+    ap.add_argument(
+        "--cell-guard",
+        type=float,
+        default=0.0,
+        help="the axis cell's guard (share of p_0): its margin is taken over the cell widened by it",
+    )
+    ap.add_argument("--drives", help="only these of the drawn drives, e.g. 1,3,15")
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str]) -> int:
+    a = parser().parse_args(argv)
     p_0 = parse_quantity(a.supply_pressure, "Pa", "--supply-pressure")
-    prob = load_problem(a.problem).with_operating_point(rpm=a.rpm, p_0=p_0)
-    prob = replace(prob, ocp=dict(prob.ocp, feedback_margin=a.margin))
-    if a.landing_margin is not None:
-        prob = replace(prob, ocp=dict(prob.ocp, landing_margin=a.landing_margin))
-    if a.controller:
-        prob = replace(prob, controller=controller_of(prob.controller, a.controller))
-    schedule = None
-    if a.pressure_step is not None:
-        centre = window_centre(*landing_margins(prob, optimise(prob).table), a.pressure_step)
-        schedule = Schedule(p_0, a.pressure_step, centre)
-        print(
-            f"a table serves the readings {100 * centre:+.2f} +- {50 * a.pressure_step:g} % of its p_0"
-        )
+    prob = problem_of(a, p_0)
+    schedule = schedule_of(prob, a)
     unknown = tuple(u for u in a.unknown.split(",") if u)
     spreads = prob.uncertainty.case("scheduled")
     X = sampling.draw(prob, spreads, a.samples, 0)
+    drives = list(enumerate(X))
+    if a.drives:
+        drives = [drives[int(k)] for k in a.drives.split(",")]
     wall = time.perf_counter()
     with Pool(
         a.workers, initializer=_init, initargs=(prob, unknown, a.identify, a.rounds, schedule)
     ) as pool:
-        rows = sorted(pool.imap_unordered(one_drive, enumerate(X)), key=lambda r: r["k"])
+        rows = sorted(pool.imap_unordered(one_drive, drives), key=lambda r: r["k"])
     res = dict(
         rpm=a.rpm,
         p_0_Pa=p_0,
@@ -276,10 +309,12 @@ def main(argv: list[str]) -> int:
         landing_margin=prob.ocp["landing_margin"],
         pressure_step=a.pressure_step,
         centre=schedule and schedule.centre,
+        cell_guard=a.cell_guard,
         controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,
-        **summary(rows, a.samples),
+        drives=a.drives,
+        **summary(rows, len(drives)),
     )
     for r in rows:
         if "error" in r:

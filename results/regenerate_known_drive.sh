@@ -9,11 +9,13 @@
 # drive identified from learning cycles instead of known (--identify 3 --rounds 2), on 20 and
 # 100 drives (about 25 min each). Last, the rows of a pressure axis (--pressure-step 0.005: the
 # design made at the table of a rail-pressure axis of 0.5 % steps that serves the cycle's
-# reading), the drives known (1000) and identified (20, 100): about 100 min; ROWS=axis runs
+# reading), the drives known (1000) and identified (20, 100; and 100 with a third round):
+# about 140 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
-#   KEEP=1 ...: a row whose JSON exists is kept (and the log says so), not run again
+#   KEEP=1 ...: a row whose JSON exists is kept (and the log says so), not run again; the
+#   log is appended to
 #   PYTHON=/path/to/python WORKERS=2 bash results/regenerate_known_drive.sh
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -25,14 +27,15 @@ LOG=results/regenerate_known_drive.log
 [ "$ROWS" = axis ] && LOG=results/regenerate_known_drive_axis.log
 export OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT"
-: > "$LOG"
+[ -n "${KEEP:-}" ] || : > "$LOG"  # KEEP appends
 
-# row RPM P0 MARGIN UNKNOWN SAMPLES [identified] [LANDING_MARGIN PRESSURE_STEP]
+# row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP]
 row() {
   local name="${1}_m${3}_${4%%,*}${6:+_$6}${8:+_lm${7}_axis${8}}_n${5}"
   local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
     --unknown "$4" --samples "$5" --workers "$WORKERS" --out "$OUT/$name.json")
-  [ -n "${6:-}" ] && args+=(--identify 3 --rounds 2 --rows)
+  local rounds=${6#identified}
+  [ -n "${6:-}" ] && args+=(--identify 3 --rounds "${rounds:-2}" --rows)
   [ -n "${8:-}" ] && args+=(--landing-margin "$7" --pressure-step "$8")
   if [ -n "${KEEP:-}" ] && [ -f "$OUT/$name.json" ]; then
     echo "kept $OUT/$name.json (a finished run of: python benchmarks/closed_loop_known_drive.py ${args[*]})" | tee -a "$LOG"
@@ -62,3 +65,4 @@ row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005
 row 3000 6MPa 0.5 timing_jitter 20 identified 0.8 0.005
 row 6000 10MPa 0 timing_jitter 100 identified 0.5 0.005
+row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005

@@ -35,6 +35,13 @@ def test_the_cell_keeps_off_the_cliff_and_as_much_margin_as_the_slope_leaves(ben
     assert margin[cell].min() == pytest.approx(0.4 - 10 * 0.004)  # from -0.4 % to +0.1 %
 
 
+def test_the_guard_keeps_the_cell_its_width_away_from_the_edge(bench):
+    r, margin = cliff_margins()
+    c = bench.window_centre(r, margin, 0.005, guard=0.0025)
+    assert c + 0.0025 + 0.0025 <= 0.001 + 1e-12
+    assert c > bench.window_centre(r, margin, 0.005) - 0.0025 - 0.0005 - 1e-12  # no further
+
+
 def test_a_symmetric_window_centres_the_cell_on_the_table(bench):
     r = np.arange(-40, 41) * 0.0005
     assert bench.window_centre(r, 0.5 - 50 * np.abs(r), 0.005) == 0.0

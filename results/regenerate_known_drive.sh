@@ -10,7 +10,7 @@
 # 100 drives (about 25 min each). Last, the rows of a pressure axis (--pressure-step 0.005: the
 # design made at the table of a rail-pressure axis of 0.5 % steps that serves the cycle's
 # reading), the drives known (1000) and identified (20, 100; and 100 with a third round):
-# about 140 min; ROWS=axis runs
+# about 100 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh

@@ -127,23 +127,15 @@ def recorded(tmp_path_factory, problem_file, optimum_3000):
     command = work / "current.csv"
     command.write_text(array_table(*current_rows(optimum_3000.table, 3000.0)), "utf-8")
     rec = work / "cycle1.csv"
-    res = runner.invoke(
-        app,
-        [
-            "simulate",
-            str(drive),
-            "--command",
-            str(command),
-            "--record",
-            str(rec),
-            "--sensor-seed",
-            "5",
-            "--out",
-            str(work / "sim"),
-        ],
-    )
+    res = _simulate_record(drive, command, rec, work / "sim", "--sensor-seed", "5")
     assert res.exit_code == 0, res.output
     return work, drive, command, rec
+
+
+def _simulate_record(drive, command, rec, out, *options):
+    """`camless simulate --record` of ``command`` on ``drive`` with ``options``."""
+    argv = ["simulate", str(drive), "--command", str(command), "--record", str(rec)]
+    return runner.invoke(app, [*argv, *options, "--out", str(out)])
 
 
 def _identify(problem_file, command, rec, out, *options):
@@ -222,19 +214,7 @@ def test_a_record_never_replaces_another_file(recorded, tmp_path):
     work, drive, command, _ = recorded
     precious = tmp_path / "notes.csv"
     precious.write_text("a,b\n1,2\n", encoding="utf-8")
-    res = runner.invoke(
-        app,
-        [
-            "simulate",
-            str(drive),
-            "--command",
-            str(command),
-            "--record",
-            str(precious),
-            "--out",
-            str(tmp_path / "sim"),
-        ],
-    )
+    res = _simulate_record(drive, command, precious, tmp_path / "sim")
     assert res.exit_code == 2 and "not a record CSV" in res.stderr
     assert precious.read_text(encoding="utf-8") == "a,b\n1,2\n"
     assert not (tmp_path / "sim").exists()

@@ -14,7 +14,7 @@ so that the amplifier plays the optimum itself.
     python benchmarks/closed_loop_known_drive.py problems/intake_4ws2em10.toml \
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
         [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R]] [--workers 2]
-        [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G]]
+        [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G] [--own-cell]]
         [--controller KEY=VALUE,...] [--drives K,...] [--out FILE.json [--rows]]
 
 ``--identify N``: the design does not know the drive; it identifies it
@@ -28,9 +28,14 @@ cycle's read supply pressure itself but at the nearest pressure of an axis p_0 (
 ECU with one table per rail pressure would pick it, shifted so that a table serves the cell of
 readings where the nominal optimum keeps the most landing margin (``window_centre``; S = 0: the
 read pressure, shifted the same way; ``--cell-guard G``: the margin taken over the cell
-widened by G on each side). ``--landing-margin`` and ``--controller`` set the problem's [ocp]
-landing_margin and [controller] values for every design; ``--drives 1,3,15`` runs only those
-of the drawn drives.
+widened by G on each side). ``--own-cell``: each drive's cell placed on its own table, as a
+calibration on the drive would place it: the design's table run on the design's drive at
+p (1 + r), each r with the table played on time and at the declared jitter's bounds; the cell
+nearest the table's own pressure that keeps a landing margin of ``CELL_FLOOR`` (``near_cell``;
+none: the cell with the most margin; none soft: the nominal cell); a reading outside the cell
+takes the neighbouring table of the axis. ``--landing-margin`` and ``--controller`` set the
+problem's [ocp] landing_margin and [controller] values for every design; ``--drives 1,3,15``
+runs only those of the drawn drives.
 
 Prints the soft landings of the open and the closed loop among the drawn drives (the same
 drives as ``camless robustness --seed 0``), the largest seat and buffer impact velocities and
@@ -64,6 +69,7 @@ from camless.robustness.stats import rate_interval
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
 WINDOW_REACH, WINDOW_STEP = 0.02, 0.0005  # the nominal table's landing margins over p_0
+CELL_FLOOR = 0.25  # --own-cell: the landing margin a drive's cell keeps (seat below 0.75 v_max)
 _STATE: dict = {}
 
 
@@ -85,34 +91,60 @@ class Schedule:
         return self.p_set * (1.0 + self.step * round((p / self.p_set - 1.0) / self.step))
 
 
-def landing_margins(prob, table, reach: float = WINDOW_REACH, step: float = WINDOW_STEP):
-    """(r, margin): the nominal drive at supply pressures p_0 (1 + r) around the table's own,
-    r in steps of ``step`` within +-``reach``, and the table's landing margin there, the
-    smaller of 1 - v_seat / v_seat_max and 1 - v_buffer / v_buffer_max (negative: hard)."""
+def landing_margins(
+    prob, table, reach: float = WINDOW_REACH, step: float = WINDOW_STEP, jitters=(0.0,)
+):
+    """(r, margin): the drive of ``prob`` at supply pressures p_0 (1 + r) around the table's
+    own, r in steps of ``step`` within +-``reach``, and the table's landing margin there, the
+    smaller of 1 - v_seat / v_seat_max and 1 - v_buffer / v_buffer_max (negative: hard); with
+    ``jitters`` [s], the smallest margin over the table played that much late."""
     sc = prob.scenario
     r = np.arange(-round(reach / step), round(reach / step) + 1) * step
     margin = []
     for x in r:
-        f = run_one(prob, table, ["p_0"], np.array([sc.p_0 * (1 + x)])).figures
-        seat, buffer = f["seat_velocity_mps"], f["buffer_velocity_mps"]
-        margin.append(min(1 - seat / sc.v_seat_max, 1 - buffer / sc.v_buffer_max))
+        worst = np.inf
+        for jitter in jitters:
+            row = np.array([sc.p_0 * (1 + x), jitter])
+            f = run_one(prob, table, ["p_0", "timing_jitter"], row).figures
+            seat, buffer = f["seat_velocity_mps"], f["buffer_velocity_mps"]
+            worst = min(worst, 1 - seat / sc.v_seat_max, 1 - buffer / sc.v_buffer_max)
+        margin.append(worst)
     return r, np.array(margin)
+
+
+def best_cell(r: np.ndarray, margin: np.ndarray, step: float, guard: float = 0.0):
+    """(centre, margin) of the cell r in [c - step / 2, c + step / 2] whose smallest landing
+    margin over the cell widened by ``guard`` on each side is the largest, and that margin."""
+    half = round((step / 2 + guard) / (r[1] - r[0]))
+    cells = range(half, len(r) - half)
+    best = max(cells, key=lambda k: (margin[k - half : k + half + 1].min(), -abs(r[k])))
+    return float(r[best]), float(margin[best - half : best + half + 1].min())
+
+
+def near_cell(r: np.ndarray, margin: np.ndarray, step: float, floor: float = CELL_FLOOR):
+    """(centre, margin) of the cell nearest the table's own pressure whose smallest landing
+    margin is at least ``floor`` (the ``best_cell`` where none is): readings near the table's
+    pressure, where the neighbouring table of the axis lands as this one does."""
+    half = round(step / 2 / (r[1] - r[0]))
+    worst = {k: margin[k - half : k + half + 1].min() for k in range(half, len(r) - half)}
+    good = [k for k, m in worst.items() if m >= floor]
+    if not good:
+        return best_cell(r, margin, step)
+    k = min(good, key=lambda k: abs(r[k]))
+    return float(r[k]), float(worst[k])
 
 
 def window_centre(r: np.ndarray, margin: np.ndarray, step: float, guard: float = 0.0) -> float:
     """Where a table serves the readings of its pressure-axis cell (width ``step``): the
-    centre c of the cell r in [c - step / 2, c + step / 2] whose smallest landing margin over
-    the cell widened by ``guard`` on each side is the largest (the guard keeps the cell off an
-    edge whose place differs from drive to drive)."""
-    half = round((step / 2 + guard) / (r[1] - r[0]))
-    cells = range(half, len(r) - half)
-    best = max(cells, key=lambda k: (margin[k - half : k + half + 1].min(), -abs(r[k])))
-    if margin[best - half : best + half + 1].min() <= 0:
+    ``best_cell`` (the guard keeps the cell off an edge whose place differs from drive to
+    drive); a window with no soft cell is refused."""
+    centre, worst = best_cell(r, margin, step, guard)
+    if worst <= 0:
         raise SystemExit(
             f"no cell of {100 * step:g} % of p_0 (guard {100 * guard:g} %) the nominal optimum"
             " lands softly"
         )
-    return float(r[best])
+    return centre
 
 
 def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]:
@@ -121,12 +153,15 @@ def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]
     return {n: float(v) for n, v in zip(names, row) if n not in unknown}
 
 
-def _init(prob, unknown, cycles: int, rounds: int, schedule) -> None:
+def _init(prob, unknown, cycles: int, rounds: int, schedule, own_cell: bool = False) -> None:
     nominal = optimise(prob)
     _STATE.update(prob=prob, unknown=unknown, warm=nominal.seed, table=nominal.table)
-    _STATE.update(schedule=schedule)
+    _STATE.update(schedule=schedule, own_cell=own_cell)
     _STATE.update(cycles=cycles, rounds=rounds, spreads=prob.uncertainty.case("scheduled"))
     _STATE["names"] = list(_STATE["spreads"])
+    jitter = _STATE["spreads"].get("timing_jitter")
+    unknown_jitter = jitter is not None and "timing_jitter" in unknown
+    _STATE["jitters"] = (jitter.lo, 0.0, jitter.hi) if unknown_jitter else (0.0,)
 
 
 def cycle_row(row: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -153,8 +188,8 @@ def designed(k: int, row: np.ndarray):
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
         known = known_values(names, row, unknown)
-        opt = optimise(scheduled(drive_of(prob, known)), warm=_STATE["warm"])
-        return opt, command_of(opt.table, known), {}
+        opt, extra = _axis_optimum(drive_of(prob, known))
+        return opt, command_of(opt.table, known), extra
     rng = np.random.default_rng([IDENTIFY_SEED, k])
     command, records, ident = _STATE["table"], [], None
     for _ in range(_STATE["rounds"]):
@@ -167,9 +202,28 @@ def designed(k: int, row: np.ndarray):
         if "p_0_ripple" not in unknown:  # the cycle's supply pressure read
             ripple = row[names.index("p_0_ripple")]
             drive = drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
-        opt = optimise(scheduled(drive), warm=_STATE["warm"])
+        opt, extra = _axis_optimum(drive)
         command = ident.command(opt.table)
-    return opt, command, dict(chi2=ident.chi2, identify_s=ident.wall_s)
+    return opt, command, dict(chi2=ident.chi2, identify_s=ident.wall_s, **extra)
+
+
+def _axis_optimum(drive):
+    """The optimum of ``drive`` (at its read supply pressure) at the pressure its table is made
+    for; with ``--own-cell`` the drive's own cell: the landing margins of that table on the
+    drive (as the design knows it) place the cell, and a reading outside it takes the
+    neighbouring table."""
+    opt = optimise(scheduled(drive), warm=_STATE["warm"])
+    sch = _STATE["schedule"]
+    if not _STATE["own_cell"] or not opt.valid:
+        return opt, {}
+    r, margin = landing_margins(opt.prob, opt.table, jitters=_STATE["jitters"])
+    centre, worst = near_cell(r, margin, sch.step)
+    if worst <= 0:  # no soft cell of the drive's own: the nominal one
+        return opt, dict(centre=sch.centre, own_margin=worst)
+    p = replace(sch, centre=centre).pressure(drive.scenario.p_0)
+    if not np.isclose(p, opt.prob.scenario.p_0, rtol=1e-9, atol=0.0):
+        opt = optimise(drive.with_operating_point(p_0=p), warm=_STATE["warm"])
+    return opt, dict(centre=centre, own_margin=worst)
 
 
 def one_drive(args) -> dict:
@@ -242,6 +296,8 @@ def schedule_of(prob, a) -> Schedule | None:
     """The pressure axis of ``--pressure-step``, its cell placed on the nominal optimum's
     landing margins (None without the option)."""
     if a.pressure_step is None:
+        if a.own_cell:
+            raise SystemExit("--own-cell places a cell of --pressure-step: give that too")
         return None
     r, margin = landing_margins(prob, optimise(prob).table)
     centre = window_centre(r, margin, a.pressure_step, a.cell_guard)
@@ -280,6 +336,11 @@ def parser() -> argparse.ArgumentParser:
         default=0.0,
         help="the axis cell's guard (share of p_0): its margin is taken over the cell widened by it",
     )
+    ap.add_argument(
+        "--own-cell",
+        action="store_true",
+        help="with --pressure-step: each drive's cell placed on its own table's landing margins",
+    )
     ap.add_argument("--drives", help="only these of the drawn drives, e.g. 1,3,15")
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
@@ -299,7 +360,9 @@ def main(argv: list[str]) -> int:
         drives = [drives[int(k)] for k in a.drives.split(",")]
     wall = time.perf_counter()
     with Pool(
-        a.workers, initializer=_init, initargs=(prob, unknown, a.identify, a.rounds, schedule)
+        a.workers,
+        initializer=_init,
+        initargs=(prob, unknown, a.identify, a.rounds, schedule, a.own_cell),
     ) as pool:
         rows = sorted(pool.imap_unordered(one_drive, drives), key=lambda r: r["k"])
     res = dict(
@@ -310,6 +373,7 @@ def main(argv: list[str]) -> int:
         pressure_step=a.pressure_step,
         centre=schedule and schedule.centre,
         cell_guard=a.cell_guard,
+        own_cell=a.own_cell,
         controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,

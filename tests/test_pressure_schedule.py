@@ -61,3 +61,109 @@ def test_the_schedule_picks_the_axis_table_whose_cell_holds_the_reading(bench):
         assert abs(k - round(k)) < 1e-9  # a pressure of the axis
         assert abs(p_read / p - 1 - sch.centre) <= 0.0025 * (1 + 1e-6)  # within its cell
     assert bench.Schedule(10e6, 0.0, -0.002).pressure(9.9e6) == pytest.approx(9.9e6 / 0.998)
+
+
+def test_best_cell_reports_the_cells_smallest_margin(bench):
+    r = np.arange(-40, 41) * 0.0005
+    centre, worst = bench.best_cell(r, 0.1 - 50 * np.abs(r), 0.005)
+    assert centre == 0.0 and worst == pytest.approx(0.1 - 50 * 0.0025)
+
+
+class _Scenario:
+    def __init__(self, p_0):
+        self.p_0 = p_0
+
+
+class _Drive:
+    """A drive as the design knows it: its supply pressure and nothing else."""
+
+    def __init__(self, p_0):
+        self.scenario = _Scenario(p_0)
+
+    def with_operating_point(self, p_0):
+        return _Drive(p_0)
+
+
+class _Optimum:
+    def __init__(self, prob):
+        self.prob, self.table, self.valid = prob, f"table at {prob.scenario.p_0:.0f}", True
+
+
+@pytest.fixture
+def fake_design(bench, monkeypatch):
+    """The benchmark's design with a stand-in optimiser (it records the pressures it is given)
+    and a drive window soft from -0.1 to +0.5 % of a table's pressure (margin 0.3 at +0.2 %);
+    the nominal cell -0.2 +- 0.25 % on a 0.5 % axis from 10 MPa."""
+    made = []
+
+    def optimise(prob, warm=None):
+        made.append(prob.scenario.p_0)
+        return _Optimum(prob)
+
+    window = {"top": 0.3}
+
+    def margins(prob, table, reach=0.02, step=0.0005, jitters=(0.0,)):
+        r = np.arange(-round(reach / step), round(reach / step) + 1) * step
+        return r, window["top"] - 100 * np.abs(r - 0.002)
+
+    monkeypatch.setattr(bench, "optimise", optimise)
+    monkeypatch.setattr(bench, "landing_margins", margins)
+    sch = bench.Schedule(p_set=10e6, step=0.005, centre=-0.002)
+    monkeypatch.setitem(bench._STATE, "schedule", sch)
+    monkeypatch.setitem(bench._STATE, "warm", None)
+    monkeypatch.setitem(bench._STATE, "own_cell", True)
+    monkeypatch.setitem(bench._STATE, "jitters", (0.0,))
+    return made, window
+
+
+def test_a_drives_own_cell_takes_the_neighbouring_table_for_a_reading_outside_it(
+    bench, fake_design
+):
+    """The nominal cell -0.2 +- 0.25 % puts a reading 0.4 % above the axis pressure p_1 on
+    the next table's (it is -0.1 % of p_2); the drive's own window (soft from -0.1 to +0.5 %
+    of a table's pressure) places its cell at +0.2 +- 0.25 %, which holds +0.4 % of p_1, not
+    -0.1 % of p_2: p_1's table."""
+    made, _ = fake_design
+    p_1, p_2 = 10e6 * 1.005, 10e6 * 1.01
+    opt, extra = bench._axis_optimum(_Drive(p_1 * 1.004))
+    assert made == pytest.approx([p_2, p_1])
+    assert opt.prob.scenario.p_0 == pytest.approx(p_1)
+    assert extra["centre"] == pytest.approx(0.002)
+    # a reading within both cells (p_2 itself) keeps the first table
+    made.clear()
+    opt, _ = bench._axis_optimum(_Drive(p_2))
+    assert made == pytest.approx([p_2]) and opt.prob.scenario.p_0 == pytest.approx(p_2)
+
+
+def test_a_drive_without_a_soft_cell_of_its_own_keeps_the_nominal_cell(bench, fake_design):
+    made, window = fake_design
+    window["top"] = 0.1  # soft over 0.2 % only: no 0.5 % cell
+    opt, extra = bench._axis_optimum(_Drive(10e6 * 1.005 * 1.004))
+    assert made == pytest.approx([10e6 * 1.01]) and extra["centre"] == -0.002
+    assert extra["own_margin"] < 0
+
+
+def test_a_margin_over_the_jitter_is_the_smallest_of_the_played_timings(bench, optimum_3000):
+    """The nominal optimum at its own supply pressure and 0.05 % on either side: its margin
+    with the table played 5 us early and late is at most the on-time one, and lower where
+    the timing moves the landing."""
+    opt = optimum_3000
+    r, on_time = bench.landing_margins(opt.prob, opt.table, 0.0005)
+    r_j, jittered = bench.landing_margins(opt.prob, opt.table, 0.0005, jitters=(-5e-6, 0, 5e-6))
+    assert np.array_equal(r, r_j) and len(r) == 3
+    assert np.all(jittered <= on_time) and np.any(jittered < on_time - 1e-3)
+    late = bench.landing_margins(opt.prob, opt.table, 0.0005, jitters=(5e-6,))[1]
+    assert np.all(jittered <= late)
+
+
+def test_a_drives_cell_is_the_nearest_that_keeps_the_floor_not_the_farthest_best(bench):
+    """A margin that grows towards lower pressures and falls off a cliff 0.1 % above the
+    table's: the maximin cell runs to the window's far end, the drive's cell stays next to
+    the cliff, where its smallest margin still reaches the floor."""
+    r = np.arange(-40, 41) * 0.0005
+    margin = np.where(r <= 0.001, 0.3 - 20 * r, -1.0)
+    assert bench.best_cell(r, margin, 0.005)[0] == pytest.approx(-0.0175)
+    centre, worst = bench.near_cell(r, margin, 0.005, floor=0.25)
+    assert centre == pytest.approx(-0.0015) and worst == pytest.approx(0.3 - 20 * 0.001)
+    # a floor no cell reaches: the maximin cell
+    assert bench.near_cell(r, margin, 0.005, floor=2.0)[0] == pytest.approx(-0.0175)

@@ -61,6 +61,7 @@ def test_feedback_tables_defaults_and_values(problem_data):
         ("controller", {"rate": "10 Hz"}, "outside"),
         ("controller", {"current_limit": "40 mA"}, "exceeds the drive's i_max"),
         ("controller", {"slew": "2 m"}, "has dimension"),
+        ("controller", {"deadband": -1}, "must be non-negative"),
     ],
 )
 def test_feedback_tables_refused(problem_data, table, entry, words):
@@ -154,10 +155,58 @@ def test_nominal_noise_free_closed_loop_is_the_optimum(optimum_3000, controller_
         assert f[k] == pytest.approx(ref[k], rel=0.01)
 
 
-def test_perturbed_drive_lands_softly_in_closed_loop(optimum_3000, controller_3000):
+@pytest.fixture(scope="session")
+def deadband_3000(optimum_3000):
+    """The shared optimum's design with a deadband of 6 noise standard deviations."""
+    prob = optimum_3000.prob
+    ctl = dataclasses.replace(prob.controller, deadband=6.0)
+    return cdesign.design(optimum_3000, dataclasses.replace(prob, controller=ctl))
+
+
+def test_deadband_spread_is_the_noise_only_estimates(controller_3000):
+    """noise_spread against a Monte Carlo of the observer driven by reading noise alone: the
+    covariance of the regulator's gradient at instants over the run, within the sampling
+    error of 4000 runs."""
+    des = controller_3000
+    spread = cdesign.noise_spread(des.Phi, des.L, des.M, des.sensor, des.scale, des.delay)
+    rng = np.random.default_rng(0)
+    no, d = NX + des.delay, des.delay
+    sigma = np.sqrt(des.sensor.noise**2 + des.sensor.resolution**2 / 12) / des.scale[IX["y"]]
+    xi = np.zeros((4000, no))
+    F = np.zeros((no, no))
+    picks = np.linspace(len(des.Phi) // 10, len(des.Phi) - 1, 6).astype(int)
+    for k in range(len(des.Phi)):
+        h = xi[:, NX + d - 1] if d else xi[:, IX["y"]]
+        xi += np.outer(sigma * rng.standard_normal(len(xi)) - h, des.L[k])
+        if k in picks:
+            g = xi[:, :NX] @ des.M[k][:, :NX].T
+            emp = np.cov(g.T)
+            np.testing.assert_allclose(np.diag(emp), np.diag(spread[k]), rtol=0.1)
+        cdesign._observer_matrix(F, des.Phi[k], d)
+        xi = xi @ F.T
+
+
+def test_deadband_keeps_the_nominal_drive_open_loop(optimum_3000, controller_3000, deadband_3000):
+    """The nominal drive with the sensor's noise: without a deadband the feedback acts on the
+    noise (and moves the landings); with 6 standard deviations it stays zero and the run is
+    the open-loop optimum's."""
+    assert loop.simulate(controller_3000, seed=1).feedback_peak() > 1e-4
+    cl = loop.simulate(deadband_3000, seed=1)
+    assert cl.feedback_peak() == 0.0
+    ref = optimum_3000.validation.sim.figures
+    for k in ("ta_ratio", "seat_velocity_mps", "buffer_velocity_mps"):
+        assert cl.figures[k] == pytest.approx(ref[k], rel=1e-3)
+
+
+@pytest.mark.parametrize("deadband", [False, True])
+def test_perturbed_drive_lands_softly_in_closed_loop(
+    optimum_3000, controller_3000, deadband_3000, deadband
+):
     """Supply pressure 3 % low: the open-loop table lands harder than the seat limit, the
-    controller (sensor noise seeded) lands it within the limits."""
+    controller (sensor noise seeded) lands it within the limits, with its deadband too (the
+    deviation stands far out of the noise)."""
     prob, table = optimum_3000.prob, optimum_3000.table
+    controller_3000 = deadband_3000 if deadband else controller_3000
     weak = prob.with_operating_point(p_0=0.97 * prob.scenario.p_0)
     v_max = prob.scenario.v_seat_max
     open_loop = Simulator(weak).run(table).figures
@@ -204,12 +253,19 @@ def test_controller_tables_round_trip(tmp_path, optimum_3000, controller_3000):
     back = read_controller(_folder(tmp_path, des, prob), prob)
     for name in ("Phi", "G1", "G2", "Gd", "K", "H", "M", "L", "scale", "ff"):
         np.testing.assert_allclose(getattr(back, name), getattr(des, name), rtol=1e-12, atol=0)
+    assert back.noise is None  # no deadband
     for name in ("t", "states", "current", "contact"):
         assert np.array_equal(getattr(back.ref, name), getattr(des.ref, name))
     assert (back.sensor, back.controller, back.delay) == (des.sensor, des.controller, des.delay)
     a = loop.simulate(des, seed=2).run.figures
     b = loop.simulate(back, seed=2).run.figures
     assert a["seat_velocity_mps"] == pytest.approx(b["seat_velocity_mps"], rel=1e-9)
+
+
+def test_a_deadband_reads_back_with_its_spread(tmp_path, optimum_3000, deadband_3000):
+    back = read_controller(_folder(tmp_path, deadband_3000, optimum_3000.prob), optimum_3000.prob)
+    assert back.controller.deadband == 6.0
+    np.testing.assert_allclose(back.noise, deadband_3000.noise, rtol=1e-9, atol=0)
 
 
 def test_controller_dcm_reads_back(tmp_path, controller_3000):

@@ -22,6 +22,9 @@ Steps (docs/control.md):
 5. **TV-Kalman filter** of the position reading (noise, resolution, delay of [sensor]): the
    observer's state holds the drive's deviations and the delayed lifts the reading reports;
    process noise on every state (``process_noise``), the gains computed forwards offline.
+6. **Deadband** (``deadband`` > 0): the covariance of the regulator's gradient that the
+   sensor's noise alone gives the estimate of a drive on its reference (:func:`noise_spread`);
+   the loop ignores the part of the estimate within that many standard deviations of it.
 
 All matrices work in scaled coordinates (each state per its scale, the current per i_max).
 """
@@ -115,10 +118,13 @@ class Design:
     y_max: float  # m: the design drive's stroke
     wall_s: dict
     ff: np.ndarray | None = None  # (m, 2) ff_range of the table over the intervals
+    noise: np.ndarray | None = None  # (m, 2, 2) noise_spread of the gradient (deadband > 0)
 
     def __post_init__(self):
         if self.ff is None:
             self.ff = ff_range(self.table, self.ref.t)
+        if self.noise is None and self.controller.deadband > 0:
+            self.noise = noise_spread(self.Phi, self.L, self.M, self.sensor, self.scale, self.delay)
 
     @property
     def dt(self) -> float:
@@ -307,6 +313,31 @@ def observer(Phi, sen: Sensor, ctl: Controller, scale: np.ndarray, delay: int, x
         P = F @ P @ F.T + np.diag(w)
         P = 0.5 * (P + P.T)
     return L
+
+
+def noise_spread(Phi, L, M, sen: Sensor, scale: np.ndarray, delay: int) -> np.ndarray:
+    """(m, 2, 2): the covariance of the regulator's gradient M_k (dx_k, 0) over the estimate
+    dx_k of a drive that follows its reference, whose readings are the sensor's noise alone.
+
+    That estimate moves by the observer's update only: xi+ = (I - L_k h') xi + L_k v_k after
+    the reading, then xi = F_k xi (the prediction, no correction applied); v is the reading's
+    noise (variance noise^2 + resolution^2 / 12 per y_max^2), h picks the reading's lift.
+    """
+    m, no = len(Phi), NX + delay
+    r_meas = (sen.noise**2 + sen.resolution**2 / 12.0) / scale[IY] ** 2
+    h = np.zeros(no)
+    h[NX + delay - 1 if delay else IY] = 1.0
+    S = np.zeros((no, no))
+    F = np.zeros((no, no))
+    out = np.empty((m, 2, 2))
+    for k in range(m):
+        A = np.eye(no) - np.outer(L[k], h)
+        S = A @ S @ A.T + r_meas * np.outer(L[k], L[k])
+        Mx = M[k][:, :NX]
+        out[k] = Mx @ S[:NX, :NX] @ Mx.T
+        _observer_matrix(F, Phi[k], delay)
+        S = F @ S @ F.T
+    return out
 
 
 def _observer_matrix(F: np.ndarray, Phi: np.ndarray, delay: int) -> np.ndarray:

@@ -7,7 +7,8 @@ from the reference, decides the correction c_k+1 and the rate u_k of the referen
 ((c_k+1, u_k) = -K_k (dx_k, c_k), re-solved on the cost to go where the commanded current
 would leave +-current_limit or change faster than slew), and predicts the estimate with the
 values actually applied (anti-windup: the observer and the regulator's state carry the limited
-values, so nothing winds up).
+values, so nothing winds up). With a ``deadband`` the regulator sees the estimate's gradient
+only beyond that many standard deviations of what the sensor noise alone gives it.
 
 Contacts: while the reference valve is on the seat or the buffer the design holds lift and
 velocity (control.design); once the valve has flown (a reading above half the stroke) and a
@@ -36,6 +37,7 @@ from camless.simulation.simulator import Sampled, SimResult, Simulator
 
 CONTACT_SIGMAS = 4.0  # a reading within this many noise rms (plus one step) of 0 is the seat
 FF_DU = 0.1  # clock-rate step of the feedforward's slope over one sample
+GATE_FLOOR = 1e-9  # the deadband's spread is regularised by this share of its trace
 
 
 @dataclass
@@ -122,6 +124,9 @@ class Feedback:
         hi = min(self.i_now + step, base + lim - ff[:, 1].max())
         if self.on:
             g = des.M[j] @ np.append(self.xi[:NX], c_now)
+            if ctl.deadband > 0:  # the estimate's part shrunk by the deadband
+                g_x = des.M[j][:, :NX] @ self.xi[:NX]
+                g -= (1.0 - self._kept(j, g_x)) * g_x
             # the clock's rate within its bound and within the bound of its offset
             u_lo = max(-ctl.clock_rate, min(0.0, (-ctl.clock_shift - self.delta) / des.dt))
             u_hi = min(ctl.clock_rate, max(0.0, (ctl.clock_shift - self.delta) / des.dt))
@@ -135,6 +140,15 @@ class Feedback:
         self.delta += des.dt * u
         self.i_now = i_cmd
         return i_cmd
+
+    def _kept(self, j: int, g: np.ndarray) -> float:
+        """The share of the estimate's gradient g the regulator acts on: 1 - n / z beyond the
+        deadband, 0 within it, z = g's size in standard deviations of its noise-only spread
+        (des.noise), n = deadband."""
+        S = self.des.noise[j]
+        S = S + (GATE_FLOOR * np.trace(S) + np.finfo(float).tiny) * np.eye(2)
+        z = float(np.sqrt(max(g @ np.linalg.solve(S, g), 0.0)))
+        return max(0.0, 1.0 - self.des.controller.deadband / z) if z > 0 else 0.0
 
     def _predict(self, j: int, c_now: float, c_next: float, u: float) -> None:
         des, d, xi = self.des, self.des.delay, self.xi

@@ -24,7 +24,10 @@ a value with its unit, or an inline table ``{ value, meaning, source }``.
 * ``weight_current``, ``weight_rate``: weights on the feedback current and its change per
   sample, per i_max;
 * ``process_noise``: the observer's process noise, as a share of each state's scale per
-  square root of a millisecond (how fast the drive may wander off its model).
+  square root of a millisecond (how fast the drive may wander off its model);
+* ``deadband``: the feedback acts on the estimated deviation only where it stands out of what
+  the sensor's noise alone gives the estimate, by more than this many standard deviations
+  (0: everywhere).
 
 This module only reads and checks; the quantity parser comes in as an argument from
 :mod:`camless.problem.parameters` (as for ``[oil]``).
@@ -66,6 +69,11 @@ CONTROLLER: dict[str, tuple[str, str, float | None]] = {
         "s",
         "time before each impact of the reference that weight_landing covers",
         0.5e-3,
+    ),
+    "deadband": (
+        "",
+        "standard deviations of the noise-only estimate the feedback ignores (0: none)",
+        0.0,
     ),
 }
 MAX_RATE = 1e6  # Hz: a 1 us controller period; faster has no meaning for a ~1 kHz drive
@@ -112,6 +120,7 @@ class Controller:
     clock_shift: float = CONTROLLER["clock_shift"][2]
     weight_landing: float = CONTROLLER["weight_landing"][2]
     landing_time: float = CONTROLLER["landing_time"][2]
+    deadband: float = CONTROLLER["deadband"][2]
 
     @property
     def dt(self) -> float:
@@ -131,7 +140,7 @@ def _read(table: Any, name: str, schema, path: str, parse: Parse) -> dict[str, f
             raise unknown_key(key, schema, where)
         value, _ = entry(raw, f"{where} {key}")
         vals[key] = parse(value, schema[key][0], f"{where} {key}")
-        may_be_zero = key in ("resolution", "delay")
+        may_be_zero = key in ("resolution", "delay", "deadband")
         if not (vals[key] >= 0 if may_be_zero else vals[key] > 0):
             raise InputError(
                 f"{key} = {value!r} must be {'non-negative' if may_be_zero else 'positive'}",

@@ -69,6 +69,7 @@ from camless.robustness.stats import rate_interval
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
 WINDOW_REACH, WINDOW_STEP = 0.02, 0.0005  # the nominal table's landing margins over p_0
+OWN_REACH = 0.01  # --own-cell: a drive's own table's landing margins over p_0
 CELL_FLOOR = 0.25  # --own-cell: the landing margin a drive's cell keeps (seat below 0.75 v_max)
 _STATE: dict = {}
 
@@ -153,10 +154,10 @@ def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]
     return {n: float(v) for n, v in zip(names, row) if n not in unknown}
 
 
-def _init(prob, unknown, cycles: int, rounds: int, schedule, own_cell: bool = False) -> None:
+def _init(prob, unknown, cycles, rounds, schedule, own_cell=False, reference_step=None) -> None:
     nominal = optimise(prob)
     _STATE.update(prob=prob, unknown=unknown, warm=nominal.seed, table=nominal.table)
-    _STATE.update(schedule=schedule, own_cell=own_cell)
+    _STATE.update(schedule=schedule, own_cell=own_cell, reference_step=reference_step)
     _STATE.update(cycles=cycles, rounds=rounds, spreads=prob.uncertainty.case("scheduled"))
     _STATE["names"] = list(_STATE["spreads"])
     jitter = _STATE["spreads"].get("timing_jitter")
@@ -183,13 +184,15 @@ def scheduled(drive):
 
 
 def designed(k: int, row: np.ndarray):
-    """The optimum the design makes for drive k and the command that plays it: from the drawn
-    values themselves, or (``--identify``) from an identification of learning cycles."""
+    """The optimum the design makes for drive k, the command that plays it, figures of the
+    design and the cycle's supply pressure as the design knows it [Pa]: from the drawn values
+    themselves, or (``--identify``) from an identification of learning cycles."""
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
         known = known_values(names, row, unknown)
-        opt, extra = _axis_optimum(drive_of(prob, known))
-        return opt, command_of(opt.table, known), extra
+        drive = drive_of(prob, known)
+        opt, extra = _axis_optimum(drive)
+        return opt, command_of(opt.table, known), extra, drive.scenario.p_0
     rng = np.random.default_rng([IDENTIFY_SEED, k])
     command, records, ident = _STATE["table"], [], None
     for _ in range(_STATE["rounds"]):
@@ -204,7 +207,8 @@ def designed(k: int, row: np.ndarray):
             drive = drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
         opt, extra = _axis_optimum(drive)
         command = ident.command(opt.table)
-    return opt, command, dict(chi2=ident.chi2, identify_s=ident.wall_s, **extra)
+    extra.update(chi2=ident.chi2, identify_s=ident.wall_s)
+    return opt, command, extra, drive.scenario.p_0
 
 
 def _axis_optimum(drive):
@@ -216,7 +220,7 @@ def _axis_optimum(drive):
     sch = _STATE["schedule"]
     if not _STATE["own_cell"] or not opt.valid:
         return opt, {}
-    r, margin = landing_margins(opt.prob, opt.table, jitters=_STATE["jitters"])
+    r, margin = landing_margins(opt.prob, opt.table, OWN_REACH, jitters=_STATE["jitters"])
     centre, worst = near_cell(r, margin, sch.step)
     if worst <= 0:  # no soft cell of the drive's own: the nominal one
         return opt, dict(centre=sch.centre, own_margin=worst)
@@ -226,15 +230,28 @@ def _axis_optimum(drive):
     return opt, dict(centre=centre, own_margin=worst)
 
 
+def reference_pressure(p_table: float, p_read: float, step: float | None) -> float:
+    """The supply pressure [Pa] of the controller's reference (``--reference-step``): the
+    table's own (None), the reading (0), or the reading rounded to a grid p_table (1 + j step)
+    of references the table holds."""
+    if step is None:
+        return p_table
+    if not step:
+        return p_read
+    return p_table * (1.0 + step * round((p_read / p_table - 1.0) / step))
+
+
 def one_drive(args) -> dict:
     """The design's optimum of drawn drive k, open and closed loop on the drive."""
     k, row = args
     prob, names = _STATE["prob"], _STATE["names"]
     wall = time.perf_counter()
     try:
-        opt, command, extra = designed(k, row)
+        opt, command, extra, p_read = designed(k, row)
         open_loop = run_one(prob, command, names, row)
-        closed = run_one(prob, command, names, row, runner=Runner(design(opt), 0))
+        p_ref = reference_pressure(opt.prob.scenario.p_0, p_read, _STATE["reference_step"])
+        des = design(opt, opt.prob.with_operating_point(p_0=p_ref))
+        closed = run_one(prob, command, names, row, runner=Runner(des, 0))
     except CamlessError as exc:
         return dict(k=k, error=str(exc).splitlines()[0])
     return dict(
@@ -341,6 +358,12 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --pressure-step: each drive's cell placed on its own table's landing margins",
     )
+    ap.add_argument(
+        "--reference-step",
+        type=float,
+        help="the controller's reference at the cycle's read supply pressure (0), or at the"
+        " nearest of the table's references every STEP (share of p_0); default: the table's own",
+    )
     ap.add_argument("--drives", help="only these of the drawn drives, e.g. 1,3,15")
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
@@ -362,7 +385,7 @@ def main(argv: list[str]) -> int:
     with Pool(
         a.workers,
         initializer=_init,
-        initargs=(prob, unknown, a.identify, a.rounds, schedule, a.own_cell),
+        initargs=(prob, unknown, a.identify, a.rounds, schedule, a.own_cell, a.reference_step),
     ) as pool:
         rows = sorted(pool.imap_unordered(one_drive, drives), key=lambda r: r["k"])
     res = dict(
@@ -374,6 +397,7 @@ def main(argv: list[str]) -> int:
         centre=schedule and schedule.centre,
         cell_guard=a.cell_guard,
         own_cell=a.own_cell,
+        reference_step=a.reference_step,
         controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,

@@ -10,8 +10,9 @@
 # 100 drives (about 25 min each). Last, the rows of a pressure axis (--pressure-step 0.005: the
 # design made at the table of a rail-pressure axis of 0.5 % steps that serves the cycle's
 # reading), the drives known (1000) and identified (20, 100; and 100 with a third round):
-# about 100 min; then the 3000 rpm drives known with each drive's cell placed on its own
-# table's landing margins (--own-cell, about 65 min); ROWS=axis runs
+# about 100 min; then the drives known with the controller's reference at the read pressure
+# (--reference-step), at 3000 rpm also with each drive's cell placed on its own table's
+# landing margins (--own-cell): about 60 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
@@ -30,7 +31,9 @@ export OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT"
 [ -n "${KEEP:-}" ] || : > "$LOG"  # KEEP appends
 
-# row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP [own]]
+# row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP [OPTIONS]]
+# OPTIONS: own (--own-cell), ref<STEP> (--reference-step STEP), db<N> (--controller
+# deadband=N), joined by "_"
 row() {
   local name="${1}_m${3}_${4%%,*}${6:+_$6}${8:+_lm${7}_axis${8}}${9:+_$9}_n${5}"
   local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
@@ -38,7 +41,14 @@ row() {
   local rounds=${6#identified}
   [ -n "${6:-}" ] && args+=(--identify 3 --rounds "${rounds:-2}" --rows)
   [ -n "${8:-}" ] && args+=(--landing-margin "$7" --pressure-step "$8")
-  [ -n "${9:-}" ] && args+=(--own-cell)
+  local opt options=${9:-}
+  for opt in ${options//_/ }; do
+    case $opt in
+      own) args+=(--own-cell) ;;
+      ref*) args+=(--reference-step "${opt#ref}") ;;
+      db*) args+=(--controller "deadband=${opt#db}") ;;
+    esac
+  done
   if [ -n "${KEEP:-}" ] && [ -f "$OUT/$name.json" ]; then
     echo "kept $OUT/$name.json (a finished run of: python benchmarks/closed_loop_known_drive.py ${args[*]})" | tee -a "$LOG"
     echo | tee -a "$LOG"
@@ -68,5 +78,10 @@ row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005
 row 3000 6MPa 0.5 timing_jitter 20 identified 0.8 0.005
 row 6000 10MPa 0 timing_jitter 100 identified 0.5 0.005
 row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005
-# each drive's own cell (--own-cell), 3000 rpm with the landing margin 0.5 as well
-row 3000 6MPa 0.5 timing_jitter 1000 "" 0.5 0.005 own
+# the controller's reference at the read pressure, rounded to 0.1 % (--reference-step 0.001),
+# alone and with the feedback's deadband of 6 noise standard deviations; at 3000 rpm also each
+# drive's own cell (--own-cell) with the landing margin 0.5
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6
+row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005 ref0.001_db6
+row 3000 6MPa 0.5 timing_jitter 1000 "" 0.5 0.005 own_ref0.001_db6

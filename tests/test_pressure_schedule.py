@@ -167,3 +167,11 @@ def test_a_drives_cell_is_the_nearest_that_keeps_the_floor_not_the_farthest_best
     assert centre == pytest.approx(-0.0015) and worst == pytest.approx(0.3 - 20 * 0.001)
     # a floor no cell reaches: the maximin cell
     assert bench.near_cell(r, margin, 0.005, floor=2.0)[0] == pytest.approx(-0.0175)
+
+
+def test_the_controllers_reference_is_the_tables_the_readings_or_the_nearest_held(bench):
+    p_table, p_read = 10e6, 10e6 * 0.99632
+    assert bench.reference_pressure(p_table, p_read, None) == p_table
+    assert bench.reference_pressure(p_table, p_read, 0.0) == p_read
+    assert bench.reference_pressure(p_table, p_read, 0.001) == pytest.approx(10e6 * 0.996)
+    assert bench.reference_pressure(p_table, 10e6 * 1.00049, 0.001) == pytest.approx(p_table)

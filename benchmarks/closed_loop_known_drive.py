@@ -15,6 +15,7 @@ so that the amplifier plays the optimum itself.
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
         [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R]] [--workers 2]
         [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G] [--own-cell]]
+        [--reference-step 0.001]
         [--controller KEY=VALUE,...] [--drives K,...] [--out FILE.json [--rows]]
 
 ``--identify N``: the design does not know the drive; it identifies it
@@ -35,7 +36,10 @@ nearest the table's own pressure that keeps a landing margin of ``CELL_FLOOR`` (
 none: the cell with the most margin; none soft: the nominal cell); a reading outside the cell
 takes the neighbouring table of the axis. ``--landing-margin`` and ``--controller`` set the
 problem's [ocp] landing_margin and [controller] values for every design; ``--drives 1,3,15``
-runs only those of the drawn drives.
+runs only those of the drawn drives. ``--reference-step S``: the controller's reference is the
+table's run at the cycle's supply pressure as the design knows it (S = 0), or at the nearest
+pressure of a grid p_table (1 + j S) of references a table holds (an ECU's set per cell);
+default: the table's own pressure.
 
 Prints the soft landings of the open and the closed loop among the drawn drives (the same
 drives as ``camless robustness --seed 0``), the largest seat and buffer impact velocities and

@@ -10,9 +10,9 @@
 # 100 drives (about 25 min each). Last, the rows of a pressure axis (--pressure-step 0.005: the
 # design made at the table of a rail-pressure axis of 0.5 % steps that serves the cycle's
 # reading), the drives known (1000) and identified (20, 100; and 100 with a third round):
-# about 100 min; then the drives known with the controller's reference at the read pressure
-# (--reference-step), at 3000 rpm also with each drive's cell placed on its own table's
-# landing margins (--own-cell): about 60 min; ROWS=axis runs
+# about 100 min; then the controller's reference at the read pressure (--reference-step) and
+# its deadband, the drives known and identified, at 3000 rpm with each drive's cell placed on
+# its own table's landing margins (--own-cell): about 70 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
@@ -79,9 +79,10 @@ row 3000 6MPa 0.5 timing_jitter 20 identified 0.8 0.005
 row 6000 10MPa 0 timing_jitter 100 identified 0.5 0.005
 row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005
 # the controller's reference at the read pressure, rounded to 0.1 % (--reference-step 0.001),
-# alone and with the feedback's deadband of 6 noise standard deviations; at 3000 rpm also each
-# drive's own cell (--own-cell) with the landing margin 0.5
+# alone and with the feedback's deadband of 6 noise standard deviations (the drives known, and
+# identified with three rounds); at 3000 rpm with each drive's own cell (--own-cell) and the
+# landing margin 0.5
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6
-row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005 ref0.001_db6
-row 3000 6MPa 0.5 timing_jitter 1000 "" 0.5 0.005 own_ref0.001_db6
+row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005 ref0.001_db6
+row 3000 6MPa 0.5 timing_jitter 500 "" 0.5 0.005 own_ref0.001_db6

@@ -294,12 +294,9 @@ def observer(Phi, sen: Sensor, ctl: Controller, scale: np.ndarray, delay: int, x
     The reading at t_k is y_k-delay; the offline recursion: gain, update, prediction.
     """
     m, no = len(Phi), NX + delay
-    y_max = scale[IY]
-    r_meas = (sen.noise**2 + sen.resolution**2 / 12.0) / y_max**2
+    r_meas, H = _reading(sen, scale, delay)
     w = np.zeros(no)
     w[:NX] = ctl.process_noise**2 * ctl.dt / PROCESS_TIME
-    H = np.zeros(no)
-    H[NX + delay - 1 if delay else IY] = 1.0
     P = np.diag(np.append(x0_var, np.zeros(delay)))
     L = np.empty((m + 1, no))
     F = np.zeros((no, no))
@@ -315,6 +312,14 @@ def observer(Phi, sen: Sensor, ctl: Controller, scale: np.ndarray, delay: int, x
     return L
 
 
+def _reading(sen: Sensor, scale: np.ndarray, delay: int) -> tuple[float, np.ndarray]:
+    """The reading's variance (noise and quantisation, per y_max^2) and the row of the observer
+    state it reads (the lift ``delay`` instants old)."""
+    h = np.zeros(NX + delay)
+    h[NX + delay - 1 if delay else IY] = 1.0
+    return (sen.noise**2 + sen.resolution**2 / 12.0) / scale[IY] ** 2, h
+
+
 def noise_spread(Phi, L, M, sen: Sensor, scale: np.ndarray, delay: int) -> np.ndarray:
     """(m, 2, 2): the covariance of the regulator's gradient M_k (dx_k, 0) over the estimate
     dx_k of a drive that follows its reference, whose readings are the sensor's noise alone.
@@ -324,9 +329,7 @@ def noise_spread(Phi, L, M, sen: Sensor, scale: np.ndarray, delay: int) -> np.nd
     noise (variance noise^2 + resolution^2 / 12 per y_max^2), h picks the reading's lift.
     """
     m, no = len(Phi), NX + delay
-    r_meas = (sen.noise**2 + sen.resolution**2 / 12.0) / scale[IY] ** 2
-    h = np.zeros(no)
-    h[NX + delay - 1 if delay else IY] = 1.0
+    r_meas, h = _reading(sen, scale, delay)
     S = np.zeros((no, no))
     F = np.zeros((no, no))
     out = np.empty((m, 2, 2))

@@ -253,8 +253,12 @@ def one_drive(args) -> dict:
     try:
         opt, command, extra, p_read = designed(k, row)
         open_loop = run_one(prob, command, names, row)
-        p_ref = reference_pressure(opt.prob.scenario.p_0, p_read, _STATE["reference_step"])
-        des = design(opt, opt.prob.with_operating_point(p_0=p_ref))
+        step = _STATE["reference_step"]
+        if step is None:  # the reference at the table's own pressure
+            des = design(opt)
+        else:
+            p_ref = reference_pressure(opt.prob.scenario.p_0, p_read, step)
+            des = design(opt, opt.prob.with_operating_point(p_0=p_ref))
         closed = run_one(prob, command, names, row, runner=Runner(des, 0))
     except CamlessError as exc:
         return dict(k=k, error=str(exc).splitlines()[0])

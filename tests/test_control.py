@@ -176,7 +176,7 @@ def test_deadband_spread_is_the_noise_only_estimates(controller_3000):
     F = np.zeros((no, no))
     picks = np.linspace(len(des.Phi) // 10, len(des.Phi) - 1, 6).astype(int)
     for k in range(len(des.Phi)):
-        h = xi[:, NX + d - 1] if d else xi[:, IX["y"]]
+        h = xi[:, cdesign.reading_row(d)]
         xi += np.outer(sigma * rng.standard_normal(len(xi)) - h, des.L[k])
         if k in picks:
             g = xi[:, :NX] @ des.M[k][:, :NX].T

@@ -312,11 +312,17 @@ def observer(Phi, sen: Sensor, ctl: Controller, scale: np.ndarray, delay: int, x
     return L
 
 
+def reading_row(delay: int) -> int:
+    """The row of the observer state (dx, y_k-1, .., y_k-delay) a reading reports: the lift
+    ``delay`` instants old (the deviation's own lift without delay)."""
+    return NX + delay - 1 if delay else IY
+
+
 def _reading(sen: Sensor, scale: np.ndarray, delay: int) -> tuple[float, np.ndarray]:
-    """The reading's variance (noise and quantisation, per y_max^2) and the row of the observer
-    state it reads (the lift ``delay`` instants old)."""
+    """The reading's variance (noise and quantisation, per y_max^2) and the observer state's
+    row it reads, as a vector."""
     h = np.zeros(NX + delay)
-    h[NX + delay - 1 if delay else IY] = 1.0
+    h[reading_row(delay)] = 1.0
     return (sen.noise**2 + sen.resolution**2 / 12.0) / scale[IY] ** 2, h
 
 

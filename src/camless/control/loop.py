@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from camless.control.design import IY, Design
+from camless.control.design import IY, Design, reading_row
 from camless.physics.model import NX
 from camless.problem.parameters import Problem
 from camless.simulation.checks import check_run
@@ -103,8 +103,7 @@ class Feedback:
         return c_next * self.gain
 
     def _update(self, j: int, measured: float) -> None:
-        d = self.des.delay
-        h = self.xi[NX + d - 1] if d else self.xi[IY]
+        h = self.xi[reading_row(self.des.delay)]
         self.xi += self.des.L[j] * (measured - h)
 
     def _command(self, j: int, tau: float) -> float:

@@ -96,6 +96,22 @@ def test_sampled_correction_reaches_the_drive(optimum_3000):
     assert abs(res.figures["seating_s"] - ref["seating_s"]) > 1e-6
 
 
+def test_a_policy_error_passes_through_the_run(optimum_3000):
+    """A policy's own exception, raised mid-run (a ValueError subclass, as numpy's
+    LinAlgError is), reaches the caller as it was raised, not as an event the simulator could
+    not locate."""
+    prob, table = optimum_3000.prob, optimum_3000.table
+    t_raise = table.t_start + 1e-3
+
+    def policy(t, s):
+        if t >= t_raise:
+            raise np.linalg.LinAlgError("singular matrix in the policy")
+        return 0.0
+
+    with pytest.raises(np.linalg.LinAlgError, match="singular matrix in the policy"):
+        Simulator(prob).run(table, sampled=Sampled(50e-6, policy))
+
+
 # -- design -----------------------------------------------------------------------------------
 def test_linearisation_matches_finite_differences(optimum_3000, controller_3000):
     """A, B of the design's linearisation against central differences of the smooth model

@@ -227,6 +227,15 @@ class Sampled:
     policy: Callable[[float, np.ndarray], float]
 
 
+class _PolicyRaised(Exception):
+    """A sampled policy's own exception on its way out of a run (not a ValueError, so the
+    integrator's handling of an event it cannot locate does not take it for one)."""
+
+    def __init__(self, original: Exception):
+        super().__init__(original)
+        self.original = original
+
+
 class _SampledInput:
     """The table plus a sampled correction on the knots of both, filled in as the run goes."""
 
@@ -250,10 +259,18 @@ class _SampledInput:
         changed = False
         while self.k < len(self.ts) and self.ts[self.k] <= t + 1e-12:
             if self.k + 1 < len(self.ts):
-                self._decide(self.k, float(self.policy(float(self.ts[self.k]), s[:NX].copy())))
+                self._decide(self.k, self._ask(float(self.ts[self.k]), s[:NX].copy()))
                 changed = True
             self.k += 1
         return (min(t1, float(self.ts[self.k])) if self.k < len(self.ts) else t1), changed
+
+    def _ask(self, t: float, state: np.ndarray) -> float:
+        """The policy's correction at t; an exception of the policy's own is carried past
+        the integrator's handling of its numeric failures (_PolicyRaised)."""
+        try:
+            return float(self.policy(t, state))
+        except Exception as exc:
+            raise _PolicyRaised(exc) from exc
 
     def _decide(self, k: int, c_next: float) -> None:
         ta, tb = self.ts[k], self.ts[k + 1]
@@ -440,7 +457,10 @@ class Simulator:
         else:
             raise ValueError("a sampled run cannot resume a checkpoint")
         inp = None if sampled is None else _SampledInput(table, sampled, run.t, t1)
-        self._integrate(run, table, t1, stop_after_liftoff, inp)
+        try:
+            self._integrate(run, table, t1, stop_after_liftoff, inp)
+        except _PolicyRaised as raised:  # the policy's own error, as it raised it
+            raise raised.original from None
         if inp is not None:
             table = inp.table()
         grid, states = _output_grid(run.segs, n_out, run.head.get(n_out), run.since)

@@ -13,7 +13,7 @@ so that the amplifier plays the optimum itself.
 
     python benchmarks/closed_loop_known_drive.py problems/intake_4ws2em10.toml \
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
-        [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R]] [--workers 2]
+        [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R] [--refit]] [--workers 2]
         [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G] [--own-cell]]
         [--reference-step 0.001]
         [--controller KEY=VALUE,...] [--drives K,...] [--out FILE.json [--rows]]
@@ -22,7 +22,9 @@ so that the amplifier plays the optimum itself.
 (camless.robustness.identify) from N learning cycles - the nominal optimum's table played on
 the drive, each cycle with its own ripple and jitter, the lift read at the [sensor] rate with
 its noise - and optimises the identified drive. ``--rounds R``: R times, each round N more
-cycles with the last round's command, identified from all cycles so far.
+cycles with the last round's command, identified from all cycles so far. ``--refit``: N more
+cycles with the last command, identified from all, and the controller designed on that drive
+(its reference the last command as that drive's amplifier plays it); the table stays.
 
 ``--pressure-step S`` (with the ripple known, i.e. read): the design is not made at the
 cycle's read supply pressure itself but at the nearest pressure of an axis p_0 (1 + k S), as an
@@ -66,9 +68,16 @@ from camless.errors import CamlessError
 from camless.optimisation.pipeline import optimise
 from camless.problem.parameters import load_problem, parse_quantity
 from camless.robustness import sampling
-from camless.robustness.identify import command_of, drive_of, identify, simulated_record
+from camless.robustness.identify import (
+    TABLE_INPUTS,
+    command_of,
+    drive_of,
+    identify,
+    simulated_record,
+)
 from camless.robustness.montecarlo import run_one
 from camless.robustness.stats import rate_interval
+from camless.simulation.current import CurrentTable
 
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
@@ -158,10 +167,13 @@ def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]
     return {n: float(v) for n, v in zip(names, row) if n not in unknown}
 
 
-def _init(prob, unknown, cycles, rounds, schedule, own_cell=False, reference_step=None) -> None:
+def _init(
+    prob, unknown, cycles, rounds, schedule, own_cell=False, reference_step=None, refit=False
+) -> None:
     nominal = optimise(prob)
     _STATE.update(prob=prob, unknown=unknown, warm=nominal.seed, table=nominal.table)
     _STATE.update(schedule=schedule, own_cell=own_cell, reference_step=reference_step)
+    _STATE.update(refit=refit)
     _STATE.update(cycles=cycles, rounds=rounds, spreads=prob.uncertainty.case("scheduled"))
     _STATE["names"] = list(_STATE["spreads"])
     jitter = _STATE["spreads"].get("timing_jitter")
@@ -187,32 +199,79 @@ def scheduled(drive):
     )
 
 
-def designed(k: int, row: np.ndarray):
-    """The optimum the design makes for drive k, the command that plays it, figures of the
-    design and the cycle's supply pressure as the design knows it [Pa]: from the drawn values
-    themselves, or (``--identify``) from an identification of learning cycles."""
+@dataclass(frozen=True)
+class Designed:
+    """What the design makes for one drive.
+
+    Attributes:
+        opt: the optimum of the drive as the design knows it.
+        command: the command that plays it on the drive.
+        extra: figures of the design (for the drive's row).
+        p_read: the cycle's supply pressure as the design knows it [Pa].
+        basis: the drive the controller is designed on (at the table's pressure) and the
+            table its amplifier plays; None: the optimum's own problem and table.
+    """
+
+    opt: object
+    command: CurrentTable
+    extra: dict
+    p_read: float
+    basis: tuple | None = None
+
+
+def designed(k: int, row: np.ndarray) -> Designed:
+    """The design of drive k: from the drawn values themselves, or (``--identify``) from an
+    identification of learning cycles (``--refit``: the controller on the drive fitted to the
+    last command's own cycles too)."""
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
         known = known_values(names, row, unknown)
         drive = drive_of(prob, known)
         opt, extra = _axis_optimum(drive)
-        return opt, command_of(opt.table, known), extra, drive.scenario.p_0
+        return Designed(opt, command_of(opt.table, known), extra, drive.scenario.p_0)
     rng = np.random.default_rng([IDENTIFY_SEED, k])
     command, records, ident = _STATE["table"], [], None
     for _ in range(_STATE["rounds"]):
-        records += [
-            simulated_record(prob, command, names, cycle_row(row, rng), rng)
-            for _ in range(_STATE["cycles"])
-        ]
+        records += _learning_cycles(command, row, rng)
         ident = identify(prob, records, start=ident)
-        drive = ident.drive(prob)
-        if "p_0_ripple" not in unknown:  # the cycle's supply pressure read
-            ripple = row[names.index("p_0_ripple")]
-            drive = drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
+        drive = _read_drive(ident, row)
         opt, extra = _axis_optimum(drive)
         command = ident.command(opt.table)
     extra.update(chi2=ident.chi2, identify_s=ident.wall_s)
-    return opt, command, extra, drive.scenario.p_0
+    if not _STATE["refit"]:
+        return Designed(opt, command, extra, drive.scenario.p_0)
+    refit = identify(prob, records + _learning_cycles(command, row, rng), start=ident)
+    drive = _read_drive(refit, row)
+    extra.update(refit_chi2=refit.chi2, refit_s=refit.wall_s)
+    basis = (drive.with_operating_point(p_0=opt.prob.scenario.p_0), played(command, refit))
+    return Designed(opt, command, extra, drive.scenario.p_0, basis)
+
+
+def _learning_cycles(command: CurrentTable, row: np.ndarray, rng) -> list:
+    """``--identify`` records of ``command`` played on the drive of ``row``, each cycle with
+    its own ripple, jitter and sensor noise."""
+    prob, names = _STATE["prob"], _STATE["names"]
+    return [
+        simulated_record(prob, command, names, cycle_row(row, rng), rng)
+        for _ in range(_STATE["cycles"])
+    ]
+
+
+def _read_drive(ident, row: np.ndarray):
+    """The identified drive, at the cycle's read supply pressure if the ripple is read."""
+    drive = ident.drive(_STATE["prob"])
+    if "p_0_ripple" in _STATE["unknown"]:
+        return drive
+    ripple = row[_STATE["names"].index("p_0_ripple")]
+    return drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
+
+
+def played(command: CurrentTable, ident) -> CurrentTable:
+    """The table the identified drive's amplifier makes of ``command`` (its identified gain,
+    offset and timing offset: the inverse of :func:`command_of`)."""
+    inputs = [n for n in TABLE_INPUTS if n in ident.values]
+    row = np.array([ident.values[n] for n in inputs])
+    return sampling.drawn_drive(_STATE["prob"], command, inputs, row)[1]
 
 
 def _axis_optimum(drive):
@@ -245,21 +304,27 @@ def reference_pressure(p_table: float, p_read: float, step: float | None) -> flo
     return p_table * (1.0 + step * round((p_read / p_table - 1.0) / step))
 
 
+def controller(d: Designed):
+    """The controller around the design's table: on its basis (the optimum's own problem and
+    table, or ``--refit``'s), the reference at the pressure ``--reference-step`` gives."""
+    step = _STATE["reference_step"]
+    if step is None and d.basis is None:  # the optimum's own design
+        return design(d.opt)
+    drive, table = d.basis or (d.opt.prob, d.opt.table)
+    p_ref = reference_pressure(d.opt.prob.scenario.p_0, d.p_read, step)
+    return design(replace(d.opt, table=table), drive.with_operating_point(p_0=p_ref))
+
+
 def one_drive(args) -> dict:
     """The design's optimum of drawn drive k, open and closed loop on the drive."""
     k, row = args
     prob, names = _STATE["prob"], _STATE["names"]
     wall = time.perf_counter()
     try:
-        opt, command, extra, p_read = designed(k, row)
+        d = designed(k, row)
+        opt, command, extra = d.opt, d.command, d.extra
         open_loop = run_one(prob, command, names, row)
-        step = _STATE["reference_step"]
-        if step is None:  # the reference at the table's own pressure
-            des = design(opt)
-        else:
-            p_ref = reference_pressure(opt.prob.scenario.p_0, p_read, step)
-            des = design(opt, opt.prob.with_operating_point(p_0=p_ref))
-        closed = run_one(prob, command, names, row, runner=Runner(des, 0))
+        closed = run_one(prob, command, names, row, runner=Runner(controller(d), 0))
     except CamlessError as exc:
         return dict(k=k, error=str(exc).splitlines()[0])
     return dict(
@@ -372,6 +437,12 @@ def parser() -> argparse.ArgumentParser:
         help="the controller's reference at the cycle's read supply pressure (0), or at the"
         " nearest of the table's references every STEP (share of p_0); default: the table's own",
     )
+    ap.add_argument(
+        "--refit",
+        action="store_true",
+        help="with --identify: the controller designed on the drive identified from the last"
+        " command's own cycles too (one more set of learning cycles; the table stays)",
+    )
     ap.add_argument("--drives", help="only these of the drawn drives, e.g. 1,3,15")
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
@@ -393,7 +464,16 @@ def main(argv: list[str]) -> int:
     with Pool(
         a.workers,
         initializer=_init,
-        initargs=(prob, unknown, a.identify, a.rounds, schedule, a.own_cell, a.reference_step),
+        initargs=(
+            prob,
+            unknown,
+            a.identify,
+            a.rounds,
+            schedule,
+            a.own_cell,
+            a.reference_step,
+            a.refit,
+        ),
     ) as pool:
         rows = sorted(pool.imap_unordered(one_drive, drives), key=lambda r: r["k"])
     res = dict(
@@ -406,6 +486,7 @@ def main(argv: list[str]) -> int:
         cell_guard=a.cell_guard,
         own_cell=a.own_cell,
         reference_step=a.reference_step,
+        refit=a.refit,
         controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,

@@ -2,7 +2,9 @@
 
 import importlib.util
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -175,3 +177,89 @@ def test_the_controllers_reference_is_the_tables_the_readings_or_the_nearest_hel
     assert bench.reference_pressure(p_table, p_read, 0.0) == p_read
     assert bench.reference_pressure(p_table, p_read, 0.001) == pytest.approx(10e6 * 0.996)
     assert bench.reference_pressure(p_table, 10e6 * 1.00049, 0.001) == pytest.approx(p_table)
+
+
+@dataclass(frozen=True)
+class _Opt:
+    """An optimum as the controller's design takes it: its problem and table."""
+
+    prob: object
+    table: object
+
+
+def test_the_controller_is_designed_on_its_basis_at_the_reference_pressure(bench, monkeypatch):
+    """No basis and no reference step: design(opt) itself; a basis (``--refit``): its drive at
+    the table's pressure with its played table, or at the reading's held reference."""
+    calls = []
+
+    def design(opt, prob=None):
+        calls.append((opt.table, None if prob is None else prob.scenario.p_0))
+
+    monkeypatch.setattr(bench, "design", design)
+    monkeypatch.setitem(bench._STATE, "reference_step", None)
+    opt, basis = _Opt(_Drive(10e6), "table"), (_Drive(9.99e6), "played")
+    bench.controller(bench.Designed(opt, "command", {}, 10.02e6))
+    assert calls[-1] == ("table", None)
+    bench.controller(bench.Designed(opt, "command", {}, 10.02e6, basis))
+    assert calls[-1] == ("played", pytest.approx(10e6))
+    monkeypatch.setitem(bench._STATE, "reference_step", 0.001)
+    bench.controller(bench.Designed(opt, "command", {}, 10.02e6, basis))
+    assert calls[-1] == ("played", pytest.approx(10.02e6))
+
+
+def test_played_is_what_command_of_undoes(bench, monkeypatch):
+    """The identified amplifier plays the command of a table as that table."""
+    from camless.problem.parameters import load_problem
+    from camless.simulation.current import CurrentTable
+
+    prob = load_problem(BENCH.parents[1] / "problems" / "intake_4ws2em10.toml")
+    monkeypatch.setitem(bench._STATE, "prob", prob)
+    values = dict(amp_gain=0.03, amp_offset=-2e-4, timing_offset=4e-6, c_s=700.0)
+    table = CurrentTable(np.linspace(0.0, 0.01, 11), np.linspace(-0.03, 0.03, 11))
+    out = bench.played(bench.command_of(table, values), SimpleNamespace(values=values))
+    assert np.allclose(out.t, table.t, rtol=0, atol=1e-15)
+    assert np.allclose(out.i, table.i, rtol=0, atol=1e-15)
+    assert not np.allclose(bench.command_of(table, values).i, table.i)
+
+
+def test_refit_fits_the_last_commands_own_cycles_and_keeps_the_table(bench, monkeypatch):
+    """``--refit`` after two rounds of two cycles: a third fit from all six records (the last
+    two of the last command), the controller's basis that fit's drive with the last command as
+    its amplifier plays it; the optimum and the command are the second round's."""
+    fits = []
+
+    def identify(prob, records, start=None):
+        n = len(fits)
+        fits.append(list(records))
+        return SimpleNamespace(
+            values=dict(amp_gain=0.01 * n),
+            chi2=1.0,
+            wall_s=0.0,
+            drive=lambda prob: _Drive(10e6 + n),
+            command=lambda table: f"command of {table}",
+        )
+
+    optimised = []
+
+    def axis_optimum(drive):
+        optimised.append(drive.scenario.p_0)
+        return _Opt(_Drive(10e6), f"table {len(optimised)}"), {}
+
+    monkeypatch.setattr(bench, "identify", identify)
+    monkeypatch.setattr(bench, "simulated_record", lambda prob, command, *_: command)
+    monkeypatch.setattr(bench, "_axis_optimum", axis_optimum)
+    monkeypatch.setattr(bench, "played", lambda command, ident: (command, ident.values))
+    names = ["p_0_ripple", "c_s"]
+    state = dict(prob=_Drive(10e6), unknown=("timing_jitter",), names=names, cycles=2, rounds=2)
+    state.update(table="nominal", refit=True, spreads={})
+    for key, value in state.items():
+        monkeypatch.setitem(bench._STATE, key, value)
+    d = bench.designed(0, np.array([2e4, 700.0]))
+    assert [len(f) for f in fits] == [2, 4, 6]
+    assert fits[2][4:] == ["command of table 2"] * 2
+    assert d.opt.table == "table 2" and d.command == "command of table 2"
+    assert optimised == [10e6 + 2e4, 10e6 + 1 + 2e4]  # the drives at the read pressure
+    drive, table = d.basis
+    assert drive.scenario.p_0 == 10e6  # the refit drive at the table's pressure
+    assert table == ("command of table 2", dict(amp_gain=0.02))
+    assert d.p_read == 10e6 + 2 + 2e4

@@ -13,9 +13,14 @@
 # about 100 min; then the controller's reference at the read pressure (--reference-step) and
 # its deadband, the drives known and identified, at 3000 rpm with each drive's cell placed on
 # its own table's landing margins (--own-cell): about 70 min; ROWS=axis runs
-# only these, into regenerate_known_drive_axis.log.
+# only these, into regenerate_known_drive_axis.log. Last, the deadband of the controller around
+# the table made at each cycle's read pressure (1000 drives known, about 30 min) and around the
+# identified drives' tables with the controller refitted to the last command's own cycles
+# (--refit, 100 drives, about 50 min); ROWS=deadband runs only these, into
+# regenerate_known_drive_deadband.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
+#   ROWS=deadband bash results/regenerate_known_drive.sh
 #   KEEP=1 ...: a row whose JSON exists is kept (and the log says so), not run again; the
 #   log is appended to
 #   PYTHON=/path/to/python WORKERS=2 bash results/regenerate_known_drive.sh
@@ -25,15 +30,16 @@ PYTHON=${PYTHON:-.venv/bin/python}
 WORKERS=${WORKERS:-2}
 OUT=results/benchmark/known_drive
 ROWS=${ROWS:-all}
+case $ROWS in all | axis | deadband) ;; *) echo "ROWS: all, axis or deadband" >&2; exit 2 ;; esac
 LOG=results/regenerate_known_drive.log
-[ "$ROWS" = axis ] && LOG=results/regenerate_known_drive_axis.log
+[ "$ROWS" = all ] || LOG=results/regenerate_known_drive_$ROWS.log
 export OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT"
 [ -n "${KEEP:-}" ] || : > "$LOG"  # KEEP appends
 
-# row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP [OPTIONS]]
+# row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP] [OPTIONS]
 # OPTIONS: own (--own-cell), ref<STEP> (--reference-step STEP), db<N> (--controller
-# deadband=N), joined by "_"
+# deadband=N), refit (--refit), joined by "_"
 row() {
   local name="${1}_m${3}_${4%%,*}${6:+_$6}${8:+_lm${7}_axis${8}}${9:+_$9}_n${5}"
   local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
@@ -47,6 +53,7 @@ row() {
       own) args+=(--own-cell) ;;
       ref*) args+=(--reference-step "${opt#ref}") ;;
       db*) args+=(--controller "deadband=${opt#db}") ;;
+      refit) args+=(--refit) ;;
     esac
   done
   if [ -n "${KEEP:-}" ] && [ -f "$OUT/$name.json" ]; then
@@ -72,6 +79,7 @@ if [ "$ROWS" = all ]; then
   row 3000 6MPa 0.5 timing_jitter 20 identified
   row 6000 10MPa 0 timing_jitter 100 identified
 fi
+[ "$ROWS" = deadband ] || {
 # the pressure axis: 3000 rpm with the feedback margin 0.5, 6000 rpm with the landing margin 0.5
 row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005
@@ -86,3 +94,9 @@ row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6
 row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005 ref0.001_db6
 row 3000 6MPa 0.5 timing_jitter 500 "" 0.5 0.005 own_ref0.001_db6
+}
+[ "$ROWS" = axis ] && exit 0
+# the deadband around the table of each cycle's read pressure, the drives known; around the
+# identified drives' tables with the controller refitted to the last command's own cycles
+row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6
+row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6

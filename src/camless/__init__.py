@@ -40,8 +40,10 @@ The public API (docstrings in Google style; see docs/api.md)::
 * Strategies compared: :func:`compare` runs open-loop tables, controllers in the loop and the
   adaptation (each a :class:`Strategy`) on the same drawn drives and returns a
   :class:`Comparison`.
-* Oil temperature: :func:`run_oil_sweep` (one sweep per temperature), and the controller's
-  table between two temperature maps, :func:`interpolate_maps` / :func:`interpolate_tables`.
+* Map sets: :func:`run_map_set` runs one sweep per value of a :class:`MapAxis`; over oil
+  temperature :func:`run_oil_sweep` (:func:`oil_axis`), with the controller's table between two
+  temperature maps, :func:`interpolate_maps` / :func:`interpolate_tables`; over supply pressure
+  :func:`supply_pressure_axis`.
 * Results: :func:`write_result` writes a result folder, :func:`plot` a figure.
 * Errors: every user-facing error is a :class:`CamlessError` (:class:`InputError`,
   :class:`InfeasibleError`, :class:`SolverError`, :class:`ValidationFailed`) with one message
@@ -53,7 +55,8 @@ from camless.campaigns.adaptation import Adaptation, Drift, Law, adapt
 from camless.campaigns.closed_loop import ClosedLoopResult, closed_loop
 from camless.campaigns.comparison import Comparison, Strategy, compare
 from camless.campaigns.least_energy import LeastEnergy, least_energy_pressure
-from camless.campaigns.oil_maps import interpolate_maps, interpolate_tables, run_oil_sweep
+from camless.campaigns.map_sets import MapAxis, run_map_set, supply_pressure_axis
+from camless.campaigns.oil_maps import interpolate_maps, interpolate_tables, oil_axis, run_oil_sweep
 from camless.campaigns.pareto import Front, pareto_front
 from camless.campaigns.pressure import pressure_curve, required_pressure
 from camless.campaigns.robust_price import Price, price_of_robustness
@@ -79,6 +82,7 @@ from camless.simulation.run import simulate_command as simulate
 from camless.simulation.simulator import SimResult
 
 __all__ = [
+    "MapAxis",
     "DEFAULT_SAMPLE",
     "Adaptation",
     "CamlessError",
@@ -126,7 +130,10 @@ __all__ = [
     "required_pressure",
     "robust_optimise",
     "robustness_block",
+    "oil_axis",
+    "run_map_set",
     "run_oil_sweep",
+    "supply_pressure_axis",
     "simulate",
     "simulate_closed_loop",
     "simulated_record",

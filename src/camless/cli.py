@@ -33,7 +33,8 @@ from camless.campaigns.closed_loop import closed_loop
 from camless.campaigns.comparison import compare as run_comparison
 from camless.campaigns.least_energy import FACTORS as LEAST_ENERGY_FACTORS
 from camless.campaigns.least_energy import check_factors, least_energy_pressure
-from camless.campaigns.oil_maps import celsius, oil_exit_code, run_oil_sweep, temperature_label
+from camless.campaigns.map_sets import map_set_exit_code, run_map_set, supply_pressure_axis
+from camless.campaigns.oil_maps import celsius, oil_axis
 from camless.campaigns.pareto import MAX_POINTS, MIN_POINTS, pareto_front
 from camless.campaigns.pressure import pressure_curve
 from camless.campaigns.robust_price import (
@@ -64,7 +65,7 @@ from camless.io.report import default_out_dir
 from camless.io.results import write_result_dir
 from camless.io.robust_price import write_price
 from camless.io.robustness import result_files as robustness_files
-from camless.io.sweep_store import OIL_MAPS_DCM, FolderStore, oil_speed_store, write_oil_maps
+from camless.io.sweep_store import MAP_SET_DCM, FolderStore, map_set_store, write_map_set
 from camless.io.tables import array_table
 from camless.io.tolerances import result_files as tolerance_files
 from camless.optimisation import pipeline
@@ -210,6 +211,16 @@ PressureOpt = Annotated[
         "--supply-pressure",
         help='supply pressure p_0, absolute, with unit: "6MPa", "6 MPa", '
         '"60 bar" (default: the problem file\'s)',
+        show_default=False,
+    ),
+]
+PressureSetOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--supply-pressure",
+        help='supply pressure p_0, absolute, with unit: "6MPa", "6 MPa", "60 bar" (default: the '
+        'problem file\'s); a range "5.97MPa:6.03MPa:0.03MPa" or a list "5.97MPa,6MPa" (each '
+        "with its unit): one sweep per pressure and the maps as one DCM set",
         show_default=False,
     ),
 ]
@@ -1169,7 +1180,7 @@ def _closed_loop_cell(rec: dict) -> str:
 def sweep(
     problem: ProblemArg,
     rpm: RpmListArg,
-    supply_pressure: PressureOpt = None,
+    supply_pressure: PressureSetOpt = None,
     seat_velocity: SeatOpt = None,
     buffer_velocity: BufferOpt = None,
     workers: Annotated[
@@ -1252,13 +1263,24 @@ def sweep(
 
     --oil-temperature 40:100:20 (or 40,70,100; C): one sweep per temperature, each in
     <out>/<T>C/ as above, and <out>/ecu_maps.dcm with one KENNFELD per temperature (default
-    <out>: results/<problem>/sweep_<p0>MPa_oil/); docs/result-folders.md.
+    <out>: results/<problem>/sweep_<p0>MPa_oil/); docs/result-folders.md. --supply-pressure
+    9.95MPa:10.05MPa:0.05MPa (or a list): the same per supply pressure, in <out>/<p>kPa/
+    (default <out>: results/<problem>/sweep_rail/), for a controller that reads the rail
+    pressure and plays the map of the nearest pressure.
     """
     temperatures = oil_temperatures(oil_temperature)
+    pressures = supply_pressures(supply_pressure)
+    if temperatures and pressures:
+        raise InputError(
+            "a map set is over one variable: several oil temperatures and several supply "
+            "pressures were given",
+            "--oil-temperature, --supply-pressure",
+            "give one of them a single value",
+        )
     prob = limits_point(
         oil_point(load_problem(problem), None if temperatures else oil_temperature),
         None,
-        supply_pressure,
+        None if pressures else supply_pressure,
         seat_velocity,
         buffer_velocity,
     )
@@ -1279,8 +1301,12 @@ def sweep(
         if robust
         else None,
     )
-    if temperatures:
-        _oil_sweep(prob, rpms, temperatures, out, force, options)
+    if temperatures or pressures:
+        axis = (
+            oil_axis(prob, temperatures) if temperatures else supply_pressure_axis(prob, pressures)
+        )
+        default = report.oil_sweep_out_dir if temperatures else report.pressure_sweep_out_dir
+        _map_set_sweep(prob, rpms, axis, default(prob) if out is None else out, force, options)
         return
     out_dir = report.sweep_out_dir(prob) if out is None else out
     report.check_out(out_dir, force=force)
@@ -1334,42 +1360,51 @@ def _print_sweep(res, robustness: int) -> None:
             )
 
 
-def _oil_sweep(prob, rpms, temperatures, out, force, options) -> None:
-    """``sweep --oil-temperature A:B:S``: one sweep folder per temperature in ``out``, the maps
-    as one DCM set (camless.campaigns.oil_maps, camless.io.sweep_store.write_oil_maps)."""
-    out_dir = report.oil_sweep_out_dir(prob) if out is None else out
+def supply_pressures(text: str | None) -> list[float] | None:
+    """Supply pressures [Pa] of a range "9.95MPa:10.05MPa:0.05MPa" or a list "9.95MPa,10MPa"
+    (each with its unit; the stop included), or None for one pressure (or none)."""
+    if text is None or not any(c in text for c in ":,"):
+        return None
+    where = "--supply-pressure"
+    return parse_rpm_list(text, lambda p: parse_pressure(p, where), where)
+
+
+def _map_set_sweep(prob, rpms, axis, out_dir, force, options) -> None:
+    """``sweep --oil-temperature A:B:S`` or ``--supply-pressure A:B:S``: one sweep folder per
+    value of the axis in ``out_dir``, the maps as one DCM set (camless.campaigns.map_sets,
+    camless.io.sweep_store.write_map_set)."""
     report.check_out(out_dir, force=force)
-    make_result_dir(out_dir, problem=prob.name, kind="oil sweep", force=force)
+    make_result_dir(out_dir, problem=prob.name, kind=f"{axis.name} sweep", force=force)
     with _progress_bar() as bar:
-        task = bar.add_task("oil sweep", total=len(rpms) * len(temperatures))
+        task = bar.add_task(f"{axis.name} sweep", total=len(rpms) * len(axis.values))
         base = {"k": 0}
 
-        def at_temperature_(T, k, n):
+        def at_value(v, k, n):
             base["k"] = k * len(rpms)
 
         def on_progress(done, total, rpm_, text):
             bar.update(task, completed=base["k"] + done, description=text)
 
-        results = run_oil_sweep(
+        results = run_map_set(
             prob,
             rpms,
-            temperatures,
-            lambda T: oil_speed_store(out_dir, T, force=force),
-            on_temperature=at_temperature_,
+            axis,
+            lambda v: map_set_store(out_dir, axis, v, force=force),
+            on_value=at_value,
             on_progress=on_progress,
             **options,
         )
-    for T, res in results.items():
-        out_console.print(f"oil temperature {celsius(T):g} C:", markup=False)
+    for v, res in results.items():
+        out_console.print(f"{axis.text(v)}:", markup=False)
         _print_sweep(res, options["robustness"])
-    write_oil_maps(out_dir, prob, results)
-    labels = ", ".join(f"{temperature_label(T)}/" for T in results)
+    write_map_set(out_dir, prob, axis, results)
+    labels = ", ".join(f"{axis.label(v)}/" for v in results)
     out_console.print(
-        f"results: {out_dir}/ ({OIL_MAPS_DCM}: one KENNFELD per temperature; {labels} "
+        f"results: {out_dir}/ ({MAP_SET_DCM}: one KENNFELD per {axis.name}; {labels} "
         f"one sweep folder each)",
         markup=False,
     )
-    code = oil_exit_code(results)
+    code = map_set_exit_code(results)
     if code:
         raise typer.Exit(code)
 

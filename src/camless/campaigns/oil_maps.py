@@ -17,14 +17,19 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from camless.campaigns.sweep import SpeedStore, SweepResult, run_sweep, worst_exit_code
+from camless.campaigns.map_sets import (
+    PA_PER_MPA,
+    MapAxis,
+    checked_values,
+    run_map_set,
+)
+from camless.campaigns.sweep import SpeedStore, SweepResult
 from camless.errors import InputError
 from camless.physics.oil import at_temperature
 from camless.problem.oil import KELVIN_AT_0C
 from camless.problem.parameters import Problem
 from camless.simulation.current import CurrentTable
 
-MAX_TEMPERATURES = 20  # maps in one oil sweep
 GRID_ATOL_S = 1e-12  # two tables share a time grid if their times agree to this
 
 
@@ -86,6 +91,29 @@ def interpolate_tables(tables: dict[float, CurrentTable], T: float) -> CurrentTa
     return CurrentTable(t.copy(), i)
 
 
+def oil_axis(prob: Problem, temperatures: Sequence[float]) -> MapAxis:
+    """The axis of one map per oil temperature [K] (the problem moved there by
+    :func:`camless.physics.oil.at_temperature`; InputError without an [oil] table)."""
+    option = "--oil-temperature"
+    if prob.oil is None:
+        raise InputError(
+            f"{option} needs an [oil] table in the problem file",
+            prob.path,
+            "add an [oil] table, see problems/intake_4ws2em10.toml",
+        )
+    return MapAxis(
+        name="oil temperature",
+        option=option,
+        values=checked_values(temperatures, "oil temperature", option, temperature_label),
+        label=temperature_label,
+        text=lambda T: f"oil {celsius(T):g} C",
+        point=at_temperature,
+        between="between two temperatures a controller interpolates each cell linearly in "
+        "temperature",
+        context=f"p_0 = {prob.scenario.p_0 / PA_PER_MPA:g} MPa abs",
+    )
+
+
 def run_oil_sweep(
     prob: Problem,
     rpms: Sequence[float],
@@ -94,30 +122,8 @@ def run_oil_sweep(
     on_temperature: Callable[[float, int, int], None] | None = None,
     **sweep_options,
 ) -> dict[float, SweepResult]:
-    """One speed sweep per oil temperature [K] (the problem moved there by
-    :func:`camless.physics.oil.at_temperature`), each into ``store_of(T)``; ``sweep_options``
-    go to :func:`camless.campaigns.sweep.run_sweep`. Returns the results by temperature."""
-    temps = sorted(float(T) for T in temperatures)
-    if len(temps) > MAX_TEMPERATURES:
-        raise InputError(
-            f"{len(temps)} oil temperatures: at most {MAX_TEMPERATURES} maps in one sweep",
-            "--oil-temperature",
-        )
-    if prob.oil is None:
-        raise InputError(
-            "--oil-temperature needs an [oil] table in the problem file",
-            prob.path,
-            "add an [oil] table, see problems/intake_4ws2em10.toml",
-        )
-    probs = {T: at_temperature(prob, T) for T in temps}  # every temperature checked first
-    out = {}
-    for k, T in enumerate(temps):
-        if on_temperature:
-            on_temperature(T, k, len(temps))
-        out[T] = run_sweep(probs[T], rpms, store_of(T), **sweep_options)
-    return out
-
-
-def oil_exit_code(results: dict[float, SweepResult]) -> int:
-    """The worst exit code of the temperatures' sweeps."""
-    return worst_exit_code([res.exit_code for res in results.values()])
+    """One speed sweep per oil temperature [K] (:func:`oil_axis`), each into
+    ``store_of(T)``; ``sweep_options`` go to :func:`camless.campaigns.sweep.run_sweep`.
+    Returns the results by temperature."""
+    axis = oil_axis(prob, temperatures)
+    return run_map_set(prob, rpms, axis, store_of, on_temperature, **sweep_options)

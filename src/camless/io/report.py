@@ -72,6 +72,11 @@ def oil_sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
     return Path(root) / prob.name / f"sweep_{prob.scenario.p_0 / 1e6:g}MPa_oil"
 
 
+def pressure_sweep_out_dir(prob: Problem, root: str | Path = RESULTS_ROOT) -> Path:
+    """``<root>/<problem name>/sweep_rail``: the folder of sweeps over supply pressure."""
+    return Path(root) / prob.name / "sweep_rail"
+
+
 def min_pressure_out_dir(
     prob: Problem, target_ratio: float, root: str | Path = RESULTS_ROOT
 ) -> Path:

@@ -37,7 +37,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from camless.campaigns.oil_maps import celsius, temperature_label
+from camless.campaigns.map_sets import MapAxis
 from camless.campaigns.outcome import NOT_RUN, VALID
 from camless.campaigns.sweep import ROBUST_COLUMNS, Outcome, Stored, SweepResult
 from camless.errors import InputError
@@ -572,43 +572,40 @@ def plot_sweep(path: str | Path, res: SweepResult, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
-# maps over oil temperature: one sweep folder per temperature, the maps as one DCM set
-OIL_MAPS_DCM = "ecu_maps.dcm"
+# map sets (over oil temperature, over supply pressure): one sweep folder per value, the maps as
+# one DCM set
+MAP_SET_DCM = "ecu_maps.dcm"
 
 
-def oil_speed_store(out: str | Path, T: float, force: bool = False) -> FolderStore:
-    """The store of one temperature's sweep: ``<out>/<T>C/`` (camless.campaigns.oil_maps)."""
-    return FolderStore(Path(out) / temperature_label(T), force=force)
+def map_set_store(out: str | Path, axis: MapAxis, value: float, force: bool = False) -> FolderStore:
+    """The store of one value's sweep: ``<out>/<label>/`` (camless.campaigns.map_sets)."""
+    return FolderStore(Path(out) / axis.label(value), force=force)
 
 
-def write_oil_maps(out: str | Path, prob: Problem, results: dict[float, SweepResult]) -> Path:
-    """``<out>/ecu_maps.dcm``: every temperature's map as one KENNFELD of one DCM file (name
-    ``camless_<problem>_i_coil_<T>C``), the set a calibration tool loads; temperatures without
-    a valid speed are left out (and named in the header)."""
-    sc = prob.scenario
-    done = {T: r for T, r in sorted(results.items()) if r.map_values is not None}
-    missing = [f"{celsius(T):g} C" for T in results if T not in done]
+def write_map_set(
+    out: str | Path, prob: Problem, axis: MapAxis, results: dict[float, SweepResult]
+) -> Path:
+    """``<out>/ecu_maps.dcm``: every value's map as one KENNFELD of one DCM file (name
+    ``camless_<problem>_i_coil_<label>``), the set a calibration tool loads; values without a
+    valid speed are left out (and named in the header)."""
+    done = {v: r for v, r in sorted(results.items()) if r.map_values is not None}
+    missing = [axis.text(v) for v in results if v not in done]
+    context = f", {axis.context}" if axis.context else ""
     comment = [
-        f"camless ECU maps over oil temperature: {prob.name} ({prob.path}), "
-        f"p_0 = {sc.p_0 / 1e6:g} MPa abs",
-        "one KENNFELD per oil temperature (name ends in <T>C); X: engine speed [rpm]; "
+        f"camless ECU maps over {axis.name}: {prob.name} ({prob.path}){context}",
+        f"one KENNFELD per {axis.name} (name ends in its label); X: engine speed [rpm]; "
         "Y: crank angle after lift-off [deg]; W: coil current [A]",
-        "between two temperatures a controller interpolates each cell linearly in temperature",
+        axis.between,
     ]
     if missing:
-        comment.append("temperatures without a valid speed (no map): " + ", ".join(missing))
+        comment.append(f"{axis.name} values without a valid speed (no map): " + ", ".join(missing))
     if not done:
         return Path(out)
     crank = next(iter(done.values())).crank_deg
     maps = [
-        (
-            temperature_label(T),
-            r.map_rpms,
-            r.map_values,
-            f"coil current at oil {celsius(T):g} C, p_0 = {sc.p_0 / 1e6:g} MPa abs",
-        )
-        for T, r in done.items()
+        (axis.label(v), r.map_rpms, r.map_values, f"coil current at {axis.text(v)}{context}")
+        for v, r in done.items()
     ]
     return export.write_file_atomic(
-        Path(out) / OIL_MAPS_DCM, ecu.maps_dcm(prob.name, crank, maps, comment)
+        Path(out) / MAP_SET_DCM, ecu.maps_dcm(prob.name, crank, maps, comment)
     )

@@ -202,6 +202,19 @@ def test_deadband_spread_is_the_noise_only_estimates(controller_3000):
         xi = xi @ F.T
 
 
+def test_a_copy_with_another_sensor_or_controller_derives_its_own_spread(deadband_3000):
+    """dataclasses.replace of a design with a noisier sensor gives the spread of that sensor,
+    and one without the deadband none (the derived tables are not copied)."""
+    des = deadband_3000
+    loud = dataclasses.replace(des.sensor, noise=3.0 * des.sensor.noise)
+    copy = dataclasses.replace(des, sensor=loud)
+    expected = cdesign.noise_spread(des.Phi, des.L, des.M, loud, des.scale, des.delay)
+    np.testing.assert_allclose(copy.noise, expected, rtol=1e-12)
+    assert np.trace(copy.noise[len(des.Phi) // 2]) > 2.0 * np.trace(des.noise[len(des.Phi) // 2])
+    off = dataclasses.replace(des.controller, deadband=0.0)
+    assert dataclasses.replace(des, controller=off).noise is None
+
+
 def test_deadband_keeps_the_nominal_drive_open_loop(optimum_3000, controller_3000, deadband_3000):
     """The nominal drive with the sensor's noise: without a deadband the feedback acts on the
     noise (and moves the landings); with 6 standard deviations it stays zero and the run is

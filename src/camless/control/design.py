@@ -32,7 +32,7 @@ All matrices work in scaled coordinates (each state per its scale, the current p
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 import casadi as ca
@@ -117,13 +117,15 @@ class Design:
     i_scale: float  # A: the current scale (the design drive's i_max)
     y_max: float  # m: the design drive's stroke
     wall_s: dict
-    ff: np.ndarray | None = None  # (m, 2) ff_range of the table over the intervals
-    noise: np.ndarray | None = None  # (m, 2, 2) noise_spread of the gradient (deadband > 0)
+    # derived from the fields above, so that a copy with another table, sensor or controller
+    # (dataclasses.replace) derives its own
+    ff: np.ndarray = field(init=False, repr=False)  # (m, 2) ff_range of the table per interval
+    noise: np.ndarray | None = field(init=False, repr=False)  # (m, 2, 2) noise_spread (deadband)
 
     def __post_init__(self):
-        if self.ff is None:
-            self.ff = ff_range(self.table, self.ref.t)
-        if self.noise is None and self.controller.deadband > 0:
+        self.ff = ff_range(self.table, self.ref.t)
+        self.noise = None
+        if self.controller.deadband > 0:
             self.noise = noise_spread(self.Phi, self.L, self.M, self.sensor, self.scale, self.delay)
 
     @property

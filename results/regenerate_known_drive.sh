@@ -14,10 +14,9 @@
 # its deadband, the drives known and identified, at 3000 rpm with each drive's cell placed on
 # its own table's landing margins (--own-cell): about 70 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log. Last, the deadband of the controller around
-# the table made at each cycle's read pressure (1000 drives known, about 30 min) and around the
-# identified drives' tables with the controller refitted to the last command's own cycles
-# (--refit, 100 drives, about 50 min); ROWS=deadband runs only these, into
-# regenerate_known_drive_deadband.log.
+# the table made at each cycle's read pressure (1000 drives known, about 15 min) and around the
+# tables of drives identified in four rounds (100 drives, about 70 min); ROWS=deadband runs
+# only these, into regenerate_known_drive_deadband.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
 #   ROWS=deadband bash results/regenerate_known_drive.sh
@@ -97,6 +96,7 @@ row 3000 6MPa 0.5 timing_jitter 500 "" 0.5 0.005 own_ref0.001_db6
 }
 [ "$ROWS" = axis ] && exit 0
 # the deadband around the table of each cycle's read pressure, the drives known; around the
-# identified drives' tables with the controller refitted to the last command's own cycles
+# tables of the pressure axis made for drives identified in four rounds of learning cycles
 row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6
 row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6
+row 6000 10MPa 0 timing_jitter 100 identified4 0.5 0.005 ref0.001_db6

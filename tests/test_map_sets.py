@@ -61,6 +61,17 @@ def test_a_set_over_two_variables_exits_2_and_writes_nothing(tmp_path, problem_f
     assert "Traceback" not in res.output and not out.exists()
 
 
+def test_a_pressure_without_an_operating_point_exits_2_and_claims_no_folder(tmp_path, problem_file):
+    out = tmp_path / "s"
+    res = runner.invoke(
+        app,
+        ["sweep", str(problem_file), "--rpm", "3000", "--supply-pressure", "1kPa,6MPa"]
+        + ["--out", str(out)],
+    )
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output and not out.exists()
+
+
 @pytest.fixture(scope="module")
 def pressure_set(tmp_path_factory, coarse_problem_file):
     out = tmp_path_factory.mktemp("rail") / "maps"

@@ -65,6 +65,14 @@ def checked_values(values: Sequence[float], axis_name: str, option: str, label) 
     return vals
 
 
+def made(axis: MapAxis, prob: Problem) -> MapAxis:
+    """``axis`` once every value's problem is made from ``prob`` (and so checked: the
+    InputError of a value that gives no problem comes before any folder is claimed)."""
+    for v in axis.values:
+        axis.point(prob, v)
+    return axis
+
+
 def run_map_set(
     prob: Problem,
     rpms: Sequence[float],
@@ -102,7 +110,7 @@ def supply_pressure_axis(prob: Problem, pressures: Sequence[float]) -> MapAxis:
     pressure", measures what that gives)."""
     option = "--supply-pressure"
     oil = "" if prob.oil is None else f"oil {prob.oil.temperature_C:g} C"
-    return MapAxis(
+    axis = MapAxis(
         name="supply pressure",
         option=option,
         values=checked_values(pressures, "supply pressure", option, pressure_label),
@@ -112,3 +120,4 @@ def supply_pressure_axis(prob: Problem, pressures: Sequence[float]) -> MapAxis:
         between="a controller plays the map of the supply pressure nearest its reading",
         context=oil,
     )
+    return made(axis, prob)

@@ -21,6 +21,7 @@ from camless.campaigns.map_sets import (
     PA_PER_MPA,
     MapAxis,
     checked_values,
+    made,
     run_map_set,
 )
 from camless.campaigns.sweep import SpeedStore, SweepResult
@@ -101,7 +102,7 @@ def oil_axis(prob: Problem, temperatures: Sequence[float]) -> MapAxis:
             prob.path,
             "add an [oil] table, see problems/intake_4ws2em10.toml",
         )
-    return MapAxis(
+    axis = MapAxis(
         name="oil temperature",
         option=option,
         values=checked_values(temperatures, "oil temperature", option, temperature_label),
@@ -112,6 +113,7 @@ def oil_axis(prob: Problem, temperatures: Sequence[float]) -> MapAxis:
         "temperature",
         context=f"p_0 = {prob.scenario.p_0 / PA_PER_MPA:g} MPa abs",
     )
+    return made(axis, prob)
 
 
 def run_oil_sweep(

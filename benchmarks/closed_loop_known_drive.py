@@ -451,6 +451,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     a = parser().parse_args(argv)
+    if a.refit and not a.identify:
+        raise SystemExit("--refit refits an identification: give --identify N too")
     p_0 = parse_quantity(a.supply_pressure, "Pa", "--supply-pressure")
     prob = problem_of(a, p_0)
     schedule = schedule_of(prob, a)

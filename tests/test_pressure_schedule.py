@@ -263,3 +263,8 @@ def test_refit_fits_the_last_commands_own_cycles_and_keeps_the_table(bench, monk
     assert drive.scenario.p_0 == 10e6  # the refit drive at the table's pressure
     assert table == ("command of table 2", dict(amp_gain=0.02))
     assert d.p_read == 10e6 + 2 + 2e4
+
+
+def test_refit_without_an_identification_is_refused(bench):
+    with pytest.raises(SystemExit, match="--identify"):
+        bench.main(["problems/intake_4ws2em10.toml", "--refit"])

@@ -31,8 +31,8 @@ def test_a_pressure_range_or_list_is_a_set_and_one_pressure_is_none():
 def test_the_axis_refuses_too_many_maps_names_that_collide_and_a_pressure_out_of_range(problem):
     with pytest.raises(InputError, match=f"at most {MAX_MAPS}"):
         supply_pressure_axis(problem, 6e6 + 1e3 * np.arange(MAX_MAPS + 1))
-    with pytest.raises(InputError, match="share the map name"):
-        supply_pressure_axis(problem, [6.0e6, 6.0002e6])
+    with pytest.raises(InputError, match="share the map name '6000kPa'"):
+        supply_pressure_axis(problem, [5.9e6, 6.0e6, 6.0002e6])
     axis = supply_pressure_axis(problem, [6.06e6, 5.94e6])
     assert axis.values == (5.94e6, 6.06e6)
     assert axis.point(problem, 6.06e6).scenario.p_0 == 6.06e6

@@ -55,10 +55,12 @@ def checked_values(values: Sequence[float], axis_name: str, option: str, label) 
             "split the range into sets",
         )
     labels = [label(v) for v in vals]
-    if len(set(labels)) != len(labels):
+    shared = sorted({x for x in labels if labels.count(x) > 1})
+    if shared:
         raise InputError(
-            f"two values of the {axis_name} share the map name {labels[0]!r} and others: "
-            + ", ".join(labels),
+            f"values of the {axis_name} share the map name {shared[0]!r} (names: "
+            + ", ".join(labels)
+            + ")",
             option,
             "space the values further apart",
         )

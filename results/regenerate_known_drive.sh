@@ -15,7 +15,8 @@
 # its own table's landing margins (--own-cell): about 70 min; ROWS=axis runs
 # only these, into regenerate_known_drive_axis.log. Last, the deadband of the controller around
 # the table made at each cycle's read pressure (1000 drives known, about 15 min) and around the
-# tables of drives identified in four rounds (100 drives, about 70 min); ROWS=deadband runs
+# tables of drives identified in four rounds (100 drives at 6000 rpm, about 65 min; 20 at
+# 3000 rpm, about 30 min); ROWS=deadband runs
 # only these, into regenerate_known_drive_deadband.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
@@ -100,3 +101,4 @@ row 3000 6MPa 0.5 timing_jitter 500 "" 0.5 0.005 own_ref0.001_db6
 row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6
 row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6
 row 6000 10MPa 0 timing_jitter 100 identified4 0.5 0.005 ref0.001_db6
+row 3000 6MPa 0.5 timing_jitter 20 identified4 0.8 0.005 ref0.001_db6

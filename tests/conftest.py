@@ -11,6 +11,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import camless
@@ -137,3 +138,34 @@ def pytest_collection_modifyitems(config, items):
     for item, keys in keyed:
         if keys and item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(root(keys[0])))
+
+
+@pytest.fixture
+def check_map_set():
+    """The check of a map set's folder (sweep --oil-temperature / --supply-pressure):
+    ``check(out, labels)`` asserts one sweep folder per label, ecu_maps.dcm holding one
+    KENNFELD per label in that order (one DCM header), each read back by dcmReader as its
+    folder's ecu_map.csv; returns the DCM file's text."""
+    from camless.io import ecu
+
+    def check(out: Path, labels: list[str]) -> str:
+        names = [f"camless_intake_4ws2em10_i_coil_{label}" for label in labels]
+        assert {*labels, "ecu_maps.dcm"} <= {p.name for p in out.iterdir()}
+        text = (out / "ecu_maps.dcm").read_text()
+        lines = text.splitlines()
+        assert [ln.split()[1] for ln in lines if ln.startswith("KENNFELD ")] == names
+        assert lines.count("KONSERVIERUNG_FORMAT 2.0") == 1
+        dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
+        rd = dcm_reader.DcmReader()
+        rd.read(str(out / "ecu_maps.dcm"))
+        maps = {m.name: m for m in rd.get_characteristic_maps()}
+        assert set(maps) == set(names)
+        for label, name in zip(labels, names):
+            crank, rpms, values = ecu.read_map_csv(out / label / "ecu_map.csv")
+            kf = maps[name]
+            assert list(kf.values) == list(crank) and rpms == [3000.0]
+            got = np.array([list(kf.values[th].values()) for th in crank])
+            np.testing.assert_allclose(got, values, rtol=1e-9, atol=1e-15)
+        return text
+
+    return check

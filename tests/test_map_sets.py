@@ -12,11 +12,9 @@ from typer.testing import CliRunner
 from camless.campaigns.map_sets import MAX_MAPS, pressure_label, supply_pressure_axis
 from camless.cli import app, supply_pressures
 from camless.errors import InputError
-from camless.io import ecu
 from camless.simulation.current import read_current_csv
 
 runner = CliRunner()
-NAME = "camless_intake_4ws2em10_i_coil_"
 
 
 def test_a_pressure_range_or_list_is_a_set_and_one_pressure_is_none():
@@ -93,27 +91,11 @@ def pressure_set(tmp_path_factory, coarse_problem_file):
     return res, out
 
 
-def test_one_sweep_folder_per_pressure_and_one_dcm_set(pressure_set, problem):
+def test_one_sweep_folder_per_pressure_and_one_dcm_set(pressure_set, problem, check_map_set):
     res, out = pressure_set
     assert res.exit_code == 0, res.output
-    assert {"5940kPa", "6060kPa", "ecu_maps.dcm"} <= {p.name for p in out.iterdir()}
-    text = (out / "ecu_maps.dcm").read_text()
-    lines = text.splitlines()
-    assert [ln.split()[1] for ln in lines if ln.startswith("KENNFELD ")] == [
-        NAME + "5940kPa",
-        NAME + "6060kPa",
-    ]
+    text = check_map_set(out, ["5940kPa", "6060kPa"])
     assert "nearest its reading" in text and "p_0 = 6.06 MPa abs" in text
-    dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
-    rd = dcm_reader.DcmReader()
-    rd.read(str(out / "ecu_maps.dcm"))
-    maps = {m.name: m for m in rd.get_characteristic_maps()}
-    for label in ("5940kPa", "6060kPa"):
-        crank, rpms, values = ecu.read_map_csv(out / label / "ecu_map.csv")
-        kf = maps[NAME + label]
-        assert list(kf.values) == list(crank) and rpms == [3000.0]
-        got = np.array([list(kf.values[th].values()) for th in crank])
-        np.testing.assert_allclose(got, values, rtol=1e-9, atol=1e-15)
     # each folder's optimum is made at its own pressure, and the two tables differ
     i_max = problem.drive["i_max"]
     a, b = (

@@ -14,7 +14,6 @@ from typer.testing import CliRunner
 from camless.campaigns.oil_maps import interpolate_maps, interpolate_tables, temperature_label
 from camless.cli import app
 from camless.errors import InputError
-from camless.io import ecu
 from camless.physics.oil import at_temperature
 from camless.problem.oil import KELVIN_AT_0C
 from camless.simulation.current import CurrentTable, read_current_csv
@@ -88,31 +87,10 @@ def oil_sweep(tmp_path_factory, coarse_problem_file):
     return res, out
 
 
-def test_one_sweep_folder_per_temperature_and_one_dcm_set(oil_sweep):
+def test_one_sweep_folder_per_temperature_and_one_dcm_set(oil_sweep, check_map_set):
     res, out = oil_sweep
     assert res.exit_code == 0, res.output
-    assert {"40C", "100C", "ecu_maps.dcm"} <= {p.name for p in out.iterdir()}
-    text = (out / "ecu_maps.dcm").read_text()
-    lines = text.splitlines()
-    assert [ln.split()[1] for ln in lines if ln.startswith("KENNFELD ")] == [
-        "camless_intake_4ws2em10_i_coil_40C",
-        "camless_intake_4ws2em10_i_coil_100C",
-    ]
-    assert lines.count("KONSERVIERUNG_FORMAT 2.0") == 1
-    dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
-    rd = dcm_reader.DcmReader()
-    rd.read(str(out / "ecu_maps.dcm"))
-    maps = {m.name: m for m in rd.get_characteristic_maps()}
-    assert set(maps) == {
-        "camless_intake_4ws2em10_i_coil_40C",
-        "camless_intake_4ws2em10_i_coil_100C",
-    }
-    for label in ("40C", "100C"):
-        crank, rpms, values = ecu.read_map_csv(out / label / "ecu_map.csv")
-        kf = maps[f"camless_intake_4ws2em10_i_coil_{label}"]
-        assert list(kf.values) == list(crank) and rpms == [3000.0]
-        got = np.array([list(kf.values[th].values()) for th in crank])
-        np.testing.assert_allclose(got, values, rtol=1e-9, atol=1e-15)
+    check_map_set(out, ["40C", "100C"])
     # the two temperatures' tables differ: the viscosity matters
     a, b = (read_current_csv(out / k / "3000rpm" / "current.csv", 0.03) for k in ("40C", "100C"))
     assert np.max(np.abs(a.i - b.i)) > 1e-3

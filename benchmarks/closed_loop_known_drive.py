@@ -15,7 +15,7 @@ so that the amplifier plays the optimum itself.
         [--rpm 3000] [--supply-pressure 6MPa] [--margin 0.5] [--samples 40] \
         [--unknown p_0_ripple,timing_jitter] [--identify N [--rounds R] [--refit]] [--workers 2]
         [--landing-margin 0.5] [--pressure-step 0.005 [--cell-guard G] [--own-cell]]
-        [--reference-step 0.001]
+        [--reference-step 0.001] [--pressure-noise 0.001]
         [--controller KEY=VALUE,...] [--drives K,...] [--out FILE.json [--rows]]
 
 ``--identify N``: the design does not know the drive; it identifies it
@@ -41,7 +41,10 @@ problem's [ocp] landing_margin and [controller] values for every design; ``--dri
 runs only those of the drawn drives. ``--reference-step S``: the controller's reference is the
 table's run at the cycle's supply pressure as the design knows it (S = 0), or at the nearest
 pressure of a grid p_table (1 + j S) of references a table holds (an ECU's set per cell);
-default: the table's own pressure.
+default: the table's own pressure. ``--pressure-noise S`` (with the ripple read): the reading
+of the cycle's supply pressure errs by a normal error of rms S p_0, drawn per drive
+(``reading_error``); the table, its axis cell and the reference are those of the read value,
+the drive runs at the true one.
 
 Prints the soft landings of the open and the closed loop among the drawn drives (the same
 drives as ``camless robustness --seed 0``), the largest seat and buffer impact velocities and
@@ -80,6 +83,7 @@ from camless.robustness.stats import rate_interval
 from camless.simulation.current import CurrentTable
 
 IDENTIFY_SEED = 1000  # with the drive's index: the learning cycles' draws and noise
+PRESSURE_SEED = 3000  # with the drive's index: the error of its cycle's pressure reading
 PER_CYCLE = ("p_0_ripple", "timing_jitter")
 WINDOW_REACH, WINDOW_STEP = 0.02, 0.0005  # the nominal table's landing margins over p_0
 OWN_REACH = 0.01  # --own-cell: a drive's own table's landing margins over p_0
@@ -168,12 +172,20 @@ def known_values(names: list[str], row: np.ndarray, unknown) -> dict[str, float]
 
 
 def _init(
-    prob, unknown, cycles, rounds, schedule, own_cell=False, reference_step=None, refit=False
+    prob,
+    unknown,
+    cycles,
+    rounds,
+    schedule,
+    own_cell=False,
+    reference_step=None,
+    refit=False,
+    pressure_noise=0.0,
 ) -> None:
     nominal = optimise(prob)
     _STATE.update(prob=prob, unknown=unknown, warm=nominal.seed, table=nominal.table)
     _STATE.update(schedule=schedule, own_cell=own_cell, reference_step=reference_step)
-    _STATE.update(refit=refit)
+    _STATE.update(refit=refit, pressure_noise=pressure_noise)
     _STATE.update(cycles=cycles, rounds=rounds, spreads=prob.uncertainty.case("scheduled"))
     _STATE["names"] = list(_STATE["spreads"])
     jitter = _STATE["spreads"].get("timing_jitter")
@@ -226,6 +238,8 @@ def designed(k: int, row: np.ndarray) -> Designed:
     prob, unknown, names = _STATE["prob"], _STATE["unknown"], _STATE["names"]
     if not _STATE["cycles"]:
         known = known_values(names, row, unknown)
+        if "p_0_ripple" in known:
+            known["p_0_ripple"] += reading_error(k)
         drive = drive_of(prob, known)
         opt, extra = _axis_optimum(drive)
         return Designed(opt, command_of(opt.table, known), extra, drive.scenario.p_0)
@@ -234,14 +248,14 @@ def designed(k: int, row: np.ndarray) -> Designed:
     for _ in range(_STATE["rounds"]):
         records += _learning_cycles(command, row, rng)
         ident = identify(prob, records, start=ident)
-        drive = _read_drive(ident, row)
+        drive = _read_drive(ident, row, k)
         opt, extra = _axis_optimum(drive)
         command = ident.command(opt.table)
     extra.update(chi2=ident.chi2, identify_s=ident.wall_s)
     if not _STATE["refit"]:
         return Designed(opt, command, extra, drive.scenario.p_0)
     refit = identify(prob, records + _learning_cycles(command, row, rng), start=ident)
-    drive = _read_drive(refit, row)
+    drive = _read_drive(refit, row, k)
     extra.update(refit_chi2=refit.chi2, refit_s=refit.wall_s)
     basis = (drive.with_operating_point(p_0=opt.prob.scenario.p_0), played(command, refit))
     return Designed(opt, command, extra, drive.scenario.p_0, basis)
@@ -257,13 +271,24 @@ def _learning_cycles(command: CurrentTable, row: np.ndarray, rng) -> list:
     ]
 
 
-def _read_drive(ident, row: np.ndarray):
-    """The identified drive, at the cycle's read supply pressure if the ripple is read."""
+def _read_drive(ident, row: np.ndarray, k: int):
+    """The identified drive of drive k, at the cycle's read supply pressure if the ripple is
+    read."""
     drive = ident.drive(_STATE["prob"])
     if "p_0_ripple" in _STATE["unknown"]:
         return drive
     ripple = row[_STATE["names"].index("p_0_ripple")]
-    return drive.with_operating_point(p_0=drive.scenario.p_0 + ripple)
+    return drive.with_operating_point(p_0=drive.scenario.p_0 + ripple + reading_error(k))
+
+
+def reading_error(k: int) -> float:
+    """The error [Pa] of drive k's supply-pressure reading (``--pressure-noise``): normal, of
+    that rms share of p_0, seeded by the drive's index; 0 without the option."""
+    rms = _STATE.get("pressure_noise", 0.0)
+    if not rms:
+        return 0.0
+    rng = np.random.default_rng([PRESSURE_SEED, k])
+    return float(rms * _STATE["prob"].scenario.p_0 * rng.standard_normal())
 
 
 def played(command: CurrentTable, ident) -> CurrentTable:
@@ -443,6 +468,13 @@ def parser() -> argparse.ArgumentParser:
         help="with --identify: the controller designed on the drive identified from the last"
         " command's own cycles too (one more set of learning cycles; the table stays)",
     )
+    ap.add_argument(
+        "--pressure-noise",
+        type=float,
+        default=0.0,
+        help="rms error of the cycle's supply-pressure reading (share of p_0; normal, seeded"
+        " per drive); the design takes the read value, the drive the true one",
+    )
     ap.add_argument("--drives", help="only these of the drawn drives, e.g. 1,3,15")
     ap.add_argument("--out")
     ap.add_argument("--rows", action="store_true", help="--out holds one row per drive too")
@@ -453,6 +485,12 @@ def main(argv: list[str]) -> int:
     a = parser().parse_args(argv)
     if a.refit and not a.identify:
         raise SystemExit("--refit refits an identification: give --identify N too")
+    if a.pressure_noise and "p_0_ripple" in a.unknown.split(","):
+        raise SystemExit(
+            "--pressure-noise is the error of a read ripple: leave p_0_ripple out of --unknown"
+        )
+    if a.pressure_noise < 0:
+        raise SystemExit("--pressure-noise is an rms: give 0 or more")
     p_0 = parse_quantity(a.supply_pressure, "Pa", "--supply-pressure")
     prob = problem_of(a, p_0)
     schedule = schedule_of(prob, a)
@@ -475,6 +513,7 @@ def main(argv: list[str]) -> int:
             a.own_cell,
             a.reference_step,
             a.refit,
+            a.pressure_noise,
         ),
     ) as pool:
         rows = sorted(pool.imap_unordered(one_drive, drives), key=lambda r: r["k"])
@@ -489,6 +528,7 @@ def main(argv: list[str]) -> int:
         own_cell=a.own_cell,
         reference_step=a.reference_step,
         refit=a.refit,
+        pressure_noise=a.pressure_noise,
         controller=a.controller,
         unknown=list(unknown),
         wall_s=time.perf_counter() - wall,

@@ -268,3 +268,35 @@ def test_refit_fits_the_last_commands_own_cycles_and_keeps_the_table(bench, monk
 def test_refit_without_an_identification_is_refused(bench):
     with pytest.raises(SystemExit, match="--identify"):
         bench.main(["problems/intake_4ws2em10.toml", "--refit"])
+
+
+def test_a_noisy_pressure_reading_moves_the_design_not_the_drive(bench, monkeypatch):
+    """``--pressure-noise``: the known drive's design is made at the true pressure plus the
+    reading's error (seeded per drive, of the given rms share of p_0); the drive run by the
+    evaluation keeps its drawn ripple."""
+    made = []
+    monkeypatch.setattr(bench, "drive_of", lambda prob, values: _Drive(10e6 + values["p_0_ripple"]))
+    monkeypatch.setattr(bench, "command_of", lambda table, values: f"command of {table}")
+
+    def axis_optimum(drive):
+        made.append(drive.scenario.p_0)
+        return _Opt(drive, "table"), {}
+
+    monkeypatch.setattr(bench, "_axis_optimum", axis_optimum)
+    state = dict(prob=_Drive(10e6), unknown=("timing_jitter",), names=["p_0_ripple"], cycles=0)
+    for key, value in state.items():
+        monkeypatch.setitem(bench._STATE, key, value)
+    row = np.array([2e4])
+    monkeypatch.setitem(bench._STATE, "pressure_noise", 0.0)
+    assert bench.designed(3, row).p_read == 10e6 + 2e4
+    monkeypatch.setitem(bench._STATE, "pressure_noise", 0.001)
+    d = bench.designed(3, row)
+    assert d.p_read == made[-1] == 10e6 + 2e4 + bench.reading_error(3) != 10e6 + 2e4
+    assert row[0] == 2e4  # the drive's own ripple is left as drawn
+    errors = np.array([bench.reading_error(k) for k in range(2000)])
+    assert errors.std() == pytest.approx(1e4, rel=0.05) and abs(errors.mean()) < 1e3
+
+
+def test_a_pressure_noise_with_the_ripple_unknown_is_refused(bench):
+    with pytest.raises(SystemExit, match="p_0_ripple"):
+        bench.main(["problems/intake_4ws2em10.toml", "--pressure-noise", "0.001"])

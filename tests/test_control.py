@@ -62,6 +62,8 @@ def test_feedback_tables_defaults_and_values(problem_data):
         ("controller", {"current_limit": "40 mA"}, "exceeds the drive's i_max"),
         ("controller", {"slew": "2 m"}, "has dimension"),
         ("controller", {"deadband": -1}, "must be non-negative"),
+        ("controller", {"pressure_rms": "10 kPa"}, "deadband is 0"),
+        ("controller", {"deadband": 6, "pressure_rms": "-1 kPa"}, "must be non-negative"),
     ],
 )
 def test_feedback_tables_refused(problem_data, table, entry, words):
@@ -291,6 +293,86 @@ def test_controller_tables_round_trip(tmp_path, optimum_3000, controller_3000):
     assert a["seat_velocity_mps"] == pytest.approx(b["seat_velocity_mps"], rel=1e-9)
 
 
+@pytest.fixture(scope="session")
+def pressure_deadband_3000(optimum_3000):
+    """The shared optimum's design with a deadband of 6 standard deviations of the noise and
+    of a supply-pressure offset of 0.1 % of p_0 rms; its sensor unquantised (the loop's
+    readings of a seedless run are then the drive's lift itself)."""
+    prob = optimum_3000.prob
+    ctl = dataclasses.replace(
+        prob.controller, deadband=6.0, pressure_rms=cdesign.PRESSURE_STEP * prob.scenario.p_0
+    )
+    sen = dataclasses.replace(prob.sensor, resolution=0.0)
+    return cdesign.design(optimum_3000, dataclasses.replace(prob, controller=ctl, sensor=sen))
+
+
+@pytest.mark.parametrize("side", [0, 1])
+def test_the_pressure_spread_is_the_loops_estimate_at_one_rms(
+    optimum_3000, pressure_deadband_3000, monkeypatch, side
+):
+    """The drive at p_0 (1 +- PRESSURE_STEP), one pressure_rms off, read without noise: the
+    loop's own observer gives the regulator gradients g_k whose outer products are
+    pressure_spread of that side's lift sensitivity, and within the deadband the run is the
+    table's open loop there."""
+    des, prob = pressure_deadband_3000, optimum_3000.prob
+    seen = {}
+    kept = loop.Feedback._kept
+
+    def record(self, j, g):
+        seen.setdefault(j, g.copy())
+        return kept(self, j, g)
+
+    monkeypatch.setattr(loop.Feedback, "_kept", record)
+    sign = (1, -1)[side]
+    drive = prob.with_operating_point(p_0=prob.scenario.p_0 * (1 + sign * cdesign.PRESSURE_STEP))
+    cl = loop.simulate(des, drive, seed=None)
+    dy = des.ref.lift_dp[:, [side]] * des.controller.pressure_rms / des.scale[IX["y"]]
+    part = cdesign.pressure_spread(des.Phi, des.L, des.M, dy, des.delay)
+    flown = [j for j in seen if des.ref.contact[j] == cdesign.FLIGHT]
+    assert len(flown) > 50
+    got = np.array([np.outer(seen[j], seen[j]) for j in flown])
+    scale = np.abs(part[flown]).max()
+    np.testing.assert_allclose(got, part[flown], rtol=0, atol=1e-3 * scale)
+    assert cl.feedback_peak() == 0.0
+    open_loop = Simulator(drive).run(des.table).figures
+    assert cl.figures["seat_velocity_mps"] == pytest.approx(open_loop["seat_velocity_mps"], rel=1e-3)
+
+
+def test_the_deadband_ignores_a_pressure_offset_within_its_spread_and_not_beyond(
+    optimum_3000, deadband_3000, pressure_deadband_3000
+):
+    """The drive at p_0 - 0.2 % (2 pressure_rms), the sensor's noise seeded: the noise's
+    deadband alone lets the feedback act on the offset; with pressure_rms it stays zero. At
+    p_0 - 3 % (30 rms) the feedback acts again and lands the drive softer than the table."""
+    prob = optimum_3000.prob
+    near = prob.with_operating_point(p_0=prob.scenario.p_0 * 0.998)
+    assert loop.simulate(deadband_3000, near, seed=1).feedback_peak() > 1e-3
+    assert loop.simulate(pressure_deadband_3000, near, seed=1).feedback_peak() == 0.0
+    weak = prob.with_operating_point(p_0=prob.scenario.p_0 * 0.97)
+    cl = loop.simulate(pressure_deadband_3000, weak, seed=1)
+    assert cl.feedback_peak() > 1e-2
+    open_loop = Simulator(weak).run(optimum_3000.table).figures["seat_velocity_mps"]
+    assert cl.figures["seat_velocity_mps"] < open_loop - 0.01
+
+
+def test_a_pressure_deadband_reads_back_and_without_its_sensitivity_is_refused(
+    tmp_path, optimum_3000, pressure_deadband_3000
+):
+    """The lift's sensitivity to p_0 goes into reference.csv and reads back with the same
+    spread; a folder whose reference.csv lacks it is refused."""
+    des, prob = pressure_deadband_3000, optimum_3000.prob
+    folder = _folder(tmp_path, des, prob)
+    back = read_controller(folder, prob)
+    np.testing.assert_allclose(back.ref.lift_dp, des.ref.lift_dp, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(back.noise, des.noise, rtol=1e-9, atol=0)
+    ref = folder / "reference.csv"
+    rows = [line.rsplit(",", 1)[0] for line in ref.read_text().splitlines()]
+    rows = [line.rsplit(",", 1)[0] for line in rows]
+    ref.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InputError, match="dlift_dp0_up_m_per_Pa"):
+        read_controller(folder, prob)
+
+
 def test_a_deadband_reads_back_with_its_spread(tmp_path, optimum_3000, deadband_3000):
     back = read_controller(_folder(tmp_path, deadband_3000, optimum_3000.prob), optimum_3000.prob)
     assert back.controller.deadband == 6.0
@@ -311,6 +393,19 @@ def test_controller_dcm_reads_back(tmp_path, controller_3000):
     got = np.array([[kf.values[t][j] for j in range(NX + 1)] for t in t_us])
     np.testing.assert_allclose(got, des.K[:, 0, :], rtol=1e-9, atol=1e-12 * np.abs(des.K).max())
     assert set(maps) == {f"intake_{n}" for n in ("reference", "K_current", "K_clock", "L")}
+
+
+def test_the_lift_sensitivity_reads_back_from_the_dcm(tmp_path, pressure_deadband_3000):
+    dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
+    des = pressure_deadband_3000
+    p = tmp_path / "c.dcm"
+    p.write_text(controller_files(des, "intake")[DCM])
+    rd = dcm_reader.DcmReader()
+    rd.read(str(p))
+    kf = {m.name: m for m in rd.get_characteristic_maps()}["intake_dlift_dp0"]
+    t_us = sorted(kf.values)
+    got = np.array([[kf.values[t][j] for j in range(2)] for t in t_us])
+    np.testing.assert_allclose(got, des.ref.lift_dp, rtol=1e-9, atol=1e-9 * np.abs(got).max())
 
 
 @pytest.mark.parametrize(

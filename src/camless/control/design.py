@@ -25,6 +25,11 @@ Steps (docs/control.md):
 6. **Deadband** (``deadband`` > 0): the covariance of the regulator's gradient that the
    sensor's noise alone gives the estimate of a drive on its reference (:func:`noise_spread`);
    the loop ignores the part of the estimate within that many standard deviations of it.
+   With ``pressure_rms`` > 0 the spread holds the supply pressure's offset too: the reference
+   is run again at p_0 (1 +- PRESSURE_STEP) for the lift's sensitivity to p_0 on either side
+   (``Reference.lift_dp``; the landing can change its contacts within a step, so the two
+   differ), and the estimate's responses to those lift deviations at one ``pressure_rms`` are
+   added as the mean of their outer products (:func:`pressure_spread`).
 
 All matrices work in scaled coordinates (each state per its scale, the current per i_max).
 """
@@ -52,6 +57,7 @@ IY, IV = IX["y"], IX["v"]
 CONTACT_MODES = ("seat", "buffer")
 FLIGHT, SEAT, BUFFER = 0, 1, 2  # contact code of the reference at an instant
 PROCESS_TIME = 1e-3  # s: the time base of [controller] process_noise (per sqrt(ms))
+PRESSURE_STEP = 1e-3  # share of p_0: the step of the reference's lift sensitivity to p_0
 
 
 def ff_range(table: CurrentTable, t: np.ndarray) -> np.ndarray:
@@ -79,14 +85,17 @@ def feedback_of(prob: Problem) -> tuple[Sensor, Controller]:
 @dataclass
 class Reference:
     """The reference on the controller grid: instants t [s] (n,), states (n, 8), feedforward
-    current [A] at the instants, contact code (FLIGHT / SEAT / BUFFER), impacts (time [s],
-    kind) and the run (None for a design read from a folder)."""
+    current [A] at the instants, contact code (FLIGHT / SEAT / BUFFER), the run (None for a
+    design read from a folder) and the lift's sensitivity to the supply pressure [m/Pa] at the
+    instants, (n, 2): from a step up and a step down (None: not computed; the deadband's
+    ``pressure_rms`` needs it)."""
 
     t: np.ndarray
     states: np.ndarray
     current: np.ndarray
     contact: np.ndarray
     run: SimResult | None = None
+    lift_dp: np.ndarray | None = None
 
 
 @dataclass
@@ -125,8 +134,18 @@ class Design:
     def __post_init__(self):
         self.ff = ff_range(self.table, self.ref.t)
         self.noise = None
-        if self.controller.deadband > 0:
+        ctl = self.controller
+        if ctl.deadband > 0:
             self.noise = noise_spread(self.Phi, self.L, self.M, self.sensor, self.scale, self.delay)
+        if ctl.deadband > 0 and ctl.pressure_rms > 0:
+            if self.ref.lift_dp is None:
+                raise InputError(
+                    "the deadband's pressure_rms needs the reference's lift sensitivity to p_0",
+                    f"{self.prob.path}: [controller] pressure_rms",
+                    "design it with camless.control.design (it computes the sensitivity)",
+                )
+            dy = self.ref.lift_dp * ctl.pressure_rms / self.scale[IY]
+            self.noise = self.noise + pressure_spread(self.Phi, self.L, self.M, dy, self.delay)
 
     @property
     def dt(self) -> float:
@@ -351,6 +370,43 @@ def noise_spread(Phi, L, M, sen: Sensor, scale: np.ndarray, delay: int) -> np.nd
     return out
 
 
+def pressure_spread(Phi, L, M, dy: np.ndarray, delay: int) -> np.ndarray:
+    """(m, 2, 2): the covariance of the regulator's gradient M_k (dx_k, 0) over the estimate
+    dx_k of a drive whose lift deviates from the reference's by one of the columns of dy
+    (n, j) (scaled), each as likely: the lift's deviations under supply-pressure offsets of
+    one rms.
+
+    The estimate follows the observer's recursion on those readings (each ``delay`` instants
+    old), no correction applied: xi+ = xi + L_k (dy_k-d - h' xi), then xi = F_k xi; its
+    gradients g_k give the covariance mean(g_k g_k').
+    """
+    m, no = len(Phi), NX + delay
+    h = np.zeros(no)
+    h[reading_row(delay)] = 1.0
+    xi = np.zeros((no, dy.shape[1]))
+    F = np.zeros((no, no))
+    out = np.empty((m, 2, 2))
+    for k in range(m):
+        xi = xi + np.outer(L[k], dy[max(k - delay, 0)] - h @ xi)
+        g = M[k][:, :NX] @ xi[:NX]
+        out[k] = g @ g.T / dy.shape[1]
+        _observer_matrix(F, Phi[k], delay)
+        xi = F @ xi
+    return out
+
+
+def lift_sensitivity(prob: Problem, table: CurrentTable, ref: Reference, dt: float) -> np.ndarray:
+    """(n, 2): the reference lift's sensitivity to the supply pressure [m/Pa] at its instants,
+    from the table run again at p_0 (1 + PRESSURE_STEP) and at p_0 (1 - PRESSURE_STEP) on the
+    controller grid dt [s]: each lift's difference from the reference's per its step."""
+    p_0 = prob.scenario.p_0
+    out = np.empty((len(ref.t), 2))
+    for j, dp in enumerate((p_0 * PRESSURE_STEP, -p_0 * PRESSURE_STEP)):
+        other = reference(prob.with_operating_point(p_0=p_0 + dp), table, dt)
+        out[:, j] = (np.interp(ref.t, other.t, other.states[:, IY]) - ref.states[:, IY]) / dp
+    return out + 0.0  # no negative zeros in the tables
+
+
 def _observer_matrix(F: np.ndarray, Phi: np.ndarray, delay: int) -> np.ndarray:
     """The observer's transition (in place): the drive's Phi and the shift of the lifts."""
     F[:] = 0.0
@@ -377,6 +433,8 @@ def design(opt: Optimum, prob: Problem | None = None, sim: Simulator | None = No
     wall = {}
     t0 = time.perf_counter()
     ref = reference(prob, opt.table, ctl.dt, sim)
+    if ctl.deadband > 0 and ctl.pressure_rms > 0:
+        ref.lift_dp = lift_sensitivity(prob, opt.table, ref, ctl.dt)
     wall["reference_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     widths = smoothing_widths(prob, int(opt.result.smoothing["level"]))

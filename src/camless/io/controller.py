@@ -3,15 +3,18 @@
 A folder of ``camless optimise --closed-loop`` holds, besides the optimum's files:
 
 * ``reference.csv``: the reference on the controller grid: ``t_s``, ``crank_deg``,
-  ``current_A`` (the feedforward at the instant), every state (the trajectory.csv columns) and
-  ``contact`` (0 flight, 1 seat, 2 buffer);
+  ``current_A`` (the feedforward at the instant), every state (the trajectory.csv columns),
+  ``contact`` (0 flight, 1 seat, 2 buffer) and, for a deadband with ``pressure_rms``,
+  ``dlift_dp0_up_m_per_Pa`` and ``dlift_dp0_down_m_per_Pa`` (the lift's sensitivity to the
+  supply pressure from a step up and a step down);
 * ``gains.csv``: per instant the regulator's gains ``K_current_<x>`` and ``K_clock_<x>`` (x: the
   8 states and ``c``, the correction), the cost to go's ``H_cc``, ``H_cu``, ``H_uu`` (empty in
   the last row: no decision there), the Kalman gains ``L_<state>`` and ``L_y_lag<j>``;
 * ``model.csv``: per interval the discrete model ``Phi_<row>_<col>``, ``G1_<row>``,
   ``G2_<row>``, ``Gd_<row>`` (what the observer predicts with);
-* ``controller.dcm``: reference, gains and Kalman gains as DCM KENNFELDs for a calibration tool
-  (X = the column's index, Y = time [us]);
+* ``controller.dcm``: reference, gains and Kalman gains (and the lift's sensitivity to p_0,
+  where the reference holds it) as DCM KENNFELDs for a calibration tool (X = the column's
+  index, Y = time [us]);
 * ``summary.json`` ``closed_loop``: the sensor and controller settings, the state scales, the
   delay, the nominal closed-loop figures and the closed-loop robustness block.
 
@@ -45,6 +48,7 @@ BLOCK = "closed_loop"  # the summary.json entry of a closed-loop folder
 _REG = (*STATE_NAMES, "c")  # the regulator state: deviations and the correction
 GRID_TOL = 1e-9  # relative tolerance of a time column against the controller grid
 CURRENT_TOL = 1e-9  # A: reference current against the folder's current.csv
+LIFT_DP = ("dlift_dp0_up_m_per_Pa", "dlift_dp0_down_m_per_Pa")  # reference.csv: per p_0
 
 
 def gain_header(delay: int) -> list[str]:
@@ -66,9 +70,11 @@ def model_header() -> list[str]:
 def reference_csv(des: Design, rpm: float) -> str:
     r = des.ref
     cols = [r.t, crank_angle(r.t, rpm), r.current, *r.states.T, r.contact.astype(float)]
-    return array_table(
-        ["t_s", "crank_deg", "current_A", *STATE_COLUMNS, "contact"], np.column_stack(cols)
-    )
+    header = ["t_s", "crank_deg", "current_A", *STATE_COLUMNS, "contact"]
+    if r.lift_dp is not None:
+        cols += list(r.lift_dp.T)
+        header += LIFT_DP
+    return array_table(header, np.column_stack(cols))
 
 
 def gains_csv(des: Design) -> str:
@@ -97,11 +103,15 @@ def controller_dcm(des: Design, name: str) -> str:
         (f"{name}_K_clock", np.arange(NX + 1), t_us[:m], des.K[:, 1, :], "-", "gain to u"),
         (f"{name}_L", np.arange(NX + des.delay), t_us, des.L, "-", "Kalman gain"),
     ]
+    if des.ref.lift_dp is not None:
+        dp = des.ref.lift_dp
+        blocks.append((f"{name}_dlift_dp0", np.arange(2), t_us, dp, "m/Pa", "lift per p_0"))
     return kennfelder_dcm(
         [(dcm_name(b[0]), b[1], b[2], b[3], ("index", "us", b[4]), b[5]) for b in blocks],
         comment=[
             f"camless closed-loop controller {name}: scaled gains (docs/control.md)",
             "X: " + ", ".join(_REG) + (f", y_lag1..{des.delay}" if des.delay else ""),
+            *(["dlift_dp0 X: 0 a step of p_0 up, 1 down"] if des.ref.lift_dp is not None else []),
         ],
     )
 
@@ -161,6 +171,13 @@ def read_controller(folder: str | Path, prob: Problem) -> Design:
     if not np.all(np.isfinite(scale) & (scale > 0)):
         raise InputError("the state scales in summary.json are not all positive", where)
     ref = _reference(folder / REFERENCE, dt)
+    if ctl.deadband > 0 and ctl.pressure_rms > 0 and ref.lift_dp is None:
+        raise InputError(
+            f"the controller's deadband takes pressure_rms, and reference.csv has no {LIFT_DP[0]}"
+            f" and {LIFT_DP[1]}",
+            where,
+            "the tables come from different designs: write the folder again",
+        )
     K, H, L = _gains(folder / GAINS, ref.t, delay)
     Phi, G1, G2, Gd = _model(folder / MODEL, ref.t)
     table = read_current_csv(folder / "current.csv", prob.drive["i_max"])
@@ -238,14 +255,18 @@ def _reference(path: Path, dt: float) -> Reference:
     states = np.column_stack([column(header, v, c, where) for c in STATE_COLUMNS])
     current = column(header, v, "current_A", where)
     contact = column(header, v, "contact", where)
-    _finite(np.column_stack([t, states, current, contact]), "reference.csv", where)
+    lift_dp = None
+    if any(c in header for c in LIFT_DP):
+        lift_dp = np.column_stack([column(header, v, c, where) for c in LIFT_DP])
+    extra = () if lift_dp is None else (lift_dp,)
+    _finite(np.column_stack([t, states, current, contact, *extra]), "reference.csv", where)
     steps = np.diff(t)
     last_ok = steps.size and 0 < steps[-1] <= dt * (1 + 1e-6)  # the run's end may come sooner
     if not (last_ok and np.allclose(steps[:-1], dt, rtol=1e-6, atol=0)):
         raise InputError(f"the instants are not {dt * 1e6:g} us apart", where)
     if not np.all(np.isin(contact, (FLIGHT, SEAT, BUFFER))):
         raise InputError("contact must be 0 (flight), 1 (seat) or 2 (buffer)", where)
-    return Reference(t, states, current, contact.astype(int))
+    return Reference(t, states, current, contact.astype(int), lift_dp=lift_dp)
 
 
 def _gains(path: Path, ref_t: np.ndarray, delay: int):

@@ -27,7 +27,10 @@ a value with its unit, or an inline table ``{ value, meaning, source }``.
   square root of a millisecond (how fast the drive may wander off its model);
 * ``deadband``: the feedback acts on the estimated deviation only where it stands out of what
   the sensor's noise alone gives the estimate, by more than this many standard deviations
-  (0: everywhere).
+  (0: everywhere);
+* ``pressure_rms``: with a deadband, the rms offset [Pa] of the cycle's supply pressure from
+  the reference's (the rail-pressure reading's error) whose deviations the deadband ignores
+  too: the spread it scales by is the noise's plus that offset's (0: the noise's alone).
 
 This module only reads and checks; the quantity parser comes in as an argument from
 :mod:`camless.problem.parameters` (as for ``[oil]``).
@@ -73,6 +76,11 @@ CONTROLLER: dict[str, tuple[str, str, float | None]] = {
     "deadband": (
         "",
         "standard deviations of the noise-only estimate the feedback ignores (0: none)",
+        0.0,
+    ),
+    "pressure_rms": (
+        "Pa",
+        "rms supply-pressure offset from the reference's that the deadband ignores too (0: none)",
         0.0,
     ),
 }
@@ -121,6 +129,7 @@ class Controller:
     weight_landing: float = CONTROLLER["weight_landing"][2]
     landing_time: float = CONTROLLER["landing_time"][2]
     deadband: float = CONTROLLER["deadband"][2]
+    pressure_rms: float = CONTROLLER["pressure_rms"][2]
 
     @property
     def dt(self) -> float:
@@ -140,7 +149,7 @@ def _read(table: Any, name: str, schema, path: str, parse: Parse) -> dict[str, f
             raise unknown_key(key, schema, where)
         value, _ = entry(raw, f"{where} {key}")
         vals[key] = parse(value, schema[key][0], f"{where} {key}")
-        may_be_zero = key in ("resolution", "delay", "deadband")
+        may_be_zero = key in ("resolution", "delay", "deadband", "pressure_rms")
         if not (vals[key] >= 0 if may_be_zero else vals[key] > 0):
             raise InputError(
                 f"{key} = {value!r} must be {'non-negative' if may_be_zero else 'positive'}",
@@ -166,6 +175,7 @@ def read_feedback(
     sen = Sensor(**s)
     ctl = Controller(**{k: c.get(k, v[2]) for k, v in CONTROLLER.items()})
     _check(sen, ctl, drive, path)
+    _check_deadband(ctl, path)
     return sen, ctl
 
 
@@ -199,4 +209,13 @@ def _check(sen: Sensor, ctl: Controller, drive: dict[str, float], path: str) -> 
             f"{drive['i_max'] * 1e3:g} mA",
             f"{path}: [controller] current_limit",
             "at most i_max (the default)",
+        )
+
+
+def _check_deadband(ctl: Controller, path: str) -> None:
+    if ctl.pressure_rms > 0 and ctl.deadband <= 0:
+        raise InputError(
+            "pressure_rms widens the deadband, and deadband is 0",
+            f"{path}: [controller] pressure_rms",
+            "set deadband too (e.g. 6), or leave pressure_rms out",
         )

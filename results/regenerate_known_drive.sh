@@ -21,6 +21,7 @@
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
 #   ROWS=deadband bash results/regenerate_known_drive.sh
+#   ROWS=noise bash results/regenerate_known_drive.sh   (the pressure reading's error, ~50 min)
 #   KEEP=1 ...: a row whose JSON exists is kept (and the log says so), not run again; the
 #   log is appended to
 #   PYTHON=/path/to/python WORKERS=2 bash results/regenerate_known_drive.sh
@@ -30,7 +31,7 @@ PYTHON=${PYTHON:-.venv/bin/python}
 WORKERS=${WORKERS:-2}
 OUT=results/benchmark/known_drive
 ROWS=${ROWS:-all}
-case $ROWS in all | axis | deadband) ;; *) echo "ROWS: all, axis or deadband" >&2; exit 2 ;; esac
+case $ROWS in all | axis | deadband | noise) ;; *) echo "ROWS: all, axis, deadband or noise" >&2; exit 2 ;; esac
 LOG=results/regenerate_known_drive.log
 [ "$ROWS" = all ] || LOG=results/regenerate_known_drive_$ROWS.log
 export OPENBLAS_NUM_THREADS=1
@@ -39,7 +40,8 @@ mkdir -p "$OUT"
 
 # row RPM P0 MARGIN UNKNOWN SAMPLES [identified[ROUNDS]] [LANDING_MARGIN PRESSURE_STEP] [OPTIONS]
 # OPTIONS: own (--own-cell), ref<STEP> (--reference-step STEP), db<N> (--controller
-# deadband=N), refit (--refit), joined by "_"
+# deadband=N), pr<PA> (--controller pressure_rms=PA), refit (--refit), pn<S> (--pressure-noise
+# S), joined by "_"
 row() {
   local name="${1}_m${3}_${4%%,*}${6:+_$6}${8:+_lm${7}_axis${8}}${9:+_$9}_n${5}"
   local args=(problems/intake_4ws2em10.toml --rpm "$1" --supply-pressure "$2" --margin "$3"
@@ -47,15 +49,18 @@ row() {
   local rounds=${6#identified}
   [ -n "${6:-}" ] && args+=(--identify 3 --rounds "${rounds:-2}" --rows)
   [ -n "${8:-}" ] && args+=(--landing-margin "$7" --pressure-step "$8")
-  local opt options=${9:-}
+  local opt options=${9:-} ctl=()
   for opt in ${options//_/ }; do
     case $opt in
       own) args+=(--own-cell) ;;
       ref*) args+=(--reference-step "${opt#ref}") ;;
-      db*) args+=(--controller "deadband=${opt#db}") ;;
+      db*) ctl+=("deadband=${opt#db}") ;;
+      pr*) ctl+=("pressure_rms=${opt#pr}") ;;
       refit) args+=(--refit) ;;
+      pn*) args+=(--pressure-noise "${opt#pn}") ;;
     esac
   done
+  [ ${#ctl[@]} -eq 0 ] || args+=(--controller "$(IFS=,; echo "${ctl[*]}")")
   if [ -n "${KEEP:-}" ] && [ -f "$OUT/$name.json" ]; then
     echo "kept $OUT/$name.json (a finished run of: python benchmarks/closed_loop_known_drive.py ${args[*]})" | tee -a "$LOG"
     echo | tee -a "$LOG"
@@ -79,7 +84,9 @@ if [ "$ROWS" = all ]; then
   row 3000 6MPa 0.5 timing_jitter 20 identified
   row 6000 10MPa 0 timing_jitter 100 identified
 fi
-[ "$ROWS" = deadband ] || {
+runs() { [ "$ROWS" = all ] || [ "$ROWS" = "$1" ]; }
+
+if runs axis; then
 # the pressure axis: 3000 rpm with the feedback margin 0.5, 6000 rpm with the landing margin 0.5
 row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005
@@ -94,11 +101,25 @@ row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6
 row 6000 10MPa 0 timing_jitter 100 identified3 0.5 0.005 ref0.001_db6
 row 3000 6MPa 0.5 timing_jitter 500 "" 0.5 0.005 own_ref0.001_db6
-}
-[ "$ROWS" = axis ] && exit 0
+fi
+if runs deadband; then
 # the deadband around the table of each cycle's read pressure, the drives known; around the
 # tables of the pressure axis made for drives identified in four rounds of learning cycles
 row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6
 row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6
 row 6000 10MPa 0 timing_jitter 100 identified4 0.5 0.005 ref0.001_db6
 row 3000 6MPa 0.5 timing_jitter 20 identified4 0.8 0.005 ref0.001_db6
+fi
+if runs noise; then
+# the cycle's supply pressure read with an error of 0.1 and 0.3 % rms: the drives known, the
+# table at the reading and of the axis, the deadband of the noise alone and with pressure_rms
+# of the reading's error (10 and 30 kPa at 10 MPa, 6 kPa at 6 MPa)
+row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6_pn0.001
+row 6000 10MPa 0 timing_jitter 1000 "" "" "" db6_pn0.003
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pn0.001
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pn0.003
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pr10000_pn0.001
+row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pr30000_pn0.003
+row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6_pn0.001
+row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6_pr6000_pn0.001
+fi

@@ -335,7 +335,9 @@ def test_the_pressure_spread_is_the_loops_estimate_at_one_rms(
     np.testing.assert_allclose(got, part[flown], rtol=0, atol=1e-3 * scale)
     assert cl.feedback_peak() == 0.0
     open_loop = Simulator(drive).run(des.table).figures
-    assert cl.figures["seat_velocity_mps"] == pytest.approx(open_loop["seat_velocity_mps"], rel=1e-3)
+    assert cl.figures["seat_velocity_mps"] == pytest.approx(
+        open_loop["seat_velocity_mps"], rel=1e-3
+    )
 
 
 def test_the_deadband_ignores_a_pressure_offset_within_its_spread_and_not_beyond(

@@ -17,7 +17,9 @@
 # the table made at each cycle's read pressure (1000 drives known, about 15 min) and around the
 # tables of drives identified in four rounds (100 drives at 6000 rpm, about 65 min; 20 at
 # 3000 rpm, about 30 min); ROWS=deadband runs
-# only these, into regenerate_known_drive_deadband.log.
+# only these, into regenerate_known_drive_deadband.log. Last, each cycle's supply pressure read
+# with an error (--pressure-noise), the drives known (about 60 min); ROWS=noise runs only these,
+# into regenerate_known_drive_noise.log.
 #   bash results/regenerate_known_drive.sh
 #   ROWS=axis bash results/regenerate_known_drive.sh
 #   ROWS=deadband bash results/regenerate_known_drive.sh
@@ -122,4 +124,7 @@ row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pr10000_pn0.001
 row 6000 10MPa 0 timing_jitter 1000 "" 0.5 0.005 ref0.001_db6_pr30000_pn0.003
 row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6_pn0.001
 row 3000 6MPa 0.5 timing_jitter 1000 "" "" "" db6_pr6000_pn0.001
+# at 3000 rpm the table of the 0.5 % axis, whose cell keeps the readings 0.2 % below the
+# table's pressure, away from the buffer's edge 0.1 % above it
+row 3000 6MPa 0.5 timing_jitter 1000 "" 0.8 0.005 ref0.001_db6_pn0.001
 fi

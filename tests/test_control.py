@@ -381,14 +381,19 @@ def test_a_deadband_reads_back_with_its_spread(tmp_path, optimum_3000, deadband_
     np.testing.assert_allclose(back.noise, deadband_3000.noise, rtol=1e-9, atol=0)
 
 
-def test_controller_dcm_reads_back(tmp_path, controller_3000):
+def _dcm_maps(tmp_path, des) -> dict:
+    """The KENNFELDs of a design's controller.dcm as dcmReader reads them, by name."""
     dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
-    des = controller_3000
     p = tmp_path / "c.dcm"
     p.write_text(controller_files(des, "intake")[DCM])
     rd = dcm_reader.DcmReader()
     rd.read(str(p))
-    maps = {m.name: m for m in rd.get_characteristic_maps()}
+    return {m.name: m for m in rd.get_characteristic_maps()}
+
+
+def test_controller_dcm_reads_back(tmp_path, controller_3000):
+    des = controller_3000
+    maps = _dcm_maps(tmp_path, des)
     kf = maps["intake_K_current"]
     t_us = sorted(kf.values)
     np.testing.assert_allclose(t_us, des.ref.t[: len(des.K)] * 1e6, rtol=1e-9)
@@ -398,13 +403,8 @@ def test_controller_dcm_reads_back(tmp_path, controller_3000):
 
 
 def test_the_lift_sensitivity_reads_back_from_the_dcm(tmp_path, pressure_deadband_3000):
-    dcm_reader = pytest.importorskip("dcmReader.dcm_reader")
     des = pressure_deadband_3000
-    p = tmp_path / "c.dcm"
-    p.write_text(controller_files(des, "intake")[DCM])
-    rd = dcm_reader.DcmReader()
-    rd.read(str(p))
-    kf = {m.name: m for m in rd.get_characteristic_maps()}["intake_dlift_dp0"]
+    kf = _dcm_maps(tmp_path, des)["intake_dlift_dp0"]
     t_us = sorted(kf.values)
     got = np.array([[kf.values[t][j] for j in range(2)] for t in t_us])
     np.testing.assert_allclose(got, des.ref.lift_dp, rtol=1e-9, atol=1e-9 * np.abs(got).max())
